@@ -1,0 +1,3 @@
+//! resync controller: the resilient secondary control law of the paper
+//! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the
+//! fixed-period loop and watchdogs, and the pieces of the `resync` binary.

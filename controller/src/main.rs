@@ -1,0 +1,17 @@
+//! `resync`: the command-line entry point. Each subcommand lives in its own module.
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "resync", version, about = "Resilient secondary control firmware for inverter-based AC microgrids")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {}
+}
