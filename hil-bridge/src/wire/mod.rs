@@ -1,0 +1,547 @@
+//! Wire formats between the controller and the plant.
+//!
+//! Each format has a zero-copy view over a byte slice (`Packet` / `Message` / [`raw::Values`])
+//! whose offsets live in a private `field` module and whose every access names its byte order,
+//! plus a high-level `Repr` with `parse`, `emit` and `buffer_len`, in the style of smoltcp.
+//!
+//! Guarantees, for every function in this module tree:
+//! - **no allocation**;
+//! - **no panic on any input**: buffers are read with `get()` and checked arithmetic; an
+//!   unchecked accessor on a buffer too short for its field returns 0 instead of panicking
+//!   (call `check_len`/`new_checked` first to get meaningful values);
+//! - cost is O(n) in the number of values (O(1) for header fields).
+//!
+//! Values are `f64` on our side; `villas-binary` carries `f32` and is converted.
+//!
+//! [`Format`] is the format-agnostic entry point used by [`crate::link`].
+
+use core::fmt;
+use core::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+pub mod opal_asyncip;
+pub mod raw;
+pub mod villas;
+
+/// Byte order of a multi-byte field or value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ByteOrder {
+    /// Least significant byte first (x86, OPAL-RT targets, AsyncIP example).
+    #[default]
+    Little,
+    /// Most significant byte first (network order, VILLASnode).
+    Big,
+}
+
+/// Width of one value on the wire for the `raw` format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Width {
+    /// IEEE-754 single precision, 4 bytes.
+    F32,
+    /// IEEE-754 double precision, 8 bytes.
+    #[default]
+    F64,
+}
+
+impl Width {
+    /// Bytes per value.
+    pub const fn bytes(self) -> usize {
+        match self {
+            Width::F32 => 4,
+            Width::F64 => 8,
+        }
+    }
+}
+
+/// Timestamp carried by a frame (`villas-binary` only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Default)]
+pub struct Timestamp {
+    /// Seconds.
+    pub sec: u32,
+    /// Nanoseconds within the second (not range-checked: it is the sender's business).
+    pub nsec: u32,
+}
+
+/// What [`Format::decode`] learned from a datagram's header.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Header {
+    /// Sequence number (`msg_id` reinterpreted as `u32`, or villas `sequence`); `None` for
+    /// `raw`, which has no header: take it from the signal map's `seq` slot.
+    pub seq: Option<u32>,
+    /// Number of values written to the output slice.
+    pub count: usize,
+    /// `dev_id` (opal-asyncip) or `source_index` (villas-binary); 0 for raw.
+    pub source: i16,
+    /// Sender timestamp, if the format carries one.
+    pub ts: Option<Timestamp>,
+}
+
+/// Why a datagram was refused, with the numbers involved. Small and `Copy`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case", tag = "reason")]
+pub enum WireError {
+    /// Fewer bytes than the header (or the declared values) need.
+    Truncated {
+        /// Bytes required.
+        needed: usize,
+        /// Bytes present.
+        got: usize,
+    },
+    /// The datagram size differs from what its header (or the signal map) declares.
+    LengthMismatch {
+        /// Size declared.
+        expected: usize,
+        /// Size received.
+        got: usize,
+    },
+    /// `opal-asyncip` `msg_len` negative or not a multiple of 8.
+    BadMsgLen {
+        /// The field as received.
+        msg_len: i16,
+    },
+    /// More values than the format (or the output slice) can hold.
+    TooManyValues {
+        /// Values declared or offered.
+        count: usize,
+        /// Maximum accepted.
+        max: usize,
+    },
+    /// The output buffer given to an encoder is too small.
+    BufferTooSmall {
+        /// Bytes required.
+        needed: usize,
+        /// Bytes available.
+        capacity: usize,
+    },
+    /// villas-binary version field is not 2.
+    BadVersion {
+        /// Version received.
+        version: u8,
+    },
+    /// villas-binary type is not 0 (data).
+    BadType {
+        /// Type received.
+        msg_type: u8,
+    },
+    /// villas-binary reserved bits are not 0.
+    BadReserved {
+        /// The two reserved bits received.
+        bits: u8,
+    },
+    /// A value does not fit the header field it must go into (e.g. a `dev_id` that is not a
+    /// valid villas `source_index`).
+    FieldRange {
+        /// The value offered.
+        value: i64,
+        /// Largest value accepted.
+        max: i64,
+    },
+}
+
+/// The kind of a [`WireError`], without its numbers: an index for per-reason counters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+#[allow(missing_docs)]
+pub enum ErrorKind {
+    Truncated,
+    LengthMismatch,
+    BadMsgLen,
+    TooManyValues,
+    BufferTooSmall,
+    BadVersion,
+    BadType,
+    BadReserved,
+    FieldRange,
+}
+
+impl ErrorKind {
+    /// Every kind, in declaration order (`kind as usize` indexes this array).
+    pub const ALL: [ErrorKind; 9] = [
+        ErrorKind::Truncated,
+        ErrorKind::LengthMismatch,
+        ErrorKind::BadMsgLen,
+        ErrorKind::TooManyValues,
+        ErrorKind::BufferTooSmall,
+        ErrorKind::BadVersion,
+        ErrorKind::BadType,
+        ErrorKind::BadReserved,
+        ErrorKind::FieldRange,
+    ];
+
+    /// Short kebab-case name, as used in JSON and on stderr.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ErrorKind::Truncated => "truncated",
+            ErrorKind::LengthMismatch => "length-mismatch",
+            ErrorKind::BadMsgLen => "bad-msg-len",
+            ErrorKind::TooManyValues => "too-many-values",
+            ErrorKind::BufferTooSmall => "buffer-too-small",
+            ErrorKind::BadVersion => "bad-version",
+            ErrorKind::BadType => "bad-type",
+            ErrorKind::BadReserved => "bad-reserved",
+            ErrorKind::FieldRange => "field-range",
+        }
+    }
+}
+
+impl WireError {
+    /// The kind, for per-reason counters.
+    pub const fn kind(&self) -> ErrorKind {
+        match self {
+            WireError::Truncated { .. } => ErrorKind::Truncated,
+            WireError::LengthMismatch { .. } => ErrorKind::LengthMismatch,
+            WireError::BadMsgLen { .. } => ErrorKind::BadMsgLen,
+            WireError::TooManyValues { .. } => ErrorKind::TooManyValues,
+            WireError::BufferTooSmall { .. } => ErrorKind::BufferTooSmall,
+            WireError::BadVersion { .. } => ErrorKind::BadVersion,
+            WireError::BadType { .. } => ErrorKind::BadType,
+            WireError::BadReserved { .. } => ErrorKind::BadReserved,
+            WireError::FieldRange { .. } => ErrorKind::FieldRange,
+        }
+    }
+}
+
+impl fmt::Display for WireError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            WireError::Truncated { needed, got } => {
+                write!(f, "truncated: {got} bytes, at least {needed} needed")
+            }
+            WireError::LengthMismatch { expected, got } => {
+                write!(
+                    f,
+                    "length mismatch: {got} bytes, header declares {expected}"
+                )
+            }
+            WireError::BadMsgLen { msg_len } => {
+                write!(
+                    f,
+                    "bad msg_len {msg_len}: must be a non-negative multiple of 8"
+                )
+            }
+            WireError::TooManyValues { count, max } => {
+                write!(f, "too many values: {count}, at most {max}")
+            }
+            WireError::BufferTooSmall { needed, capacity } => {
+                write!(
+                    f,
+                    "output buffer too small: {needed} bytes needed, {capacity} available"
+                )
+            }
+            WireError::BadVersion { version } => write!(f, "bad version {version}, expected 2"),
+            WireError::BadType { msg_type } => write!(f, "bad type {msg_type}, expected 0 (data)"),
+            WireError::BadReserved { bits } => {
+                write!(f, "reserved bits are {bits:#04b}, expected 0")
+            }
+            WireError::FieldRange { value, max } => {
+                write!(f, "value {value} does not fit its header field (max {max})")
+            }
+        }
+    }
+}
+
+impl std::error::Error for WireError {}
+
+/// A datagram format, as named in configuration (`format = "opal-asyncip"`).
+///
+/// Serde names: `"opal-asyncip"`, `"villas-binary"`, `{ raw = { width = "f32", order = "big" } }`.
+/// [`FromStr`]/[`Display`](fmt::Display) use the command-line spelling: `opal-asyncip`,
+/// `villas-binary`, `raw` (= `raw-f64-le`), `raw-f32-be`, …
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Format {
+    /// OPAL-RT AsyncIP example layout, little-endian f64 (the default).
+    #[default]
+    #[serde(rename = "opal-asyncip")]
+    OpalAsyncIp,
+    /// VILLASnode binary messages, big-endian f32.
+    VillasBinary,
+    /// Headerless values; the count is fixed by the signal map.
+    Raw {
+        /// Bytes per value.
+        #[serde(default)]
+        width: Width,
+        /// Byte order of each value.
+        #[serde(default)]
+        order: ByteOrder,
+    },
+}
+
+impl Format {
+    /// Most values one datagram of this format may carry.
+    pub const fn max_values(&self) -> usize {
+        match self {
+            Format::OpalAsyncIp => opal_asyncip::MAX_VALUES,
+            Format::VillasBinary => villas::MAX_VALUES,
+            Format::Raw { width, .. } => raw::MAX_DATAGRAM / width.bytes(),
+        }
+    }
+
+    /// Bytes of a datagram carrying `n` values (one message for villas), or `None` if `n` is
+    /// more than the format allows.
+    pub const fn buffer_len(&self, n: usize) -> Option<usize> {
+        if n > self.max_values() {
+            return None;
+        }
+        Some(match self {
+            Format::OpalAsyncIp => opal_asyncip::HEADER_LEN + 8 * n,
+            Format::VillasBinary => villas::HEADER_LEN + 4 * n,
+            Format::Raw { width, .. } => width.bytes() * n,
+        })
+    }
+
+    /// Decode one datagram into `out_values`, returning what the header said.
+    ///
+    /// - `opal-asyncip`: `out_values.len()` is the capacity; more values are `TooManyValues`.
+    /// - `villas-binary`: every message of the datagram is validated, the **last** one (the
+    ///   newest, VILLASnode sends in order) is decoded.
+    /// - `raw`: `out_values.len()` is the expected count fixed by the signal map; any other
+    ///   datagram size is `LengthMismatch`.
+    ///
+    /// O(n) in values, no allocation, no panic.
+    pub fn decode(&self, bytes: &[u8], out_values: &mut [f64]) -> Result<Header, WireError> {
+        match *self {
+            Format::OpalAsyncIp => {
+                let packet = opal_asyncip::Packet::new_checked(bytes)?;
+                let repr = opal_asyncip::Repr::parse(&packet, out_values)?;
+                Ok(Header {
+                    seq: Some(repr.msg_id as u32),
+                    count: repr.values.len(),
+                    source: repr.dev_id,
+                    ts: None,
+                })
+            }
+            Format::VillasBinary => {
+                let mut last = None;
+                for msg in villas::Messages::new(bytes) {
+                    last = Some(msg?);
+                }
+                // An empty datagram yields no message: report it as truncated.
+                let msg = last.ok_or(WireError::Truncated {
+                    needed: villas::HEADER_LEN,
+                    got: 0,
+                })?;
+                let repr = villas::Repr::parse(&msg, out_values)?;
+                Ok(Header {
+                    seq: Some(repr.sequence),
+                    count: repr.values.len(),
+                    source: i16::from(repr.source_index),
+                    ts: Some(Timestamp {
+                        sec: repr.ts_sec,
+                        nsec: repr.ts_nsec,
+                    }),
+                })
+            }
+            Format::Raw { width, order } => {
+                let n = raw::decode(width, order, bytes, out_values)?;
+                Ok(Header {
+                    seq: None,
+                    count: n,
+                    source: 0,
+                    ts: None,
+                })
+            }
+        }
+    }
+
+    /// Encode one datagram into `out`, returning its length in bytes.
+    ///
+    /// `seq` goes into `msg_id` (as the same 32 bits) or the villas `sequence`; `dev_id` into
+    /// `dev_id` or the villas `source_index` (0..=255, else `FieldRange`). `raw` writes the
+    /// values only (`seq` and `dev_id` unused: the signal map carries `seq` in a slot).
+    /// villas timestamps are written as 0; use [`villas::Repr`] to set them.
+    ///
+    /// O(n) in values, no allocation, no panic; on error `out` may be partly written.
+    pub fn encode(
+        &self,
+        seq: u32,
+        dev_id: i16,
+        values: &[f64],
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        match *self {
+            Format::OpalAsyncIp => {
+                let repr = opal_asyncip::Repr {
+                    dev_id,
+                    msg_id: seq as i32,
+                    values,
+                };
+                repr.emit(out)
+            }
+            Format::VillasBinary => {
+                let source_index = u8::try_from(dev_id).map_err(|_| WireError::FieldRange {
+                    value: i64::from(dev_id),
+                    max: i64::from(u8::MAX),
+                })?;
+                let repr = villas::Repr {
+                    source_index,
+                    sequence: seq,
+                    ts_sec: 0,
+                    ts_nsec: 0,
+                    values,
+                };
+                repr.emit(out)
+            }
+            Format::Raw { width, order } => raw::encode(width, order, values, out),
+        }
+    }
+}
+
+impl fmt::Display for Format {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Format::OpalAsyncIp => f.write_str("opal-asyncip"),
+            Format::VillasBinary => f.write_str("villas-binary"),
+            Format::Raw { width, order } => {
+                let w = match width {
+                    Width::F32 => "f32",
+                    Width::F64 => "f64",
+                };
+                let o = match order {
+                    ByteOrder::Little => "le",
+                    ByteOrder::Big => "be",
+                };
+                write!(f, "raw-{w}-{o}")
+            }
+        }
+    }
+}
+
+/// The string did not name a format.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UnknownFormat(pub String);
+
+impl fmt::Display for UnknownFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "unknown format {:?}: expected opal-asyncip, villas-binary, raw, raw-f32-le, \
+             raw-f32-be, raw-f64-le or raw-f64-be",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for UnknownFormat {}
+
+impl FromStr for Format {
+    type Err = UnknownFormat;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let raw = |width, order| Format::Raw { width, order };
+        Ok(match s {
+            "opal-asyncip" => Format::OpalAsyncIp,
+            "villas-binary" => Format::VillasBinary,
+            "raw" | "raw-f64-le" => raw(Width::F64, ByteOrder::Little),
+            "raw-f64-be" => raw(Width::F64, ByteOrder::Big),
+            "raw-f32-le" => raw(Width::F32, ByteOrder::Little),
+            "raw-f32-be" => raw(Width::F32, ByteOrder::Big),
+            _ => return Err(UnknownFormat(s.to_owned())),
+        })
+    }
+}
+
+/// Panic-free fixed-width field access. A range outside the buffer reads as zeros and writes
+/// nothing: callers check lengths first, this only guarantees no panic if they did not.
+pub(crate) mod bytes {
+    use core::ops::Range;
+
+    #[inline]
+    pub fn get<const N: usize>(buf: &[u8], r: Range<usize>) -> [u8; N] {
+        buf.get(r)
+            .and_then(|s| <[u8; N]>::try_from(s).ok())
+            .unwrap_or([0; N])
+    }
+
+    #[inline]
+    pub fn set<const N: usize>(buf: &mut [u8], r: Range<usize>, v: [u8; N]) {
+        if let Some(d) = buf
+            .get_mut(r)
+            .and_then(|s| <&mut [u8; N]>::try_from(s).ok())
+        {
+            *d = v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn format_names_round_trip() {
+        for s in [
+            "opal-asyncip",
+            "villas-binary",
+            "raw-f32-le",
+            "raw-f32-be",
+            "raw-f64-le",
+            "raw-f64-be",
+        ] {
+            let f: Format = s.parse().unwrap();
+            assert_eq!(f.to_string(), s);
+        }
+        assert_eq!("raw".parse::<Format>().unwrap().to_string(), "raw-f64-le");
+        assert!("opal".parse::<Format>().is_err());
+    }
+
+    #[test]
+    fn format_serde_names() {
+        let f: Format = serde_json::from_str("\"opal-asyncip\"").unwrap();
+        assert_eq!(f, Format::OpalAsyncIp);
+        let f: Format = serde_json::from_str("\"villas-binary\"").unwrap();
+        assert_eq!(f, Format::VillasBinary);
+        let f: Format = serde_json::from_str(r#"{"raw":{"width":"f32","order":"big"}}"#).unwrap();
+        assert_eq!(
+            f,
+            Format::Raw {
+                width: Width::F32,
+                order: ByteOrder::Big
+            }
+        );
+        let f: Format = serde_json::from_str(r#"{"raw":{}}"#).unwrap();
+        assert_eq!(f.to_string(), "raw-f64-le");
+        assert_eq!(
+            serde_json::to_string(&Format::OpalAsyncIp).unwrap(),
+            "\"opal-asyncip\""
+        );
+    }
+
+    #[test]
+    fn error_kinds_index_all() {
+        for (i, k) in ErrorKind::ALL.iter().enumerate() {
+            assert_eq!(*k as usize, i);
+        }
+    }
+
+    #[test]
+    fn empty_villas_datagram_is_truncated() {
+        let mut out = [0.0; 4];
+        assert_eq!(
+            Format::VillasBinary.decode(&[], &mut out),
+            Err(WireError::Truncated { needed: 16, got: 0 })
+        );
+    }
+
+    #[test]
+    fn villas_source_index_range() {
+        let mut buf = [0u8; 64];
+        assert_eq!(
+            Format::VillasBinary.encode(1, 256, &[1.0], &mut buf),
+            Err(WireError::FieldRange {
+                value: 256,
+                max: 255
+            })
+        );
+        assert_eq!(
+            Format::VillasBinary.encode(1, -1, &[1.0], &mut buf),
+            Err(WireError::FieldRange {
+                value: -1,
+                max: 255
+            })
+        );
+    }
+}

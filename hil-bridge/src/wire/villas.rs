@@ -1,0 +1,451 @@
+//! `villas-binary`: VILLASnode's binary message (version 2), all fields big-endian.
+//!
+//! ```text
+//! offset  size  field
+//!      0     1  bits 7–4 version (= 2), bits 3–2 type (0 = data), bits 1–0 reserved (= 0)
+//!      1     1  source_index  u8
+//!      2     2  length        u16  number of values
+//!      4     4  sequence      u32
+//!      8     4  ts_sec        u32
+//!     12     4  ts_nsec       u32
+//!     16   4·n  data          n × f32
+//! ```
+//!
+//! Several messages may follow each other in one datagram ([`Messages`]). Wrong version,
+//! type or reserved bits are rejected. Once [`Message::check_len`] has passed no accessor
+//! panics and every accessor is meaningful; before, accessors still never panic.
+
+use super::{bytes, WireError};
+
+/// Header bytes of one message.
+pub const HEADER_LEN: usize = 16;
+/// The only version accepted.
+pub const VERSION: u8 = 2;
+/// Type of a data message, the only type accepted.
+pub const TYPE_DATA: u8 = 0;
+/// Most values [`Repr::emit`] writes: one message that fits a single UDP/IPv4 datagram
+/// (65 507 payload bytes).
+pub const MAX_VALUES: usize = (65_507 - HEADER_LEN) / 4;
+
+mod field {
+    use core::ops::Range;
+    pub const FLAGS: usize = 0;
+    pub const SOURCE_INDEX: usize = 1;
+    pub const LENGTH: Range<usize> = 2..4;
+    pub const SEQUENCE: Range<usize> = 4..8;
+    pub const TS_SEC: Range<usize> = 8..12;
+    pub const TS_NSEC: Range<usize> = 12..16;
+    pub const DATA: usize = 16;
+}
+
+/// Zero-copy view of one message at the start of a buffer (trailing bytes belong to the next
+/// message and are ignored by the view).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Message<T: AsRef<[u8]>> {
+    buffer: T,
+}
+
+impl<T: AsRef<[u8]>> Message<T> {
+    /// Wrap a buffer without checking it. Accessors never panic, but read 0 outside it.
+    pub const fn new_unchecked(buffer: T) -> Message<T> {
+        Message { buffer }
+    }
+
+    /// Wrap a buffer and [`check_len`](Self::check_len) it.
+    pub fn new_checked(buffer: T) -> Result<Message<T>, WireError> {
+        let m = Message::new_unchecked(buffer);
+        m.check_len()?;
+        Ok(m)
+    }
+
+    /// Check the header (length, version, type, reserved bits) and that the declared values
+    /// are present. O(1).
+    pub fn check_len(&self) -> Result<(), WireError> {
+        let len = self.buffer.as_ref().len();
+        if len < HEADER_LEN {
+            return Err(WireError::Truncated {
+                needed: HEADER_LEN,
+                got: len,
+            });
+        }
+        if self.version() != VERSION {
+            return Err(WireError::BadVersion {
+                version: self.version(),
+            });
+        }
+        if self.msg_type() != TYPE_DATA {
+            return Err(WireError::BadType {
+                msg_type: self.msg_type(),
+            });
+        }
+        if self.reserved() != 0 {
+            return Err(WireError::BadReserved {
+                bits: self.reserved(),
+            });
+        }
+        let needed = self.total_len();
+        if len < needed {
+            return Err(WireError::Truncated { needed, got: len });
+        }
+        Ok(())
+    }
+
+    /// The underlying buffer.
+    pub fn into_inner(self) -> T {
+        self.buffer
+    }
+
+    #[inline]
+    fn flags(&self) -> u8 {
+        self.buffer.as_ref().get(field::FLAGS).copied().unwrap_or(0)
+    }
+
+    /// Version, bits 7–4 of byte 0.
+    #[inline]
+    pub fn version(&self) -> u8 {
+        self.flags() >> 4
+    }
+
+    /// Type, bits 3–2 of byte 0.
+    #[inline]
+    pub fn msg_type(&self) -> u8 {
+        (self.flags() >> 2) & 0b11
+    }
+
+    /// Reserved bits 1–0 of byte 0.
+    #[inline]
+    pub fn reserved(&self) -> u8 {
+        self.flags() & 0b11
+    }
+
+    /// Source index, byte 1.
+    #[inline]
+    pub fn source_index(&self) -> u8 {
+        self.buffer
+            .as_ref()
+            .get(field::SOURCE_INDEX)
+            .copied()
+            .unwrap_or(0)
+    }
+
+    /// Number of values, big-endian u16 at offset 2.
+    #[inline]
+    pub fn length(&self) -> u16 {
+        u16::from_be_bytes(bytes::get(self.buffer.as_ref(), field::LENGTH))
+    }
+
+    /// Sequence number, big-endian u32 at offset 4.
+    #[inline]
+    pub fn sequence(&self) -> u32 {
+        u32::from_be_bytes(bytes::get(self.buffer.as_ref(), field::SEQUENCE))
+    }
+
+    /// Timestamp seconds, big-endian u32 at offset 8.
+    #[inline]
+    pub fn ts_sec(&self) -> u32 {
+        u32::from_be_bytes(bytes::get(self.buffer.as_ref(), field::TS_SEC))
+    }
+
+    /// Timestamp nanoseconds, big-endian u32 at offset 12.
+    #[inline]
+    pub fn ts_nsec(&self) -> u32 {
+        u32::from_be_bytes(bytes::get(self.buffer.as_ref(), field::TS_NSEC))
+    }
+
+    /// Bytes of this message: header plus `4·length` (at most 16 + 4·65535, no overflow).
+    #[inline]
+    pub fn total_len(&self) -> usize {
+        HEADER_LEN + 4 * usize::from(self.length())
+    }
+
+    /// Value `i`, big-endian f32, or `None` past the buffer. Does not check `i < length`.
+    #[inline]
+    pub fn value(&self, i: usize) -> Option<f32> {
+        let start = i.checked_mul(4)?.checked_add(field::DATA)?;
+        let b = self.buffer.as_ref().get(start..start.checked_add(4)?)?;
+        Some(f32::from_be_bytes(b.try_into().ok()?))
+    }
+
+    /// The value bytes this message declares (shorter if the buffer is truncated).
+    #[inline]
+    pub fn data(&self) -> &[u8] {
+        let b = self.buffer.as_ref();
+        let end = self.total_len().min(b.len());
+        b.get(field::DATA..end).unwrap_or(&[])
+    }
+}
+
+impl<T: AsRef<[u8]> + AsMut<[u8]>> Message<T> {
+    /// Set version 2, type data, reserved 0.
+    #[inline]
+    pub fn set_data_flags(&mut self) {
+        self.set_flags(VERSION, TYPE_DATA, 0);
+    }
+
+    /// Set byte 0 from its three parts (each masked to its width). Tests use it to forge bad
+    /// headers.
+    #[inline]
+    pub fn set_flags(&mut self, version: u8, msg_type: u8, reserved: u8) {
+        let b = ((version & 0x0f) << 4) | ((msg_type & 0b11) << 2) | (reserved & 0b11);
+        if let Some(d) = self.buffer.as_mut().get_mut(field::FLAGS) {
+            *d = b;
+        }
+    }
+
+    /// Set the source index.
+    #[inline]
+    pub fn set_source_index(&mut self, v: u8) {
+        if let Some(d) = self.buffer.as_mut().get_mut(field::SOURCE_INDEX) {
+            *d = v;
+        }
+    }
+
+    /// Set `length` (big-endian).
+    #[inline]
+    pub fn set_length(&mut self, v: u16) {
+        bytes::set(self.buffer.as_mut(), field::LENGTH, v.to_be_bytes());
+    }
+
+    /// Set `sequence` (big-endian).
+    #[inline]
+    pub fn set_sequence(&mut self, v: u32) {
+        bytes::set(self.buffer.as_mut(), field::SEQUENCE, v.to_be_bytes());
+    }
+
+    /// Set `ts_sec` (big-endian).
+    #[inline]
+    pub fn set_ts_sec(&mut self, v: u32) {
+        bytes::set(self.buffer.as_mut(), field::TS_SEC, v.to_be_bytes());
+    }
+
+    /// Set `ts_nsec` (big-endian).
+    #[inline]
+    pub fn set_ts_nsec(&mut self, v: u32) {
+        bytes::set(self.buffer.as_mut(), field::TS_NSEC, v.to_be_bytes());
+    }
+}
+
+/// Iterator over the messages of one datagram. Yields each valid message; on the first
+/// invalid one yields its error and then ends. O(1) per message, no allocation.
+#[derive(Clone, Debug)]
+pub struct Messages<'a> {
+    rest: &'a [u8],
+    failed: bool,
+}
+
+impl<'a> Messages<'a> {
+    /// Iterate over the messages in `datagram`.
+    pub const fn new(datagram: &'a [u8]) -> Messages<'a> {
+        Messages {
+            rest: datagram,
+            failed: false,
+        }
+    }
+}
+
+impl<'a> Iterator for Messages<'a> {
+    type Item = Result<Message<&'a [u8]>, WireError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed || self.rest.is_empty() {
+            return None;
+        }
+        let m = Message::new_unchecked(self.rest);
+        if let Err(e) = m.check_len() {
+            self.failed = true;
+            return Some(Err(e));
+        }
+        let n = m.total_len();
+        let (this, rest) = self.rest.split_at_checked(n)?;
+        self.rest = rest;
+        Some(Ok(Message::new_unchecked(this)))
+    }
+}
+
+/// High-level message: header fields and the values (f64 on our side).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Repr<'a> {
+    /// Sender's source index.
+    pub source_index: u8,
+    /// Sequence number.
+    pub sequence: u32,
+    /// Timestamp, seconds.
+    pub ts_sec: u32,
+    /// Timestamp, nanoseconds.
+    pub ts_nsec: u32,
+    /// The values.
+    pub values: &'a [f64],
+}
+
+impl<'a> Repr<'a> {
+    /// Parse one message, converting its f32 values into `out` (capacity: more values than
+    /// `out.len()` is `TooManyValues`). O(n) in values, no allocation.
+    pub fn parse<T: AsRef<[u8]>>(
+        msg: &Message<T>,
+        out: &'a mut [f64],
+    ) -> Result<Repr<'a>, WireError> {
+        msg.check_len()?;
+        let n = usize::from(msg.length());
+        let capacity = out.len();
+        let dst = out.get_mut(..n).ok_or(WireError::TooManyValues {
+            count: n,
+            max: capacity,
+        })?;
+        for (d, s) in dst.iter_mut().zip(msg.data().chunks_exact(4)) {
+            *d = f64::from(f32::from_be_bytes([s[0], s[1], s[2], s[3]]));
+        }
+        Ok(Repr {
+            source_index: msg.source_index(),
+            sequence: msg.sequence(),
+            ts_sec: msg.ts_sec(),
+            ts_nsec: msg.ts_nsec(),
+            values: dst,
+        })
+    }
+
+    /// Bytes [`emit`](Self::emit) writes (saturating for impossible counts).
+    pub const fn buffer_len(&self) -> usize {
+        HEADER_LEN.saturating_add(self.values.len().saturating_mul(4))
+    }
+
+    /// Write the message at the start of `out` (values rounded to f32), returning its length;
+    /// bytes after it are untouched. To build a multi-message datagram, emit into
+    /// `&mut out[len..]` again. O(n) in values, no allocation.
+    pub fn emit(&self, out: &mut [u8]) -> Result<usize, WireError> {
+        let n = self.values.len();
+        if n > MAX_VALUES {
+            return Err(WireError::TooManyValues {
+                count: n,
+                max: MAX_VALUES,
+            });
+        }
+        let len = self.buffer_len();
+        let capacity = out.len();
+        let frame = out.get_mut(..len).ok_or(WireError::BufferTooSmall {
+            needed: len,
+            capacity,
+        })?;
+        let mut m = Message::new_unchecked(&mut *frame);
+        m.set_data_flags();
+        m.set_source_index(self.source_index);
+        // n ≤ MAX_VALUES < 65536.
+        m.set_length(n as u16);
+        m.set_sequence(self.sequence);
+        m.set_ts_sec(self.ts_sec);
+        m.set_ts_nsec(self.ts_nsec);
+        if let Some(data) = frame.get_mut(field::DATA..) {
+            for (d, v) in data.chunks_exact_mut(4).zip(self.values) {
+                d.copy_from_slice(&(*v as f32).to_be_bytes());
+            }
+        }
+        Ok(len)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// source 3, sequence 258, ts 1.5 s, values [1.0, -2.0].
+    const GOLDEN: [u8; 24] = [
+        0x20, // version 2, type 0, reserved 0
+        0x03, // source_index
+        0x00, 0x02, // length
+        0x00, 0x00, 0x01, 0x02, // sequence
+        0x00, 0x00, 0x00, 0x01, // ts_sec
+        0x1d, 0xcd, 0x65, 0x00, // ts_nsec = 500_000_000
+        0x3f, 0x80, 0x00, 0x00, // 1.0f
+        0xc0, 0x00, 0x00, 0x00, // -2.0f
+    ];
+
+    #[test]
+    fn golden_parse() {
+        let m = Message::new_checked(&GOLDEN[..]).unwrap();
+        assert_eq!((m.version(), m.msg_type(), m.reserved()), (2, 0, 0));
+        assert_eq!(m.source_index(), 3);
+        assert_eq!(m.length(), 2);
+        assert_eq!(m.sequence(), 258);
+        assert_eq!((m.ts_sec(), m.ts_nsec()), (1, 500_000_000));
+        let mut out = [0.0; 8];
+        let r = Repr::parse(&m, &mut out).unwrap();
+        assert_eq!(r.values, &[1.0, -2.0]);
+        assert_eq!(r.sequence, 258);
+    }
+
+    #[test]
+    fn golden_emit_over_sentinel() {
+        let mut buf = [0xA5u8; 32];
+        let r = Repr {
+            source_index: 3,
+            sequence: 258,
+            ts_sec: 1,
+            ts_nsec: 500_000_000,
+            values: &[1.0, -2.0],
+        };
+        assert_eq!(r.emit(&mut buf), Ok(24));
+        assert_eq!(&buf[..24], &GOLDEN);
+        assert!(buf[24..].iter().all(|&b| b == 0xA5));
+    }
+
+    #[test]
+    fn two_messages_in_one_datagram() {
+        let mut buf = [0u8; 48];
+        buf[..24].copy_from_slice(&GOLDEN);
+        buf[24..].copy_from_slice(&GOLDEN);
+        buf[24 + 7] = 0x03; // second sequence = 259
+        let seqs: Vec<u32> = Messages::new(&buf).map(|m| m.unwrap().sequence()).collect();
+        assert_eq!(seqs, [258, 259]);
+        // A trailing partial message is an error after the valid ones.
+        let items: Vec<_> = Messages::new(&buf[..30]).collect();
+        assert_eq!(items.len(), 2);
+        assert_eq!(items[1], Err(WireError::Truncated { needed: 16, got: 6 }));
+    }
+
+    #[test]
+    fn rejects() {
+        let mut b = GOLDEN;
+        b[0] = 0x10;
+        assert_eq!(
+            Message::new_checked(&b[..]).unwrap_err(),
+            WireError::BadVersion { version: 1 }
+        );
+        b[0] = 0x24;
+        assert_eq!(
+            Message::new_checked(&b[..]).unwrap_err(),
+            WireError::BadType { msg_type: 1 }
+        );
+        b[0] = 0x21;
+        assert_eq!(
+            Message::new_checked(&b[..]).unwrap_err(),
+            WireError::BadReserved { bits: 1 }
+        );
+        assert_eq!(
+            Message::new_checked(&GOLDEN[..23]).unwrap_err(),
+            WireError::Truncated {
+                needed: 24,
+                got: 23
+            }
+        );
+        assert_eq!(
+            Message::new_checked(&GOLDEN[..15]).unwrap_err(),
+            WireError::Truncated {
+                needed: 16,
+                got: 15
+            }
+        );
+        let m = Message::new_checked(&GOLDEN[..]).unwrap();
+        let mut out = [0.0; 1];
+        assert_eq!(
+            Repr::parse(&m, &mut out).unwrap_err(),
+            WireError::TooManyValues { count: 2, max: 1 }
+        );
+    }
+
+    #[test]
+    fn unchecked_accessors_never_panic() {
+        let m = Message::new_unchecked(&[][..]);
+        assert_eq!((m.version(), m.length(), m.sequence()), (0, 0, 0));
+        assert_eq!(m.value(usize::MAX), None);
+        assert_eq!(m.data(), &[] as &[u8]);
+    }
+}
