@@ -1,3 +1,12 @@
 //! resync controller: the resilient secondary control law of the paper
 //! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the
 //! fixed-period loop and watchdogs, and the pieces of the `resync` binary.
+
+pub mod attack;
+pub mod graph;
+pub mod law;
+pub mod executor;
+pub mod record;
+pub mod rtsys;
+pub mod telemetry;
+pub mod watchdog;
