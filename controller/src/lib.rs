@@ -2,7 +2,6 @@
 //! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the
 //! fixed-period loop and watchdogs, and the pieces of the `resync` binary.
 
-pub mod attack;
 pub mod graph;
 pub mod law;
 pub mod executor;

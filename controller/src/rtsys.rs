@@ -1,0 +1,304 @@
+//! The operating-system calls of the real-time loop, and nothing else: the monotonic clock,
+//! absolute sleeps, SCHED_FIFO, `mlockall`, CPU affinity and the SIGINT/SIGTERM flag.
+//!
+//! Every request reports what was granted ([`RtReport`]); whether a refusal is fatal is the
+//! caller's decision (`--require-rt`), and printing the report is the binary's job. SCHED_FIFO is
+//! asked for on any kernel: a PREEMPT_RT kernel is reported ([`RtReport::preempt_rt`]), never
+//! required, because on a stock `PREEMPT_DYNAMIC` kernel a FIFO thread still beats CFS threads.
+use serde::Serialize;
+use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Nanoseconds of `CLOCK_MONOTONIC`. O(1), no allocation, no lock (a vDSO call).
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until `CLOCK_MONOTONIC` reads `t_ns` (`clock_nanosleep`, `TIMER_ABSTIME`), resuming
+/// after signals. Returns at once if `t_ns` has passed. No allocation, no lock.
+#[inline]
+pub fn sleep_until_ns(t_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is valid; a null remainder is allowed with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// The outcome of one real-time request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Grant {
+    /// The configuration did not ask for it.
+    NotRequested,
+    Granted,
+    /// The kernel said no; the `errno` value.
+    Refused {
+        errno: i32,
+    },
+}
+
+impl Grant {
+    fn from_rc(rc: i32) -> Grant {
+        if rc == 0 {
+            Grant::Granted
+        } else {
+            Grant::Refused { errno: rc }
+        }
+    }
+
+    fn last_os_error(rc: i32) -> Grant {
+        if rc == 0 {
+            Grant::Granted
+        } else {
+            Grant::Refused {
+                errno: std::io::Error::last_os_error().raw_os_error().unwrap_or(0),
+            }
+        }
+    }
+
+    pub fn is_refused(&self) -> bool {
+        matches!(self, Grant::Refused { .. })
+    }
+}
+
+impl fmt::Display for Grant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Grant::NotRequested => f.write_str("not requested"),
+            Grant::Granted => f.write_str("granted"),
+            Grant::Refused { errno } => {
+                write!(f, "refused ({})", std::io::Error::from_raw_os_error(*errno))
+            }
+        }
+    }
+}
+
+impl Serialize for Grant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+/// What the real-time thread asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RtRequest {
+    /// SCHED_FIFO priority 1..=99; 0 keeps the default scheduler.
+    pub priority: u8,
+    /// Lock current and future pages (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
+    pub mlockall: bool,
+    /// Pin the calling thread to this CPU.
+    pub cpu: Option<usize>,
+}
+
+/// What the kernel granted. Printed by the binary at start and written into the summary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct RtReport {
+    pub priority: u8,
+    pub sched_fifo: Grant,
+    pub mlockall: Grant,
+    pub cpu: Option<usize>,
+    pub affinity: Grant,
+    /// The running kernel is PREEMPT_RT (informative only).
+    pub preempt_rt: bool,
+}
+
+impl RtReport {
+    /// True if any request was refused (fatal only under `--require-rt`).
+    pub fn any_refused(&self) -> bool {
+        self.sched_fifo.is_refused() || self.mlockall.is_refused() || self.affinity.is_refused()
+    }
+}
+
+impl fmt::Display for RtReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "SCHED_FIFO")?;
+        if self.priority > 0 {
+            write!(f, " {}", self.priority)?;
+        }
+        write!(
+            f,
+            ": {}; mlockall: {}; affinity",
+            self.sched_fifo, self.mlockall
+        )?;
+        if let Some(cpu) = self.cpu {
+            write!(f, " cpu {cpu}")?;
+        }
+        write!(
+            f,
+            ": {}; kernel {}",
+            self.affinity,
+            if self.preempt_rt {
+                "PREEMPT_RT"
+            } else {
+                "not PREEMPT_RT"
+            }
+        )
+    }
+}
+
+/// Applies `req` to the calling thread (call it on the real-time thread, before the loop).
+/// Start-up work: it may allocate. After `mlockall` it pre-faults 256 KiB of stack so the loop
+/// takes no page fault there.
+pub fn apply(req: &RtRequest) -> RtReport {
+    let sched_fifo = if req.priority == 0 {
+        Grant::NotRequested
+    } else {
+        let param = libc::sched_param {
+            sched_priority: i32::from(req.priority.min(99)),
+        };
+        // SAFETY: pthread_self is always valid; `param` is a valid pointer.
+        Grant::from_rc(unsafe {
+            libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param)
+        })
+    };
+    let mlockall = if req.mlockall {
+        // SAFETY: plain syscall.
+        let g =
+            Grant::last_os_error(unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) });
+        if g == Grant::Granted {
+            prefault_stack();
+        }
+        g
+    } else {
+        Grant::NotRequested
+    };
+    let affinity = match req.cpu {
+        None => Grant::NotRequested,
+        Some(cpu) if cpu >= libc::CPU_SETSIZE as usize => Grant::Refused {
+            errno: libc::EINVAL,
+        },
+        Some(cpu) => {
+            // SAFETY: a zeroed cpu_set_t is a valid empty set; `cpu` is in range (checked above).
+            unsafe {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                Grant::last_os_error(libc::sched_setaffinity(
+                    0,
+                    std::mem::size_of::<libc::cpu_set_t>(),
+                    &set,
+                ))
+            }
+        }
+    };
+    RtReport {
+        priority: req.priority,
+        sched_fifo,
+        mlockall,
+        cpu: req.cpu,
+        affinity,
+        preempt_rt: kernel_is_preempt_rt(),
+    }
+}
+
+#[inline(never)]
+fn prefault_stack() {
+    let mut buf = [0u8; 256 * 1024];
+    // Keep the writes: the point is to touch every page.
+    for b in buf.iter_mut().step_by(4096) {
+        // SAFETY: `b` is a valid, aligned reference into `buf`.
+        unsafe { std::ptr::write_volatile(b, 1) };
+    }
+    std::hint::black_box(&buf);
+}
+
+fn kernel_is_preempt_rt() -> bool {
+    std::fs::read_to_string("/sys/kernel/realtime")
+        .map(|s| s.trim() == "1")
+        .unwrap_or(false)
+        || std::fs::read_to_string("/proc/sys/kernel/version")
+            .map(|s| s.contains("PREEMPT_RT"))
+            .unwrap_or(false)
+}
+
+static SHUTDOWN: AtomicBool = AtomicBool::new(false);
+
+/// The process-wide shutdown flag, set by SIGINT/SIGTERM once [`install_shutdown_signals`] ran.
+/// Pass it to [`crate::executor::Executor::run`] as the stop flag.
+pub fn shutdown_flag() -> &'static AtomicBool {
+    &SHUTDOWN
+}
+
+extern "C" fn on_shutdown_signal(_: libc::c_int) {
+    // Async-signal-safe: a single atomic store.
+    SHUTDOWN.store(true, Ordering::SeqCst);
+}
+
+/// Routes SIGINT and SIGTERM to [`shutdown_flag`] (`sigaction`, no `SA_RESTART`, so a blocking
+/// `recv` returns `EINTR`). The handler does nothing but one atomic store.
+pub fn install_shutdown_signals() -> std::io::Result<()> {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: a zeroed sigaction is valid; the handler is async-signal-safe.
+        let rc = unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_shutdown_signal as extern "C" fn(libc::c_int) as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_advances_and_sleep_until_past_returns() {
+        let a = monotonic_ns();
+        sleep_until_ns(a.saturating_sub(1_000_000));
+        sleep_until_ns(a + 100_000);
+        assert!(monotonic_ns() >= a + 100_000);
+    }
+
+    #[test]
+    fn nothing_requested_is_reported_as_such() {
+        let r = apply(&RtRequest {
+            priority: 0,
+            mlockall: false,
+            cpu: None,
+        });
+        assert_eq!(r.sched_fifo, Grant::NotRequested);
+        assert_eq!(r.mlockall, Grant::NotRequested);
+        assert_eq!(r.affinity, Grant::NotRequested);
+        assert!(!r.any_refused());
+    }
+
+    #[test]
+    fn refusal_text_names_the_errno() {
+        let g = Grant::Refused { errno: libc::EPERM };
+        assert!(g.to_string().contains("not permitted"), "{g}");
+    }
+
+    #[test]
+    fn signal_sets_the_flag() {
+        install_shutdown_signals().unwrap();
+        assert!(!shutdown_flag().load(Ordering::SeqCst));
+        // SAFETY: raising a signal whose handler we just installed.
+        unsafe { libc::raise(libc::SIGTERM) };
+        assert!(shutdown_flag().load(Ordering::SeqCst));
+        SHUTDOWN.store(false, Ordering::SeqCst);
+    }
+}
