@@ -1,0 +1,144 @@
+//! One inverter-based DG in its own rotating dq frame (Pogaku, Prodanović & Green, "Modeling,
+//! analysis and testing of autonomous operation of an inverter-based microgrid", IEEE TPEL 22(2),
+//! 2007, Sec. II; the same equations are in Bidram et al. 2014, Appendix, and GridKit's
+//! `DistributedGenerator`).
+//!
+//! State block of one DG (`BLOCK` = 15 values): the 13 states of the averaged model
+//! `[δ, P, Q, φd, φq, γd, γq, ild, ilq, vod, voq, iod, ioq]` followed by the two secondary-control
+//! setpoints `[ω_n, V_n]`, which the plant integrates from the held rates (paper eqs 3–4).
+
+use crate::params::DgParams;
+
+/// Number of states of the averaged DG model (δ … ioq).
+pub const STATES: usize = 13;
+/// States per DG in the plant vector: the 13 model states + ω_n + V_n.
+pub const BLOCK: usize = 15;
+
+pub const DELTA: usize = 0;
+pub const P: usize = 1;
+pub const Q: usize = 2;
+pub const PHI_D: usize = 3;
+pub const PHI_Q: usize = 4;
+pub const GAMMA_D: usize = 5;
+pub const GAMMA_Q: usize = 6;
+pub const IL_D: usize = 7;
+pub const IL_Q: usize = 8;
+pub const VO_D: usize = 9;
+pub const VO_Q: usize = 10;
+pub const IO_D: usize = 11;
+pub const IO_Q: usize = 12;
+pub const OMEGA_N: usize = 13;
+pub const V_N: usize = 14;
+
+/// Names of the block's states, for error messages.
+pub const NAMES: [&str; BLOCK] = [
+    "delta", "P", "Q", "phi_d", "phi_q", "gamma_d", "gamma_q", "il_d", "il_q", "vo_d", "vo_q",
+    "io_d", "io_q", "omega_n", "V_n",
+];
+
+/// One DG's constants, with the reciprocals the right-hand side needs precomputed.
+#[derive(Clone, Debug)]
+pub struct Dg {
+    pub bus: usize, // 0-based
+    pub m_p: f64,
+    pub n_q: f64,
+    pub omega_c: f64,
+    pub f_ff: f64,
+    pub kpv: f64,
+    pub kiv: f64,
+    pub kpc: f64,
+    pub kic: f64,
+    pub rlf: f64,
+    pub inv_lf: f64,
+    pub inv_cf: f64,
+    pub rlc: f64,
+    pub inv_lc: f64,
+    /// ω_b·C_f and ω_b·L_f: the cross-coupling terms of the inner loops use the nominal ω_b.
+    pub wb_cf: f64,
+    pub wb_lf: f64,
+}
+
+impl Dg {
+    pub fn new(p: &DgParams, omega_b: f64) -> Self {
+        Dg {
+            bus: p.bus - 1,
+            m_p: p.m_p,
+            n_q: p.n_q,
+            omega_c: p.omega_c_rad_s,
+            f_ff: p.f_ff,
+            kpv: p.kpv,
+            kiv: p.kiv,
+            kpc: p.kpc,
+            kic: p.kic,
+            rlf: p.rlf_ohm,
+            inv_lf: 1.0 / p.lf_h,
+            inv_cf: 1.0 / p.cf_f,
+            rlc: p.rlc_ohm,
+            inv_lc: 1.0 / p.lc_h,
+            wb_cf: omega_b * p.cf_f,
+            wb_lf: omega_b * p.lf_h,
+        }
+    }
+
+    /// Right-hand side of one DG block, in the DG's own frame.
+    ///
+    /// * `x`, `dx`: the DG's `BLOCK` states and their derivatives;
+    /// * `v_n_eff`: the band-limited voltage setpoint, `omega`: this DG's droop frequency
+    ///   ω_i = ω_n − m_P·P (paper eq 1, ω_n band-limited), `omega_com`: the common frame's ω;
+    /// * `vb_d`, `vb_q`: its bus voltage rotated into this DG's frame;
+    /// * `u_f`, `u_v`: the held setpoint rates (paper eqs 3–4).
+    ///
+    /// O(1), no allocation.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub fn derivative(
+        &self,
+        x: &[f64],
+        v_n_eff: f64,
+        omega: f64,
+        omega_com: f64,
+        vb_d: f64,
+        vb_q: f64,
+        u_f: f64,
+        u_v: f64,
+        dx: &mut [f64],
+    ) {
+        let (p, q) = (x[P], x[Q]);
+        let (ild, ilq) = (x[IL_D], x[IL_Q]);
+        let (vod, voq) = (x[VO_D], x[VO_Q]);
+        let (iod, ioq) = (x[IO_D], x[IO_Q]);
+
+        // Angle of this DG's frame against the common frame (Pogaku eq 3).
+        dx[DELTA] = omega - omega_com;
+        // Instantaneous powers and their low-pass filters (Pogaku eqs 4–5).
+        let p_inst = vod * iod + voq * ioq;
+        let q_inst = voq * iod - vod * ioq;
+        dx[P] = self.omega_c * (p_inst - p);
+        dx[Q] = self.omega_c * (q_inst - q);
+        // Voltage droop (paper eq 2; Pogaku eqs 8–9): v_od* = V_n − n_Q·Q, v_oq* = 0.
+        let ed = v_n_eff - self.n_q * q - vod;
+        let eq = -voq;
+        // Voltage PI loop (Pogaku eqs 11–13).
+        dx[PHI_D] = ed;
+        dx[PHI_Q] = eq;
+        let ild_ref = self.f_ff * iod - self.wb_cf * voq + self.kpv * ed + self.kiv * x[PHI_D];
+        let ilq_ref = self.f_ff * ioq + self.wb_cf * vod + self.kpv * eq + self.kiv * x[PHI_Q];
+        // Current PI loop (Pogaku eqs 14–16); the averaged inverter delivers v_i = v_i*.
+        let cd = ild_ref - ild;
+        let cq = ilq_ref - ilq;
+        dx[GAMMA_D] = cd;
+        dx[GAMMA_Q] = cq;
+        let vid = -self.wb_lf * ilq + self.kpc * cd + self.kic * x[GAMMA_D];
+        let viq = self.wb_lf * ild + self.kpc * cq + self.kic * x[GAMMA_Q];
+        // LC filter and coupling inductor in the frame rotating at ω_i (Pogaku eqs 18–19).
+        dx[IL_D] = (vid - vod - self.rlf * ild) * self.inv_lf + omega * ilq;
+        dx[IL_Q] = (viq - voq - self.rlf * ilq) * self.inv_lf - omega * ild;
+        dx[VO_D] = (ild - iod) * self.inv_cf + omega * voq;
+        dx[VO_Q] = (ilq - ioq) * self.inv_cf - omega * vod;
+        dx[IO_D] = (vod - vb_d - self.rlc * iod) * self.inv_lc + omega * ioq;
+        dx[IO_Q] = (voq - vb_q - self.rlc * ioq) * self.inv_lc - omega * iod;
+        // Secondary-control setpoints integrate the held rates (paper eqs 3–4, 5+).
+        dx[OMEGA_N] = u_f;
+        dx[V_N] = u_v;
+    }
+}
