@@ -102,7 +102,9 @@ impl std::str::FromStr for Preset {
             "none" => Ok(Preset::None),
             "table1" => Ok(Preset::Table1),
             "exp-only" => Ok(Preset::ExpOnly),
-            other => Err(format!("unknown attack preset `{other}` (none, table1, exp-only)")),
+            other => Err(format!(
+                "unknown attack preset `{other}` (none, table1, exp-only)"
+            )),
         }
     }
 }
