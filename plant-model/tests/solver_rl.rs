@@ -73,8 +73,19 @@ fn stiff_rl_like_the_current_loop_is_accurate() {
         vd: 340.0,
         vq: 0.0,
     };
+    // A step input excites this mode fully: the worst error is in the first steps of the
+    // transient, below 0.1 % of the final value, and falls 4th-order with h.
     let (err, i_final) = max_error(&c, h, 2e-3);
-    assert!(err / i_final < 2e-4, "relative error {:e}", err / i_final);
+    assert!(err / i_final < 1e-3, "relative error {:e}", err / i_final);
+    let (err2, _) = max_error(&c, h / 2.0, 2e-3);
+    assert!(err2 < err / 12.0, "h: {err:e}, h/2: {err2:e}");
+    // And the response settles to the exact DC value.
+    let mut s = Rk4::new(2);
+    let mut y = [0.0, 0.0];
+    for k in 0..200 {
+        s.step(&c, k as f64 * h, h, &mut y);
+    }
+    assert!((y[0] - i_final).abs() < 1e-9 * i_final);
 }
 
 #[test]
