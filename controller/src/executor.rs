@@ -434,16 +434,16 @@ impl TimingStats {
             if h.is_empty() {
                 0.0
             } else {
-                h.value_at_quantile(q) as f64 * 1e-3
+                h.value_at_quantile(q) as f64 / 1000.0
             }
         };
         TimingSummary {
             wake_p50_us: us(&self.wake, 0.50),
             wake_p99_us: us(&self.wake, 0.99),
             wake_p999_us: us(&self.wake, 0.999),
-            wake_max_us: self.wake_max as f64 * 1e-3,
+            wake_max_us: self.wake_max as f64 / 1000.0,
             cycle_p99_us: us(&self.compute, 0.99),
-            cycle_max_us: self.compute_max as f64 * 1e-3,
+            cycle_max_us: self.compute_max as f64 / 1000.0,
             jitter_p99_us: us(&self.jitter, 0.99),
             overruns: self.overruns,
             cycles: self.cycles,
