@@ -1,7 +1,6 @@
 //! One inverter-based DG in its own rotating dq frame (Pogaku, Prodanović & Green, "Modeling,
 //! analysis and testing of autonomous operation of an inverter-based microgrid", IEEE TPEL 22(2),
-//! 2007, Sec. II; the same equations are in Bidram et al. 2014, Appendix, and GridKit's
-//! `DistributedGenerator`).
+//! 2007; the same equations are used by Bidram et al. and by GridKit's `DistributedGenerator`).
 //!
 //! State block of one DG (`BLOCK` = 15 values): the 13 states of the averaged model
 //! `[δ, P, Q, φd, φq, γd, γq, ild, ilq, vod, voq, iod, ioq]` followed by the two secondary-control
@@ -108,29 +107,29 @@ impl Dg {
         let (vod, voq) = (x[VO_D], x[VO_Q]);
         let (iod, ioq) = (x[IO_D], x[IO_Q]);
 
-        // Angle of this DG's frame against the common frame (Pogaku eq 3).
+        // Angle of this DG's frame against the common frame (Pogaku 2007, reference-frame transformation).
         dx[DELTA] = omega - omega_com;
-        // Instantaneous powers and their low-pass filters (Pogaku eqs 4–5).
+        // Instantaneous powers and their low-pass filters (Pogaku 2007, power controller).
         let p_inst = vod * iod + voq * ioq;
         let q_inst = voq * iod - vod * ioq;
         dx[P] = self.omega_c * (p_inst - p);
         dx[Q] = self.omega_c * (q_inst - q);
-        // Voltage droop (paper eq 2; Pogaku eqs 8–9): v_od* = V_n − n_Q·Q, v_oq* = 0.
+        // Voltage droop (paper eq 2): v_od* = V_n − n_Q·Q, v_oq* = 0.
         let ed = v_n_eff - self.n_q * q - vod;
         let eq = -voq;
-        // Voltage PI loop (Pogaku eqs 11–13).
+        // Voltage PI loop (Pogaku 2007, voltage controller; F = current feed-forward).
         dx[PHI_D] = ed;
         dx[PHI_Q] = eq;
         let ild_ref = self.f_ff * iod - self.wb_cf * voq + self.kpv * ed + self.kiv * x[PHI_D];
         let ilq_ref = self.f_ff * ioq + self.wb_cf * vod + self.kpv * eq + self.kiv * x[PHI_Q];
-        // Current PI loop (Pogaku eqs 14–16); the averaged inverter delivers v_i = v_i*.
+        // Current PI loop (Pogaku 2007, current controller); the averaged inverter delivers v_i = v_i*.
         let cd = ild_ref - ild;
         let cq = ilq_ref - ilq;
         dx[GAMMA_D] = cd;
         dx[GAMMA_Q] = cq;
         let vid = -self.wb_lf * ilq + self.kpc * cd + self.kic * x[GAMMA_D];
         let viq = self.wb_lf * ild + self.kpc * cq + self.kic * x[GAMMA_Q];
-        // LC filter and coupling inductor in the frame rotating at ω_i (Pogaku eqs 18–19).
+        // LC filter and coupling inductor in the frame rotating at ω_i (Pogaku 2007, output LC filter and coupling inductance).
         dx[IL_D] = (vid - vod - self.rlf * ild) * self.inv_lf + omega * ilq;
         dx[IL_Q] = (viq - voq - self.rlf * ilq) * self.inv_lf - omega * ild;
         dx[VO_D] = (ild - iod) * self.inv_cf + omega * voq;

@@ -1,5 +1,5 @@
 //! RL lines, RL loads and the algebraic bus voltages, in the common dq frame (rotating at
-//! ω_com = ω_1, Pogaku 2007 Sec. II-D/E).
+//! ω_com = ω_1, as in Pogaku 2007).
 //!
 //! # Why there is no virtual resistor
 //! Every branch at a bus is inductive (the DGs' coupling inductors L_c, the RL lines, the RL

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::PlantError;
 
 /// One inverter-based DG: droop + power filter, PI voltage and current loops, LC filter and
-/// coupling inductor (Pogaku et al. 2007, Sec. II; Bidram et al. 2014, Appendix).
+/// coupling inductor (Pogaku et al. 2007; Bidram et al., the paper's `bidram2014distributed`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DgParams {
@@ -28,9 +28,9 @@ pub struct DgParams {
     pub lc_h: f64,
     /// Coupling inductor resistance r_Lc [Ω].
     pub rlc_ohm: f64,
-    /// Cut-off of the power-measurement low-pass filter ω_c [rad/s] (Pogaku eqs 4–5).
+    /// Cut-off of the power-measurement low-pass filter ω_c [rad/s] (Pogaku 2007, power controller).
     pub omega_c_rad_s: f64,
-    /// Output-current feed-forward gain F of the voltage loop (Pogaku eq 13).
+    /// Output-current feed-forward gain F of the voltage loop (Pogaku 2007, voltage controller).
     pub f_ff: f64,
     /// Voltage-loop proportional gain K_pv [A/V].
     pub kpv: f64,
@@ -86,7 +86,7 @@ pub struct PlantParams {
     /// steps), so that t = 0 is the steady state of primary control alone.
     pub settle_s: f64,
     /// Nominal system frequency [Hz]: ω_b = 2π·f_nominal is the constant used in the inner loops'
-    /// cross-coupling terms (Pogaku eqs 13–16).
+    /// cross-coupling terms (Pogaku 2007, voltage and current controllers).
     pub f_nominal_hz: f64,
     /// Number of buses (numbered 1..=n_bus).
     pub n_bus: usize,
@@ -133,7 +133,7 @@ fn non_negative(key: &str, v: f64) -> Result<(), PlantError> {
 }
 
 impl PlantParams {
-    /// The 4-DG microgrid of Bidram et al. 2014 (values as carried by GridKit's
+    /// The 4-DG microgrid of Bidram et al. (values as carried by GridKit's
     /// `Examples/Microgrid`), at 60 Hz, with the paper's droop gains. Equal to parsing
     /// [`PAPER_PLANT_TOML`] (tested); see that file for the source of every value.
     pub fn paper_4dg() -> Self {

@@ -90,7 +90,7 @@ impl Model {
             let wn = x[dg::OMEGA_N].clamp(self.omega_n_lo, self.omega_n_hi);
             s.omega[i] = wn - d.m_p * x[dg::P];
         }
-        // Common frame: DG1's frequency (Pogaku Sec. II-D), δ_1 ≡ 0.
+        // Common frame: DG1's frequency (as in Pogaku 2007), δ_1 ≡ 0.
         let omega_com = s.omega[0];
         s.rhs.iter_mut().for_each(|v| *v = 0.0);
         s.inj.iter_mut().for_each(|v| *v = 0.0);
@@ -98,7 +98,7 @@ impl Model {
             let x = &y[i * BLOCK..(i + 1) * BLOCK];
             let (sn, cs) = x[dg::DELTA].sin_cos();
             s.sc[i] = (sn, cs);
-            // Local → common frame: x_c = e^{jδ} x (Pogaku eq 20).
+            // Local → common frame: x_c = e^{jδ} x (Pogaku 2007, reference-frame transformation).
             let vd = cs * x[dg::VO_D] - sn * x[dg::VO_Q];
             let vq = sn * x[dg::VO_D] + cs * x[dg::VO_Q];
             let id = cs * x[dg::IO_D] - sn * x[dg::IO_Q];

@@ -30,6 +30,10 @@ fn fastest_mode_fits_the_default_step() {
     for (m, re, im) in by_mag.iter().take(8) {
         eprintln!("  |λ| = {m:9.1}  ({re:9.1}, {im:9.1})");
     }
+    eprintln!("slowest non-zero modes (rad/s):");
+    for (m, re, im) in by_mag.iter().rev().filter(|x| x.0 > 1e-2).take(6) {
+        eprintln!("  |λ| = {m:9.3}  ({re:9.3}, {im:9.3})");
+    }
     let max_re = ev.iter().map(|z| z.re).fold(f64::MIN, f64::max);
     eprintln!(
         "max Re λ = {max_re:e} (0 from the setpoint integrators, the KCL invariants and δ_1)"
