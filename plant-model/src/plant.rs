@@ -376,7 +376,7 @@ impl Plant {
         let nb = self.n_dg() * BLOCK;
         if index < nb {
             dg::NAMES[index % BLOCK]
-        } else if (index - nb) % 2 == 0 {
+        } else if (index - nb) & 1 == 0 {
             "branch i_d"
         } else {
             "branch i_q"

@@ -65,8 +65,9 @@ impl Rk4 {
         }
         sys.derivative(t + h, &self.tmp, &mut self.k4);
         let h6 = h / 6.0;
-        for i in 0..n {
-            y[i] += h6 * (self.k1[i] + 2.0 * (self.k2[i] + self.k3[i]) + self.k4[i]);
+        let ks = self.k1.iter().zip(&self.k2).zip(&self.k3).zip(&self.k4);
+        for (y, (((k1, k2), k3), k4)) in y.iter_mut().zip(ks) {
+            *y += h6 * (k1 + 2.0 * (k2 + k3) + k4);
         }
     }
 }

@@ -321,3 +321,11 @@ fn kcl_holds_through_transients() {
     plant.advance(0.5).unwrap();
     assert!(plant.kcl_residual() < 1e-6, "{}", plant.kcl_residual());
 }
+
+#[test]
+fn plant_can_move_to_another_thread() {
+    fn is_send<T: Send>() {}
+    is_send::<Plant>();
+    is_send::<PlantParams>();
+    is_send::<PlantError>();
+}
