@@ -5,6 +5,7 @@
 pub mod graph;
 pub mod law;
 pub mod executor;
+pub mod frame_cmd;
 pub mod record;
 pub mod rtsys;
 pub mod telemetry;

@@ -9,9 +9,14 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Decode, encode and listen to resync datagrams
+    Frame(controller::frame_cmd::FrameArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Frame(a) => controller::frame_cmd::run(&a),
+    }
 }
