@@ -329,3 +329,18 @@ fn plant_can_move_to_another_thread() {
     is_send::<PlantParams>();
     is_send::<PlantError>();
 }
+
+#[test]
+fn embeds_as_the_plant_table_of_a_scenario() {
+    #[derive(serde::Deserialize)]
+    struct Scenario {
+        plant: PlantParams,
+    }
+    let body = PAPER_PLANT_TOML
+        .replace("[[dg]]", "[[plant.dg]]")
+        .replace("[[line]]", "[[plant.line]]")
+        .replace("[[load]]", "[[plant.load]]");
+    let s: Scenario = toml::from_str(&format!("[plant]\n{body}")).unwrap();
+    s.plant.validate().unwrap();
+    assert_eq!(s.plant, PlantParams::paper_4dg());
+}
