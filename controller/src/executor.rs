@@ -590,6 +590,9 @@ impl<C: Clock> Executor<C> {
                 return RunEnd::StopFlag;
             }
             let got = self.wait_frame(cycle, expected, stop);
+            if !got && stop.load(Ordering::Relaxed) {
+                return RunEnd::StopFlag;
+            }
             let woke = self.clock.now();
             let missed = late + u64::from(!got);
             self.stats.add_overruns(missed);
