@@ -305,7 +305,8 @@ impl Format {
     pub fn decode(&self, bytes: &[u8], out_values: &mut [f64]) -> Result<Header, WireError> {
         match *self {
             Format::OpalAsyncIp => {
-                let packet = opal_asyncip::Packet::new_checked(bytes)?;
+                // `parse` runs `check_len`.
+                let packet = opal_asyncip::Packet::new_unchecked(bytes);
                 let repr = opal_asyncip::Repr::parse(&packet, out_values)?;
                 Ok(Header {
                     seq: Some(repr.msg_id as u32),

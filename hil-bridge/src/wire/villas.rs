@@ -291,8 +291,13 @@ impl<'a> Repr<'a> {
             count: n,
             max: capacity,
         })?;
-        for (d, s) in dst.iter_mut().zip(msg.data().chunks_exact(4)) {
-            *d = f64::from(f32::from_be_bytes([s[0], s[1], s[2], s[3]]));
+        // A bytemuck view of the value bytes as `[u8; 4]` words (alignment 1, always valid;
+        // a trailing partial word is dropped by the cast's `_exact` variant) lets the loop
+        // vectorise: byte swap + widen.
+        let data = msg.data();
+        let words: &[[u8; 4]] = bytemuck::cast_slice(data.get(..data.len() / 4 * 4).unwrap_or(&[]));
+        for (d, w) in dst.iter_mut().zip(words) {
+            *d = f64::from(f32::from_be_bytes(*w));
         }
         Ok(Repr {
             source_index: msg.source_index(),
@@ -334,8 +339,10 @@ impl<'a> Repr<'a> {
         m.set_ts_sec(self.ts_sec);
         m.set_ts_nsec(self.ts_nsec);
         if let Some(data) = frame.get_mut(field::DATA..) {
-            for (d, v) in data.chunks_exact_mut(4).zip(self.values) {
-                d.copy_from_slice(&(*v as f32).to_be_bytes());
+            // len = 16 + 4·n exactly, so the cast to `[u8; 4]` words is exact.
+            let words: &mut [[u8; 4]] = bytemuck::cast_slice_mut(data);
+            for (d, v) in words.iter_mut().zip(self.values) {
+                *d = (*v as f32).to_be_bytes();
             }
         }
         Ok(len)
