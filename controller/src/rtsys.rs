@@ -118,6 +118,9 @@ pub struct RtReport {
     pub mlockall: Grant,
     pub cpu: Option<usize>,
     pub affinity: Grant,
+    /// Timer slack set to 1 ns (`PR_SET_TIMERSLACK`; always asked — a SCHED_OTHER thread's
+    /// default 50 µs slack delays every absolute-deadline wake by up to 50 µs).
+    pub timer_slack: Grant,
     /// The running kernel is PREEMPT_RT (informative only).
     pub preempt_rt: bool,
 }
@@ -125,7 +128,10 @@ pub struct RtReport {
 impl RtReport {
     /// True if any request was refused (fatal only under `--require-rt`).
     pub fn any_refused(&self) -> bool {
-        self.sched_fifo.is_refused() || self.mlockall.is_refused() || self.affinity.is_refused()
+        self.sched_fifo.is_refused()
+            || self.mlockall.is_refused()
+            || self.affinity.is_refused()
+            || self.timer_slack.is_refused()
     }
 }
 
@@ -200,7 +206,12 @@ pub fn apply(req: &RtRequest) -> RtReport {
             }
         }
     };
+    // SAFETY: plain prctl with an integer argument.
+    let timer_slack = Grant::last_os_error(unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0)
+    });
     RtReport {
+        timer_slack,
         priority: req.priority,
         sched_fifo,
         mlockall,
@@ -283,7 +294,9 @@ mod tests {
         assert_eq!(r.sched_fifo, Grant::NotRequested);
         assert_eq!(r.mlockall, Grant::NotRequested);
         assert_eq!(r.affinity, Grant::NotRequested);
+        assert_eq!(r.timer_slack, Grant::Granted);
         assert!(!r.any_refused());
+        assert!(r.to_string().contains("SCHED_FIFO: not requested"), "{r}");
     }
 
     #[test]
