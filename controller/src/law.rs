@@ -63,9 +63,9 @@ pub struct LoopConfig {
     pub beta: f64,
     /// α_i of η(t) (paper: 0.01).
     pub alpha: f64,
-    /// υ_i, the leakage of φ towards φ̂ in eqs 20–21 (open in the paper; default 1).
+    /// υ_i, the leakage of φ towards φ̂ in eqs 20–21 (open in the paper; default 0.3).
     pub upsilon: f64,
-    /// κ_i, the rate at which φ̂ follows φ (open in the paper; default 1).
+    /// κ_i, the rate at which φ̂ follows φ (open in the paper; default 5).
     pub kappa: f64,
     /// φ(0), positive as the paper asks (open; default 1).
     pub phi0: f64,
@@ -91,8 +91,8 @@ impl LoopConfig {
             c: 20.0,
             beta: 350.0,
             alpha: 0.01,
-            upsilon: 1.0,
-            kappa: 1.0,
+            upsilon: 0.3,
+            kappa: 5.0,
             phi0: 1.0,
             phi_hat0: 0.0,
             eta: EtaForm::Gaussian,
@@ -179,6 +179,11 @@ impl LoopConfig {
 pub struct LawConfig {
     pub kind: LawKind,
     pub discretisation: Discretisation,
+    /// Implicit step only: predict the own setpoint at the end of the step with the actuation
+    /// residual observed in the last step, r = (x_k − x_{k−1})/h − u_{k−1} (whatever the
+    /// actuator added to our rate, eq 5+), so the one-step delay of a sampled controller does not
+    /// leave an offset of h·μ. The cancelling itself is still Γ's (|Γ| < e^φ). Default true.
+    pub predict_actuation: bool,
     pub frequency: LoopConfig,
     pub voltage: LoopConfig,
 }
@@ -188,6 +193,7 @@ impl LawConfig {
         LawConfig {
             kind,
             discretisation: Discretisation::Implicit,
+            predict_actuation: true,
             frequency: LoopConfig::paper_frequency(),
             voltage: LoopConfig::paper_voltage(),
         }
@@ -328,11 +334,23 @@ pub fn implicit_error(xi: f64, a: f64, e_phi: f64, eta: f64) -> f64 {
     r.copysign(xi)
 }
 
+/// What an agent remembers of its last step, for the actuation residual.
+#[derive(Clone, Copy, Debug, Default)]
+struct LastStep {
+    valid: bool,
+    dt: f64,
+    omega_n: f64,
+    v_n: f64,
+    u_f: f64,
+    u_v: f64,
+}
+
 #[derive(Clone, Copy, Debug)]
 struct AgentState {
     f: AdaptiveGain,
     v: AdaptiveGain,
     out: AgentOutput,
+    last: LastStep,
 }
 
 /// The law over N agents: validated configuration, graph, and per-agent state, all sized once
@@ -374,6 +392,7 @@ impl Law {
                 phi_v: cfg.voltage.phi0,
                 ..AgentOutput::default()
             },
+            last: LastStep::default(),
         };
         let two_pi = 2.0 * std::f64::consts::PI;
         Ok(Law {
@@ -415,6 +434,33 @@ impl Law {
     /// Agent i's adaptive gains (frequency, voltage).
     pub fn adaptive(&self, i: usize) -> (AdaptiveGain, AdaptiveGain) {
         (self.agents[i].f, self.agents[i].v)
+    }
+
+    /// Forgets the last step, so the next one predicts no actuation residual: call it when a
+    /// frame was lost or the plant restarted (the rate we sent may not have been applied). O(N).
+    pub fn reset_prediction(&mut self) {
+        self.agents.iter_mut().for_each(|a| a.last.valid = false);
+    }
+
+    /// The actuation residual r = (x_k − x_{k−1})/h − u_{k−1} of agent i (frequency, voltage),
+    /// limited to ±rate_max; zero when there is no valid last step or prediction is off. O(1).
+    fn actuation_residual(&self, i: usize, m: &Measurement) -> (f64, f64) {
+        let last = &self.agents[i].last;
+        if !(self.cfg.predict_actuation && last.valid && self.cfg.discretisation == Discretisation::Implicit) {
+            return (0.0, 0.0);
+        }
+        let r = |x: f64, x0: f64, u0: f64, lim: f64| {
+            let r = (x - x0) / last.dt - u0;
+            if r.is_finite() {
+                r.clamp(-lim, lim)
+            } else {
+                0.0
+            }
+        };
+        (
+            r(m.omega_n, last.omega_n, last.u_f, self.cfg.frequency.rate_max),
+            r(m.v_n, last.v_n, last.u_v, self.cfg.voltage.rate_max),
+        )
     }
 
     /// ξ_i of eq 9 (frequency) or eq 11 (voltage) from the measurements. O(degree).
@@ -460,27 +506,13 @@ impl Law {
         for i in 0..self.agents.len() {
             let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
             let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
-            let (u_f, gamma_f) = self.loop_rate(
-                i,
-                Loop::Frequency,
-                xi_f,
-                t,
-                dt,
-                freeze_adaptation,
-                meas,
-                &mut report,
-            );
-            let (u_v, gamma_v) = self.loop_rate(
-                i,
-                Loop::Voltage,
-                xi_v,
-                t,
-                dt,
-                freeze_adaptation,
-                meas,
-                &mut report,
-            );
+            let (r_f, r_v) = self.actuation_residual(i, &meas[i]);
+            let (u_f, gamma_f) =
+                self.loop_rate(i, Loop::Frequency, xi_f, r_f, t, dt, freeze_adaptation, meas, &mut report);
+            let (u_v, gamma_v) =
+                self.loop_rate(i, Loop::Voltage, xi_v, r_v, t, dt, freeze_adaptation, meas, &mut report);
             let a = &mut self.agents[i];
+            a.last = LastStep { valid: true, dt, omega_n: meas[i].omega_n, v_n: meas[i].v_n, u_f, u_v };
             a.out = AgentOutput {
                 u_f,
                 u_v,
@@ -496,13 +528,15 @@ impl Law {
         report
     }
 
-    /// The rate and Γ of one loop of agent i, advancing that loop's φ/φ̂. O(1).
+    /// The rate and Γ of one loop of agent i, advancing that loop's φ/φ̂. `residual` is the
+    /// predicted actuation residual (0 unless the implicit step predicts it). O(1).
     #[allow(clippy::too_many_arguments)]
     fn loop_rate(
         &mut self,
         i: usize,
         which: Loop,
         xi: f64,
+        residual: f64,
         t: f64,
         dt: f64,
         freeze: bool,
@@ -529,14 +563,16 @@ impl Law {
         }
         let implicit = self.cfg.discretisation == Discretisation::Implicit;
         let a = g.c * self.self_weight[i] * dt;
+        // The error the step would end with if we sent no rate: ξ − a·r (r = 0 when explicit).
+        let xi_free = xi - a * residual;
         let (mut u, gamma) = match self.cfg.kind {
-            LawKind::Conventional if implicit => (xi / (1.0 + a), 0.0),
+            LawKind::Conventional if implicit => (xi_free / (1.0 + a), 0.0),
             LawKind::Conventional => (xi, 0.0),
             LawKind::Resilient => {
                 let e_phi = gain.phi.min(g.phi_max).exp();
                 let eta = eta(g, t);
                 let x = if implicit {
-                    implicit_error(xi, a, e_phi, eta)
+                    implicit_error(xi_free, a, e_phi, eta)
                 } else {
                     xi
                 };
@@ -643,10 +679,11 @@ mod tests {
         let e = 1f64.exp();
         assert_relative_eq!(rates[0].0, 30.0 + 30.0 * e / (30.0 + eta), epsilon = 1e-9);
         assert_relative_eq!(rates[1].1, -30.0 - 30.0 * e / (30.0 + eta), epsilon = 1e-9);
-        // φ_f1 after one Euler step: 1 + h·β(|ξ| − υ(φ − φ̂)) = 1 + 1e-3·350·(30 − 1).
+        // φ_f1 after one Euler step: 1 + h·β(|ξ| − υ(φ − φ̂)) = 1 + 1e-3·350·(30 − 0.3·1),
+        // φ̂_f1 = 0 + h·κ·(φ − φ̂) = 1e-3·5·1.
         let (f, _) = law.adaptive(0);
-        assert_relative_eq!(f.phi, 1.0 + 1e-3 * 350.0 * 29.0, epsilon = 1e-9);
-        assert_relative_eq!(f.phi_hat, 1e-3 * 1.0 * 1.0, epsilon = 1e-12);
+        assert_relative_eq!(f.phi, 1.0 + 1e-3 * 350.0 * (30.0 - 0.3), epsilon = 1e-9);
+        assert_relative_eq!(f.phi_hat, 1e-3 * 5.0, epsilon = 1e-12);
     }
 
     #[test]

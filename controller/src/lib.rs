@@ -4,6 +4,11 @@
 
 pub mod graph;
 pub mod law;
+pub mod plot;
+pub mod report;
+pub mod scenario;
+pub mod sim;
+pub mod sim_cmd;
 pub mod executor;
 pub mod frame_cmd;
 pub mod record;

@@ -10,6 +10,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run a scenario against the averaged plant, faster than real time (no sockets)
+    Sim(controller::sim_cmd::SimArgs),
     /// Decode, encode and listen to resync datagrams
     Frame(controller::frame_cmd::FrameArgs),
 }
@@ -17,6 +19,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Sim(a) => controller::sim_cmd::run(&a),
         Command::Frame(a) => controller::frame_cmd::run(&a),
     }
 }

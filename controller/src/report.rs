@@ -1,0 +1,281 @@
+//! What a run leaves behind: `timeseries.csv` (one row per controller step, or every
+//! `log_every`), `summary.json` (the band figures of the law issue) and the series the plots are
+//! drawn from. Shared by `resync sim` and `resync sil`, so their files are comparable byte for
+//! byte. Runs on the non-real-time side (it allocates and does file I/O).
+
+use crate::scenario::ReportConfig;
+use serde::Serialize;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// Largest number of DGs a [`StepRow`] carries (the row is `Copy` and crosses the telemetry
+/// channel by value).
+pub const MAX_DG: usize = 8;
+
+/// One DG's values at one controller step: what the law saw and what it produced.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DgRow {
+    pub f_hz: f64,
+    pub vod: f64,
+    pub p: f64,
+    pub q: f64,
+    pub omega_n: f64,
+    pub v_n: f64,
+    pub xi_f: f64,
+    pub xi_v: f64,
+    pub u_f: f64,
+    pub u_v: f64,
+    pub mu_f: f64,
+    pub mu_v: f64,
+    pub phi_f: f64,
+    pub phi_v: f64,
+}
+
+/// Column suffixes of [`DgRow`], in CSV order.
+pub const DG_COLUMNS: [&str; 14] = [
+    "f_hz", "vod", "p", "q", "omega_n", "v_n", "xi_f", "xi_v", "u_f", "u_v", "mu_f", "mu_v", "phi_f", "phi_v",
+];
+
+impl DgRow {
+    fn values(&self) -> [f64; 14] {
+        [
+            self.f_hz, self.vod, self.p, self.q, self.omega_n, self.v_n, self.xi_f, self.xi_v, self.u_f, self.u_v,
+            self.mu_f, self.mu_v, self.phi_f, self.phi_v,
+        ]
+    }
+}
+
+/// One controller step of the whole microgrid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepRow {
+    /// Controller time, s.
+    pub t: f64,
+    pub n: usize,
+    pub dg: [DgRow; MAX_DG],
+}
+
+impl StepRow {
+    pub fn new(t: f64, n: usize) -> Self {
+        StepRow { t, n, dg: [DgRow::default(); MAX_DG] }
+    }
+
+    /// True when every value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.t.is_finite() && self.dg[..self.n].iter().all(|d| d.values().iter().all(|v| v.is_finite()))
+    }
+}
+
+/// Decimated series for the plots (at most ~[`PLOT_POINTS`] points).
+#[derive(Clone, Debug, Default)]
+pub struct Series {
+    pub t: Vec<f64>,
+    /// `[dg][sample]`
+    pub f_hz: Vec<Vec<f64>>,
+    pub vod: Vec<Vec<f64>>,
+    /// m_Pi·P_i, rad/s (equal values mean proportional power sharing).
+    pub mpp: Vec<Vec<f64>>,
+    pub phi_f: Vec<Vec<f64>>,
+    pub phi_v: Vec<Vec<f64>>,
+}
+
+/// Points kept per curve for the plots.
+pub const PLOT_POINTS: u64 = 4000;
+
+/// The summary of a run (`summary.json`). Band figures are over t ≥ `assess_from_s`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    pub law: String,
+    pub attack: String,
+    pub discretisation: String,
+    pub rate_hz: f64,
+    pub duration_s: f64,
+    pub assess_from_s: f64,
+    /// max over DGs and t ≥ assess_from of |f_i − f_nominal|, Hz.
+    pub freq_dev_max_hz: f64,
+    /// RMS over DGs of f_i − f_nominal over the last 5 s, Hz.
+    pub freq_dev_rms_last5s_hz: f64,
+    pub vod_min_v: f64,
+    pub vod_max_v: f64,
+    /// 100·(max − min)/mean of m_Pi·P_i at the last step.
+    pub sharing_spread_pct: f64,
+    pub phi_f_max: f64,
+    pub phi_v_max: f64,
+    /// Engineering clamps of the law that changed a value (φ_max, rate limit, setpoint band).
+    pub clamp_events: u64,
+    /// True when the clamps acted at least once per controller step on average: the law is
+    /// riding its engineering limits, not controlling (the explicit discretisation at 1 kHz).
+    pub clamp_saturated: bool,
+    /// Plant steps in which a setpoint hit its saturation band.
+    pub plant_saturation_events: u64,
+    /// Non-finite values caught (law intermediates, rejected frames); none ever left.
+    pub nonfinite_events: u64,
+    pub diverged: bool,
+    /// Why and when the run stopped early, if it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diverged_reason: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diverged_at_s: Option<f64>,
+    /// Controller steps actually run.
+    pub steps: u64,
+    /// Simulated seconds per wall-clock second.
+    pub realtime_factor: f64,
+    /// ‖e_f‖_∞ and ‖e_v‖_∞ of eqs 14–15 at the last step (rad/s, V).
+    pub containment_error_f: f64,
+    pub containment_error_v: f64,
+    /// Link counters (SIL and HIL runs only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<serde_json::Value>,
+    /// Watchdog transitions (SIL and HIL runs only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub watchdog: Option<serde_json::Value>,
+    /// Timing figures (SIL and HIL runs only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<serde_json::Value>,
+}
+
+/// Writes the CSV and accumulates the summary's figures, one row at a time.
+pub struct Recorder {
+    csv: BufWriter<File>,
+    n: usize,
+    m_p: Vec<f64>,
+    cfg: ReportConfig,
+    rms_from: f64,
+    decimate: u64,
+    rows: u64,
+    freq_dev_max: f64,
+    rms_sum: f64,
+    rms_count: u64,
+    vod_min: f64,
+    vod_max: f64,
+    phi_f_max: f64,
+    phi_v_max: f64,
+    last: Option<StepRow>,
+    series: Series,
+    line: String,
+}
+
+impl Recorder {
+    /// Creates `dir/timeseries.csv`. `m_p` are the plant's droop gains (for m_P·P),
+    /// `expected_steps` sizes the plot decimation.
+    pub fn create(dir: &Path, m_p: &[f64], cfg: &ReportConfig, duration_s: f64, expected_steps: u64) -> std::io::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        let csv_path = dir.join("timeseries.csv");
+        let mut csv = BufWriter::new(File::create(&csv_path)?);
+        let n = m_p.len();
+        let mut header = String::from("t");
+        for i in 1..=n {
+            for c in DG_COLUMNS {
+                header.push_str(&format!(",dg{i}_{c}"));
+            }
+        }
+        writeln!(csv, "{header}")?;
+        let empty = || vec![Vec::new(); n];
+        Ok(Recorder {
+            csv,
+            n,
+            m_p: m_p.to_vec(),
+            cfg: cfg.clone(),
+            rms_from: duration_s - 5.0,
+            decimate: (expected_steps / PLOT_POINTS).max(1),
+            rows: 0,
+            freq_dev_max: 0.0,
+            rms_sum: 0.0,
+            rms_count: 0,
+            vod_min: f64::INFINITY,
+            vod_max: f64::NEG_INFINITY,
+            phi_f_max: f64::NEG_INFINITY,
+            phi_v_max: f64::NEG_INFINITY,
+            last: None,
+            series: Series { f_hz: empty(), vod: empty(), mpp: empty(), phi_f: empty(), phi_v: empty(), t: Vec::new() },
+            line: String::with_capacity(4096),
+        })
+    }
+
+    /// Takes one controller step. Refuses (returns false, writes nothing) a row with a
+    /// non-finite value, so no file ever holds one. Rows are written every `log_every`.
+    pub fn record(&mut self, row: &StepRow) -> std::io::Result<bool> {
+        if !row.is_finite() {
+            return Ok(false);
+        }
+        let k = self.rows;
+        self.rows += 1;
+        let f0 = self.cfg.f_nominal_hz;
+        for d in &row.dg[..self.n] {
+            if row.t >= self.cfg.assess_from_s {
+                self.freq_dev_max = self.freq_dev_max.max((d.f_hz - f0).abs());
+                self.vod_min = self.vod_min.min(d.vod);
+                self.vod_max = self.vod_max.max(d.vod);
+            }
+            if row.t >= self.rms_from {
+                self.rms_sum += (d.f_hz - f0).powi(2);
+                self.rms_count += 1;
+            }
+            self.phi_f_max = self.phi_f_max.max(d.phi_f);
+            self.phi_v_max = self.phi_v_max.max(d.phi_v);
+        }
+        if k % self.cfg.log_every as u64 == 0 {
+            use std::fmt::Write as _;
+            self.line.clear();
+            let _ = write!(self.line, "{}", row.t);
+            for d in &row.dg[..self.n] {
+                for v in d.values() {
+                    let _ = write!(self.line, ",{v}");
+                }
+            }
+            self.line.push('\n');
+            self.csv.write_all(self.line.as_bytes())?;
+        }
+        if k % self.decimate == 0 {
+            self.series.t.push(row.t);
+            for (i, d) in row.dg[..self.n].iter().enumerate() {
+                self.series.f_hz[i].push(d.f_hz);
+                self.series.vod[i].push(d.vod);
+                self.series.mpp[i].push(self.m_p[i] * d.p);
+                self.series.phi_f[i].push(d.phi_f);
+                self.series.phi_v[i].push(d.phi_v);
+            }
+        }
+        self.last = Some(*row);
+        Ok(true)
+    }
+
+    /// Rows taken so far.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// The last row taken.
+    pub fn last(&self) -> Option<&StepRow> {
+        self.last.as_ref()
+    }
+
+    /// Flushes the CSV and fills in the figures of `summary` (the caller sets the labels,
+    /// counters and SIL objects). Returns the plot series.
+    pub fn finish(mut self, summary: &mut Summary) -> std::io::Result<Series> {
+        self.csv.flush()?;
+        let finite_or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
+        summary.assess_from_s = self.cfg.assess_from_s;
+        summary.freq_dev_max_hz = self.freq_dev_max;
+        summary.freq_dev_rms_last5s_hz =
+            if self.rms_count > 0 { (self.rms_sum / self.rms_count as f64).sqrt() } else { 0.0 };
+        summary.vod_min_v = finite_or_zero(self.vod_min);
+        summary.vod_max_v = finite_or_zero(self.vod_max);
+        summary.phi_f_max = finite_or_zero(self.phi_f_max);
+        summary.phi_v_max = finite_or_zero(self.phi_v_max);
+        summary.steps = self.rows;
+        if let Some(last) = &self.last {
+            let mpp: Vec<f64> = (0..self.n).map(|i| self.m_p[i] * last.dg[i].p).collect();
+            let (lo, hi) = mpp.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
+            let mean = mpp.iter().sum::<f64>() / self.n as f64;
+            summary.sharing_spread_pct = if mean.abs() > 0.0 { finite_or_zero(100.0 * (hi - lo) / mean.abs()) } else { 0.0 };
+        }
+        Ok(self.series)
+    }
+}
+
+/// Writes `dir/summary.json`.
+pub fn write_summary(dir: &Path, summary: &Summary) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("summary.json"), text + "\n")
+}

@@ -1,0 +1,306 @@
+//! A scenario: graph, law, attack, plant and reporting, loaded from TOML and validated as a
+//! whole at load, so that a bad file is refused with the key and the reason before anything
+//! runs. The paper's case study is embedded (`scenarios/paper.toml`); `--scenario FILE` reads
+//! another one.
+
+use crate::graph::{Graph, GraphConfig};
+use crate::law::{Discretisation, Law, LawConfig, LawKind};
+use plant_model::attack::{Attack, AttackConfig, Preset};
+use plant_model::PlantParams;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The paper scenario, as shipped.
+pub const PAPER_SCENARIO_TOML: &str = include_str!("../../scenarios/paper.toml");
+
+/// When a run counts as diverged (it then stops and says so).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DivergenceConfig {
+    /// |f_i − f_nominal| above this, in Hz.
+    pub f_dev_hz: f64,
+    /// v_od below this, in V.
+    pub vod_min_v: f64,
+    /// v_od above this, in V.
+    pub vod_max_v: f64,
+}
+
+/// What a run reports and how.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReportConfig {
+    /// Start of the assessment window of the summary's band figures, s.
+    pub assess_from_s: f64,
+    /// Write one CSV row every N controller steps.
+    pub log_every: u32,
+    /// Nominal frequency the summary measures deviation from, Hz.
+    pub f_nominal_hz: f64,
+    pub divergence: DivergenceConfig,
+}
+
+/// The scenario file's own keys (the plant is read separately, see [`Scenario::from_toml`]).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    duration_s: f64,
+    rate_hz: f64,
+    plant: toml::Value,
+    graph: GraphConfig,
+    law: LawConfig,
+    #[serde(default)]
+    attack: AttackConfig,
+    report: ReportConfig,
+}
+
+/// A validated scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    pub graph: GraphConfig,
+    pub law: LawConfig,
+    pub attack: AttackConfig,
+    pub plant: PlantParams,
+    pub report: ReportConfig,
+}
+
+/// A refused scenario: which key, and why.
+#[derive(Debug, thiserror::Error)]
+#[error("scenario `{source_name}`: {key}: {reason}")]
+pub struct ScenarioError {
+    pub source_name: String,
+    pub key: String,
+    pub reason: String,
+}
+
+/// Overrides from the command line, applied before validation.
+#[derive(Clone, Debug, Default)]
+pub struct Overrides {
+    pub law: Option<LawKind>,
+    pub attack: Option<Preset>,
+    pub rate_hz: Option<f64>,
+    pub duration_s: Option<f64>,
+    pub discretisation: Option<Discretisation>,
+    pub log_every: Option<u32>,
+    pub predict_actuation: Option<bool>,
+}
+
+impl Scenario {
+    /// The embedded paper scenario.
+    pub fn paper() -> Self {
+        Self::from_toml(PAPER_SCENARIO_TOML, "paper", None).expect("the embedded paper scenario is valid")
+    }
+
+    /// `paper` (embedded) or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+        if name_or_path == "paper" {
+            return Ok(Self::paper());
+        }
+        let path = Path::new(name_or_path);
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            source_name: name_or_path.into(),
+            key: "(file)".into(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml(&text, name_or_path, path.parent())
+    }
+
+    /// Parses and validates. `plant` is either a table (the [`PlantParams`] keys) or a file name,
+    /// resolved against `base_dir`; `paper-plant.toml` without a base dir is the embedded one.
+    pub fn from_toml(text: &str, source_name: &str, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
+        let err = |key: &str, reason: String| ScenarioError {
+            source_name: source_name.into(),
+            key: key.into(),
+            reason,
+        };
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| {
+            let msg = e.message().to_string();
+            err("(toml)", msg)
+        })?;
+        let plant = match &file.plant {
+            toml::Value::String(name) => {
+                let plant_text = match base_dir {
+                    None if name == "paper-plant.toml" => plant_model::PAPER_PLANT_TOML.to_string(),
+                    None => return Err(err("plant", format!("cannot resolve `{name}` without a directory"))),
+                    Some(dir) => std::fs::read_to_string(dir.join(name))
+                        .map_err(|e| err("plant", format!("{}: {e}", dir.join(name).display())))?,
+                };
+                PlantParams::from_toml_str(&plant_text).map_err(|e| err("plant", e.to_string()))?
+            }
+            table @ toml::Value::Table(_) => {
+                let p: PlantParams = table.clone().try_into().map_err(|e: toml::de::Error| err("plant", e.message().to_string()))?;
+                p.validate().map_err(|e| err("plant", e.to_string()))?;
+                p
+            }
+            _ => return Err(err("plant", "must be a file name or a table".into())),
+        };
+        let s = Scenario {
+            name: file.name,
+            duration_s: file.duration_s,
+            rate_hz: file.rate_hz,
+            graph: file.graph,
+            law: file.law,
+            attack: file.attack,
+            plant,
+            report: file.report,
+        };
+        s.validate().map_err(|(key, reason)| err(&key, reason))?;
+        Ok(s)
+    }
+
+    /// Applies command-line overrides and validates again.
+    pub fn with(mut self, o: &Overrides) -> Result<Self, ScenarioError> {
+        if let Some(k) = o.law {
+            self.law.kind = k;
+        }
+        if let Some(d) = o.discretisation {
+            self.law.discretisation = d;
+        }
+        if let Some(p) = o.attack {
+            self.attack = AttackConfig { preset: Some(p), signals: vec![] };
+        }
+        if let Some(r) = o.rate_hz {
+            self.rate_hz = r;
+        }
+        if let Some(d) = o.duration_s {
+            self.duration_s = d;
+        }
+        if let Some(p) = o.predict_actuation {
+            self.law.predict_actuation = p;
+        }
+        if let Some(n) = o.log_every {
+            self.report.log_every = n;
+        }
+        self.validate().map_err(|(key, reason)| ScenarioError {
+            source_name: self.name.clone(),
+            key,
+            reason,
+        })?;
+        Ok(self)
+    }
+
+    /// Whole-scenario checks: each section, and that they fit together (N, the step sizes).
+    fn validate(&self) -> Result<(), (String, String)> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(("rate_hz".into(), format!("{} must be finite and > 0", self.rate_hz)));
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(("duration_s".into(), format!("{} must be finite and > 0", self.duration_s)));
+        }
+        let graph = Graph::new(&self.graph).map_err(|e| ("graph".to_string(), e.to_string()))?;
+        if graph.len() != self.plant.dg.len() {
+            return Err((
+                "graph.followers".into(),
+                format!("{} followers but the plant has {} DGs", graph.len(), self.plant.dg.len()),
+            ));
+        }
+        self.law.validate().map_err(|e| (e.key.clone(), e.to_string()))?;
+        Attack::new(&self.attack, graph.len()).map_err(|e| ("attack".to_string(), e.to_string()))?;
+        let period = self.period_s();
+        let ratio = period / self.plant.step_s;
+        if (ratio - ratio.round()).abs() > 1e-9 * ratio || ratio.round() < 1.0 {
+            return Err((
+                "rate_hz".into(),
+                format!(
+                    "the control period {period} s is not a whole multiple of the plant step plant.step_s = {} s",
+                    self.plant.step_s
+                ),
+            ));
+        }
+        let r = &self.report;
+        if r.log_every == 0 {
+            return Err(("report.log_every".into(), "must be ≥ 1".into()));
+        }
+        if !(r.assess_from_s.is_finite() && r.assess_from_s >= 0.0) {
+            return Err(("report.assess_from_s".into(), "must be finite and ≥ 0".into()));
+        }
+        let d = &r.divergence;
+        if !(d.f_dev_hz > 0.0 && d.vod_min_v < d.vod_max_v) {
+            return Err(("report.divergence".into(), "needs f_dev_hz > 0 and vod_min_v < vod_max_v".into()));
+        }
+        Ok(())
+    }
+
+    /// The control period 1/rate_hz, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Number of controller steps in the run.
+    pub fn steps(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+
+    /// Builds the law (validated already, so this only allocates).
+    pub fn build_law(&self) -> Law {
+        let graph = Graph::new(&self.graph).expect("validated at load");
+        Law::new(self.law.clone(), graph).expect("validated at load")
+    }
+
+    /// Builds the attack.
+    pub fn build_attack(&self) -> Attack {
+        Attack::new(&self.attack, self.graph.followers.len()).expect("validated at load")
+    }
+
+    /// A short label of the attack for summaries: the preset name, `custom`, or `none`.
+    pub fn attack_label(&self) -> String {
+        match (self.attack.preset, self.attack.signals.is_empty()) {
+            (Some(p), true) => p.name().into(),
+            (None, true) => "none".into(),
+            _ => "custom".into(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_paper_scenario_loads() {
+        let s = Scenario::paper();
+        assert_eq!(s.graph.followers.len(), 4);
+        assert_eq!(s.plant, PlantParams::paper_4dg());
+        assert_eq!(s.law, LawConfig::paper(LawKind::Resilient));
+        assert_eq!(s.graph, GraphConfig::paper());
+        assert_eq!(s.steps(), 20_000);
+    }
+
+    #[test]
+    fn bad_values_are_refused_with_their_key() {
+        let bad = PAPER_SCENARIO_TOML.replace("c = 20.0", "c = -1.0");
+        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
+        assert_eq!(e.key, "law.frequency.c", "{e}");
+        let bad = PAPER_SCENARIO_TOML.replace("rate_hz = 1000.0", "rate_hz = 3000.0");
+        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
+        assert_eq!(e.key, "rate_hz", "{e}");
+        let bad = PAPER_SCENARIO_TOML.replace("log_every = 1", "log_every = 1\nbogus = 2");
+        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+        let bad = PAPER_SCENARIO_TOML.replace("dg1 = 1.0", "dg2 = 1.0");
+        let bad = bad.replace("dg3 = 1.0", "dg2 = 1.0");
+        // Every follower is still reachable via dg2, so this one loads …
+        Scenario::from_toml(&bad, "t", None).unwrap();
+        // … but cutting dg4's inputs leaves it unreachable, named in the error.
+        let bad = PAPER_SCENARIO_TOML.replace("[1.0, 0.0, 1.0, 0.0],\n]", "[0.0, 0.0, 0.0, 0.0],\n]");
+        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
+        assert!(e.reason.contains("dg4"), "{e}");
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let s = Scenario::paper()
+            .with(&Overrides {
+                law: Some(LawKind::Conventional),
+                attack: Some(Preset::ExpOnly),
+                rate_hz: Some(10_000.0),
+                ..Default::default()
+            })
+            .unwrap();
+        assert_eq!(s.law.kind, LawKind::Conventional);
+        assert_eq!(s.attack_label(), "exp-only");
+        assert_eq!(s.steps(), 200_000);
+    }
+}

@@ -1,0 +1,187 @@
+//! `resync sim`: the law against the averaged plant in one thread, no sockets, faster than real
+//! time and deterministic (the same scenario gives the same bytes).
+//!
+//! One controller step k at t = k·h: measure the plant → law step (eqs 9/11 or 20–21) →
+//! actuator adds the attack (eq 5+) → the plant integrates ū over [t, t + h] (eqs 3–4).
+
+use crate::law::{Law, Measurement};
+use crate::report::{DgRow, Recorder, Series, StepRow, Summary, MAX_DG};
+use crate::scenario::Scenario;
+use plant_model::attack::Attack;
+use plant_model::{DgMeasurement, Plant};
+use std::path::Path;
+use std::time::Instant;
+
+/// Converts a plant measurement into what the law reads.
+pub fn law_measurement(m: &DgMeasurement) -> Measurement {
+    Measurement { omega: m.omega, v_od: m.v_od, omega_n: m.omega_n, v_n: m.v_n }
+}
+
+/// Fills the row of one DG from what the law saw and produced and the attack applied.
+pub fn dg_row(m: &DgMeasurement, law: &Law, i: usize, mu: (f64, f64)) -> DgRow {
+    let o = law.output(i);
+    DgRow {
+        f_hz: m.f_hz,
+        vod: m.v_od,
+        p: m.p,
+        q: m.q,
+        omega_n: m.omega_n,
+        v_n: m.v_n,
+        xi_f: o.xi_f,
+        xi_v: o.xi_v,
+        u_f: o.u_f,
+        u_v: o.u_v,
+        mu_f: mu.0,
+        mu_v: mu.1,
+        phi_f: o.phi_f,
+        phi_v: o.phi_v,
+    }
+}
+
+/// Checks the divergence envelope of the scenario; returns the reason if outside.
+pub fn divergence(s: &Scenario, meas: &[DgMeasurement]) -> Option<String> {
+    let d = &s.report.divergence;
+    for (i, m) in meas.iter().enumerate() {
+        let dev = (m.f_hz - s.report.f_nominal_hz).abs();
+        if !(dev <= d.f_dev_hz) {
+            return Some(format!("DG{} frequency {:.3} Hz is more than {} Hz from nominal", i + 1, m.f_hz, d.f_dev_hz));
+        }
+        if !(m.v_od >= d.vod_min_v && m.v_od <= d.vod_max_v) {
+            return Some(format!("DG{} v_od {:.1} V left [{}, {}] V", i + 1, m.v_od, d.vod_min_v, d.vod_max_v));
+        }
+    }
+    None
+}
+
+/// ‖e_f‖_∞, ‖e_v‖_∞ of eqs 14–15 from one set of measurements. The leader value seen by a
+/// pinned follower is ω_nk = ω_k + m_Pi·P_i = ω_k + (ω_ni − ω_i) (text after eq 11); for a
+/// leader pinning several followers their mean is used. Allocates; reporting only.
+pub fn containment_errors(law: &Law, meas: &[Measurement]) -> (f64, f64) {
+    let g = law.graph();
+    let n = g.len();
+    let mut lf = Vec::new();
+    let mut lv = Vec::new();
+    for (k, leader) in g.leaders().iter().enumerate() {
+        let pinned: Vec<usize> = (0..n).filter(|&i| g.pins(i).iter().any(|p| p.leader == k)).collect();
+        let mean = |f: &dyn Fn(&Measurement) -> f64| pinned.iter().map(|&i| f(&meas[i])).sum::<f64>() / pinned.len().max(1) as f64;
+        lf.push(vec![leader.omega_ref + mean(&|m| m.omega_n - m.omega); n]);
+        lv.push(vec![leader.v_ref + mean(&|m| m.v_n - m.v_od); n]);
+    }
+    let wn: Vec<f64> = meas.iter().map(|m| m.omega_n).collect();
+    let vn: Vec<f64> = meas.iter().map(|m| m.v_n).collect();
+    let ef = g.containment_error(&wn, &lf).amax();
+    let ev = g.containment_error(&vn, &lv).amax();
+    (ef, ev)
+}
+
+/// The outcome of a run.
+pub struct SimOutcome {
+    pub summary: Summary,
+    pub series: Series,
+}
+
+/// Runs the scenario, writing `timeseries.csv` and `summary.json` into `out`. `progress`
+/// draws a bar (the caller decides whether stderr is a terminal).
+pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
+    let n = s.graph.followers.len();
+    anyhow::ensure!(n <= MAX_DG, "at most {MAX_DG} DGs per run, the scenario has {n}");
+    let mut plant = Plant::new(&s.plant)?;
+    let mut law = s.build_law();
+    let attack: Attack = s.build_attack();
+    let h = s.period_s();
+    let steps = s.steps();
+    let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
+    let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)?;
+
+    let mut meas = vec![DgMeasurement::default(); n];
+    let mut law_in = vec![Measurement::default(); n];
+    let mut rates = vec![(0.0, 0.0); n];
+    let mut mu = vec![(0.0, 0.0); n];
+    let mut u_f = vec![0.0; n];
+    let mut u_v = vec![0.0; n];
+    let mut summary = Summary {
+        law: format!("{:?}", s.law.kind).to_lowercase(),
+        attack: s.attack_label(),
+        discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
+        rate_hz: s.rate_hz,
+        duration_s: s.duration_s,
+        ..Summary::default()
+    };
+    let bar = progress.then(|| {
+        let b = indicatif::ProgressBar::new(steps);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} sim t={msg} [{bar:40}] {percent}% eta {eta}")
+                .expect("static template")
+                .progress_chars("=> "),
+        );
+        b
+    });
+    let wall = Instant::now();
+    for k in 0..steps {
+        let t = k as f64 * h;
+        plant.measure(&mut meas);
+        if let Some(reason) = divergence(s, &meas) {
+            summary.diverged = true;
+            summary.diverged_reason = Some(reason);
+            summary.diverged_at_s = Some(t);
+            break;
+        }
+        for (dst, m) in law_in.iter_mut().zip(&meas) {
+            *dst = law_measurement(m);
+        }
+        let r = law.step(t, h, &law_in, false, &mut rates);
+        summary.clamp_events += r.clamps as u64;
+        summary.nonfinite_events += r.nonfinite as u64;
+        attack.eval(t, &mut mu);
+        let mut row = StepRow::new(t, n);
+        for i in 0..n {
+            row.dg[i] = dg_row(&meas[i], &law, i, mu[i]);
+            u_f[i] = rates[i].0 + mu[i].0;
+            u_v[i] = rates[i].1 + mu[i].1;
+        }
+        if !rec.record(&row)? {
+            summary.nonfinite_events += 1;
+            summary.diverged = true;
+            summary.diverged_reason = Some("a non-finite value appeared in the controller step".into());
+            summary.diverged_at_s = Some(t);
+            break;
+        }
+        plant.set_rates(&u_f, &u_v);
+        if let Err(e) = plant.advance(h) {
+            summary.diverged = true;
+            summary.diverged_reason = Some(format!("plant: {e}"));
+            summary.diverged_at_s = Some(t + h);
+            break;
+        }
+        if let Some(b) = &bar {
+            if k % 1000 == 0 {
+                b.set_position(k);
+                b.set_message(format!("{t:.1}s"));
+            }
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let elapsed = wall.elapsed().as_secs_f64();
+    summary.plant_saturation_events = plant.saturation_events();
+    let simulated = rec.rows() as f64 * h;
+    summary.realtime_factor = if elapsed > 0.0 { simulated / elapsed } else { 0.0 };
+    if let Some(last) = rec.last() {
+        let m: Vec<Measurement> = (0..n)
+            .map(|i| Measurement {
+                omega: 2.0 * std::f64::consts::PI * last.dg[i].f_hz,
+                v_od: last.dg[i].vod,
+                omega_n: last.dg[i].omega_n,
+                v_n: last.dg[i].v_n,
+            })
+            .collect();
+        let (ef, ev) = containment_errors(&law, &m);
+        summary.containment_error_f = if ef.is_finite() { ef } else { 0.0 };
+        summary.containment_error_v = if ev.is_finite() { ev } else { 0.0 };
+    }
+    let series = rec.finish(&mut summary)?;
+    summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
+    crate::report::write_summary(out, &summary)?;
+    Ok(SimOutcome { summary, series })
+}

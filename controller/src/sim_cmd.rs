@@ -1,0 +1,130 @@
+//! `resync sim`: the paper's case study (or any scenario) faster than real time, no sockets.
+
+use crate::law::{Discretisation, LawKind};
+use crate::plot;
+use crate::scenario::{Overrides, Scenario};
+use crate::sim;
+use plant_model::attack::Preset;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Options shared by `sim` and `sil`: which scenario, and what to change in it.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ScenarioArgs {
+    /// `paper` (embedded) or a scenario TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Override the scenario's law.
+    #[arg(long, value_enum)]
+    pub law: Option<LawKind>,
+    /// Override the attack: none, table1, exp-only.
+    #[arg(long)]
+    pub attack: Option<Preset>,
+    /// Control rate, Hz (a whole multiple of the plant step must fit a period).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Simulated duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Discretisation of the law.
+    #[arg(long, value_enum)]
+    pub discretisation: Option<Discretisation>,
+    /// Write one CSV row every N controller steps.
+    #[arg(long)]
+    pub log_every: Option<u32>,
+    /// Implicit step: predict the last observed actuation residual (true/false).
+    #[arg(long)]
+    pub predict_actuation: Option<bool>,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+}
+
+impl ScenarioArgs {
+    /// Loads the scenario and applies the overrides (validated; errors name the key).
+    pub fn load(&self) -> anyhow::Result<Scenario> {
+        let o = Overrides {
+            law: self.law,
+            attack: self.attack,
+            rate_hz: self.rate_hz,
+            duration_s: self.duration,
+            discretisation: self.discretisation,
+            log_every: self.log_every,
+            predict_actuation: self.predict_actuation,
+        };
+        Ok(Scenario::load(&self.scenario)?.with(&o)?)
+    }
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Also run the other law and draw both side by side (`compare.png`, as the paper's Fig. 3);
+    /// each run writes into its own sub-directory `conventional/` and `resilient/`.
+    #[arg(long)]
+    pub compare: bool,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+fn run_one(s: &Scenario, out: &std::path::Path, plots: bool) -> anyhow::Result<sim::SimOutcome> {
+    let progress = std::io::stderr().is_terminal();
+    let outcome = sim::run(s, out, progress)?;
+    if plots {
+        let label = format!("{} law, {} attack", outcome.summary.law, outcome.summary.attack);
+        plot::plot_run(out, &label, &outcome.series).map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+    }
+    print_summary(out, &outcome.summary);
+    Ok(outcome)
+}
+
+/// One line per figure, and a clear word when the run diverged.
+pub fn print_summary(out: &std::path::Path, s: &crate::report::Summary) {
+    println!(
+        "{} law, {} attack, {} at {} Hz, {} s: freq_dev_max {:.4} Hz, v_od [{:.1}, {:.1}] V, sharing spread {:.2} %, φ_max (f {:.2}, v {:.2}), clamps {}, realtime ×{:.1}",
+        s.law,
+        s.attack,
+        s.discretisation,
+        s.rate_hz,
+        s.duration_s,
+        s.freq_dev_max_hz,
+        s.vod_min_v,
+        s.vod_max_v,
+        s.sharing_spread_pct,
+        s.phi_f_max,
+        s.phi_v_max,
+        s.clamp_events,
+        s.realtime_factor
+    );
+    if s.clamp_saturated {
+        println!("CLAMP-SATURATED: the engineering clamps acted {} times in {} steps", s.clamp_events, s.steps);
+    }
+    if s.diverged {
+        println!(
+            "DIVERGED at t = {:.3} s: {}",
+            s.diverged_at_s.unwrap_or(0.0),
+            s.diverged_reason.as_deref().unwrap_or("?")
+        );
+    }
+    println!("wrote {}", out.display());
+}
+
+pub fn run(a: &SimArgs) -> anyhow::Result<()> {
+    let s = a.scenario.load()?;
+    if !a.compare {
+        run_one(&s, &a.scenario.out, !a.no_plots)?;
+        return Ok(());
+    }
+    let conv = s.clone().with(&Overrides { law: Some(LawKind::Conventional), ..Default::default() })?;
+    let res = s.with(&Overrides { law: Some(LawKind::Resilient), ..Default::default() })?;
+    let c = run_one(&conv, &a.scenario.out.join("conventional"), !a.no_plots)?;
+    let r = run_one(&res, &a.scenario.out.join("resilient"), !a.no_plots)?;
+    if !a.no_plots {
+        let path = a.scenario.out.join("compare.png");
+        plot::plot_compare(&path, &c.series, &r.series).map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
