@@ -12,6 +12,11 @@
 //! any window shorter than the period), and the whole period for shorter periods (there the wake
 //! tail is longer than the period itself). `spin_us` overrides both; see `docs/timing-loop.md`.
 //!
+//! The default spin for periods ≥ 1 ms assumes SCHED_FIFO: measured on this 2-vCPU VM under
+//! load, a SCHED_OTHER thread that spins is preempted by CFS and does far worse than one that
+//! sleeps (p99 wake 3.5 ms against 33 µs, see the doc). [`Timing::for_rt`] therefore drops the
+//! *default* window to 0 when SCHED_FIFO was not granted; an explicit `spin_us` is kept.
+//!
 //! # Overruns
 //! A cycle *overruns* when it ends after the next deadline. The executor then skips to the first
 //! deadline not yet passed and counts every deadline it skipped: a cycle that starts on deadline
@@ -282,7 +287,22 @@ pub struct Timing {
     pub period: Nanos,
     pub spin: Nanos,
     pub budget: Nanos,
+    /// `spin` is the default rule, not a configured `spin_us`.
+    pub spin_default: bool,
     pub mode: TimingMode,
+}
+
+impl Timing {
+    /// The timing to run with, given what the kernel granted: a *default* spin window of a
+    /// period ≥ 1 ms becomes 0 without SCHED_FIFO (a spinning CFS thread is preempted; see the
+    /// module doc). A configured `spin_us`, and the whole-period spin of shorter periods, stay.
+    pub fn for_rt(mut self, rt: &RtReport) -> Timing {
+        let fifo = rt.sched_fifo == crate::rtsys::Grant::Granted;
+        if self.spin_default && !fifo && self.period >= Nanos::from_ms(1) {
+            self.spin = Nanos::ZERO;
+        }
+        self
+    }
 }
 
 impl ExecutorConfig {
@@ -324,6 +344,7 @@ impl ExecutorConfig {
             spin: Nanos::from_us(u64::from(spin_us)),
             budget: Nanos::from_us(u64::from(budget_us)),
             mode: self.mode,
+            spin_default: self.spin_us.is_none(),
         })
     }
 
@@ -337,7 +358,8 @@ impl ExecutorConfig {
 }
 
 /// Starts a named thread that applies `req` to itself, then runs `f` with the report (which the
-/// caller prints and, under `--require-rt`, refuses with [`RtReport::any_refused`]).
+/// caller prints and, under `--require-rt`, refuses with [`RtReport::any_refused`]). Build the
+/// executor inside `f` with `Executor::with_timing(cfg.validate()?.for_rt(&report), clock)`.
 pub fn spawn_rt<R: Send + 'static>(
     name: &str,
     req: RtRequest,
@@ -702,6 +724,29 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(bad.validate().unwrap_err().key, "executor.spin_us");
+        let rt = |fifo| RtReport {
+            priority: 80,
+            sched_fifo: fifo,
+            mlockall: rtsys::Grant::NotRequested,
+            cpu: None,
+            affinity: rtsys::Grant::NotRequested,
+            timer_slack: rtsys::Grant::Granted,
+            preempt_rt: false,
+        };
+        let refused = rtsys::Grant::Refused { errno: 1 };
+        assert_eq!(
+            t.for_rt(&rt(rtsys::Grant::Granted)).spin,
+            Nanos::from_us(300)
+        );
+        assert_eq!(t.for_rt(&rt(refused)).spin, Nanos::ZERO);
+        let explicit = ExecutorConfig {
+            spin_us: Some(300),
+            ..Default::default()
+        };
+        let te = explicit.validate().unwrap();
+        assert_eq!(te.for_rt(&rt(refused)).spin, Nanos::from_us(300));
+        let ts = short.validate().unwrap();
+        assert_eq!(ts.for_rt(&rt(refused)).spin, Nanos::from_us(100));
         let bad = ExecutorConfig {
             period_us: 0,
             ..Default::default()

@@ -7,7 +7,7 @@
 //! ```
 //!
 //! Environment: `RESYNC_JITTER_SECS` (default 2 per run), `RESYNC_JITTER_PERIOD_US` (1000),
-//! `RESYNC_JITTER_SPIN_US` (the default rule), `RESYNC_JITTER_PRIO` (0 = no SCHED_FIFO),
+//! `RESYNC_JITTER_SPIN_US` (300), `RESYNC_JITTER_PRIO` (0 = no SCHED_FIFO),
 //! `RESYNC_JITTER_CPU` (pin). The JSON lines are also written to `target/executor_jitter.jsonl`.
 use controller::executor::{
     spawn_rt, CycleControl, Executor, ExecutorConfig, MonotonicClock, Tick,
@@ -23,7 +23,8 @@ fn measure(cfg: ExecutorConfig, secs: u64) -> String {
     let cycles = secs * 1_000_000 / u64::from(cfg.period_us);
     let req = cfg.rt_request();
     spawn_rt("jitter", req, move |report| {
-        let mut ex = Executor::new(&cfg, MonotonicClock).unwrap();
+        let timing = cfg.validate().unwrap().for_rt(&report);
+        let mut ex = Executor::with_timing(timing, MonotonicClock);
         let mut n = 0;
         let mut cycle = |_: &Tick| {
             n += 1;
@@ -65,7 +66,7 @@ fn wake_latency_baseline_and_spin() {
             ..base.clone()
         },
         ExecutorConfig {
-            spin_us: env("RESYNC_JITTER_SPIN_US"),
+            spin_us: Some(env("RESYNC_JITTER_SPIN_US").unwrap_or(300)),
             ..base
         },
     ];
