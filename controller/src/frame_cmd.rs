@@ -279,8 +279,8 @@ fn listen_cmd(
     let mut buf = vec![0u8; 65_536];
     let mut out = std::io::stdout().lock();
     while !stop.load(Ordering::Relaxed)
-        && count.map_or(true, |c| stats.datagrams < c)
-        && deadline.map_or(true, |d| Instant::now() < d)
+        && !matches!(count, Some(c) if stats.datagrams >= c)
+        && !matches!(deadline, Some(d) if Instant::now() >= d)
     {
         let (n, src) = match sock.recv_from(&mut buf) {
             Ok(r) => r,

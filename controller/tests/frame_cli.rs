@@ -159,7 +159,7 @@ fn listen_prints_frames_and_stats() {
         .unwrap()
         .port();
     let addr = format!("127.0.0.1:{port}");
-    let child = Command::new(env!("CARGO_BIN_EXE_resync"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_resync"))
         .args([
             "frame",
             "listen",
@@ -180,7 +180,7 @@ fn listen_prints_frames_and_stats() {
     let later = encode(&["--format", "opal-asyncip", "--seq", "7", "--values", "2"]);
     // `listen` prints its banner on stderr once bound: send after reading it. It stops at 3
     // datagrams (or after --duration-s, so a lost datagram cannot hang the test).
-    let mut stderr = child.stderr.unwrap();
+    let mut stderr = child.stderr.take().unwrap();
     let mut banner = [0u8; 9];
     std::io::Read::read_exact(&mut stderr, &mut banner).unwrap();
     assert_eq!(&banner, b"listening");
@@ -188,7 +188,8 @@ fn listen_prints_frames_and_stats() {
     tx.send_to(&good[..5], &addr).unwrap();
     tx.send_to(&later, &addr).unwrap();
     let mut stdout = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.unwrap(), &mut stdout).unwrap();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut stdout).unwrap();
+    assert!(child.wait().unwrap().success());
     let lines: Vec<Value> = stdout
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
