@@ -447,7 +447,7 @@ impl Serialize for Transition {
         st.serialize_field("t", &self.t.as_secs_f64())?;
         st.serialize_field("from", self.from.name())?;
         st.serialize_field("to", self.to.name())?;
-        st.serialize_field("reason", &format_args!("{}", self.reason).to_string())?;
+        st.serialize_field("reason", &self.reason.to_string())?;
         st.end()
     }
 }
