@@ -262,3 +262,36 @@ fn on_frame_mode_starts_on_frames_and_times_out_on_silence() {
     assert_eq!(ex.summary().overruns, 1);
     assert!(clock.now() > T0);
 }
+
+#[test]
+fn on_frame_compute_overrun_is_counted_and_the_queued_frame_starts_at_once() {
+    let clock = MockClock::new(T0);
+    let cfg = ExecutorConfig {
+        period_us: 1000,
+        mode: TimingMode::OnFrame,
+        priority: 0,
+        mlockall: false,
+        ..Default::default()
+    };
+    let mut ex = Executor::new(&cfg, clock.clone()).unwrap();
+    let arrivals: Vec<Nanos> = (0..4u64).map(|i| Nanos(T0.0 + P + i * P)).collect();
+    let mut plant = FramePlant {
+        clock: clock.clone(),
+        arrivals,
+        next: 0,
+        ticks: Vec::new(),
+        // Each cycle runs 1.2 periods: it ends after the next frame was due.
+        work: P + P / 5,
+        n: 3,
+    };
+    ex.run(&mut plant, &AtomicBool::new(false));
+    let t = &plant.ticks;
+    assert!(t.iter().all(|t| t.trigger == Trigger::Frame));
+    assert_eq!(t[1].skipped, 1);
+    assert_eq!(
+        t[1].woke,
+        Nanos(t[0].woke.0 + P + P / 5),
+        "no wait: the frame was queued"
+    );
+    assert_eq!(t[2].overruns, 2);
+}
