@@ -5,10 +5,10 @@ use hil_bridge::wire::villas::{Messages, Repr};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let mut out = vec![0.0f64; 65_536];
-    let mut again = vec![0u8; 16 + 4 * 65_536];
     for m in Messages::new(data) {
         let Ok(m) = m else { break };
+        let mut out = vec![0.0f64; usize::from(m.length())];
+        let mut again = vec![0u8; m.total_len()];
         let _ = (m.version(), m.sequence(), m.ts_sec(), m.value(0));
         let r = Repr::parse(&m, &mut out).expect("a checked message parses");
         if r.values.iter().all(|v| !v.is_nan()) {
