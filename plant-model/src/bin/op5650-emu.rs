@@ -1,0 +1,178 @@
+//! `op5650-emu`: the software OP5650 (see `plant_model::emu` and `docs/emulator.md`).
+//!
+//! ```text
+//! op5650-emu --bind ADDR --remote ADDR [--format opal-asyncip] [--rate-hz 1000]
+//!            [--mode realtime|lockstep] [--attack none|table1|exp-only] [--plant FILE]
+//!            [--duration S] [--watchdog-ms 50] [--idle-exit-s 5] [--dev-id 0]
+//! ```
+//!
+//! Prints `{"listening": "ADDR"}` on stderr once bound, and the JSON report on stdout when it
+//! ends (duration done, lockstep idle, or SIGINT/SIGTERM). Exit status: 0 after a clean end,
+//! 1 if the plant diverged, 2 for a configuration error.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use clap::Parser;
+use hil_bridge::link::LinkConfig;
+use hil_bridge::wire::Format;
+use plant_model::attack::{AttackConfig, Preset};
+use plant_model::emu::{EmuConfig, EmuMode, Emulator, ExitReason};
+use plant_model::PlantParams;
+
+/// Set by the signal handler; polled by the emulator loop.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_sig: libc::c_int) {
+    // Async-signal-safe: a relaxed atomic store only.
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn install_handlers() -> std::io::Result<()> {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: a zeroed sigaction is a valid "no flags, empty mask" value; the handler is
+        // an `extern "C" fn(c_int)` that only stores to an atomic.
+        let rc = unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "op5650-emu",
+    version,
+    about = "Software OP5650: the averaged microgrid served on UDP"
+)]
+struct Args {
+    /// Local address to bind (port 0 picks one; printed on stderr).
+    #[arg(long)]
+    bind: SocketAddr,
+    /// The controller's address (frames go there; only frames from there are accepted).
+    #[arg(long)]
+    remote: SocketAddr,
+    /// Wire format: opal-asyncip, villas-binary, raw, raw-f32-le, raw-f32-be, raw-f64-le,
+    /// raw-f64-be.
+    #[arg(long, default_value = "opal-asyncip")]
+    format: Format,
+    /// Exchange rate [Hz] (the period must be a multiple of the plant step).
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// realtime (own fixed-period loop) or lockstep (one period per controller frame).
+    #[arg(long, default_value = "realtime")]
+    mode: EmuMode,
+    /// Actuator-side attack preset: none, table1, exp-only.
+    #[arg(long, default_value = "none")]
+    attack: Preset,
+    /// Attack signals from a TOML file (an `[[signal]]` list, optionally `preset = …`); added
+    /// to `--attack`.
+    #[arg(long)]
+    attack_file: Option<PathBuf>,
+    /// Plant parameters (TOML, the schema of scenarios/paper-plant.toml); default: the paper's
+    /// 4-DG microgrid.
+    #[arg(long)]
+    plant: Option<PathBuf>,
+    /// Stop after this much plant time [s].
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Model-side watchdog timeout [ms].
+    #[arg(long, default_value_t = 50.0)]
+    watchdog_ms: f64,
+    /// Lockstep: exit when no controller frame came for this long [s].
+    #[arg(long, default_value_t = plant_model::emu::DEFAULT_IDLE_EXIT_S)]
+    idle_exit_s: f64,
+    /// dev_id (villas source_index) of sent frames.
+    #[arg(long, default_value_t = 0)]
+    dev_id: i16,
+    /// SO_RCVBUF [bytes].
+    #[arg(long)]
+    rcvbuf: Option<usize>,
+    /// DSCP code point 0..=63 of sent frames.
+    #[arg(long)]
+    dscp: Option<u8>,
+}
+
+fn config(a: &Args) -> Result<EmuConfig, String> {
+    let plant = match &a.plant {
+        None => PlantParams::paper_4dg(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            PlantParams::from_toml_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+        }
+    };
+    let mut attack = match &a.attack_file {
+        None => AttackConfig::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            toml::from_str::<AttackConfig>(&text).map_err(|e| format!("{}: {e}", p.display()))?
+        }
+    };
+    if a.attack != Preset::None {
+        if attack.preset.is_some_and(|p| p != a.attack) {
+            return Err("--attack and the preset in --attack-file differ".into());
+        }
+        attack.preset = Some(a.attack);
+    }
+    if !(a.rate_hz.is_finite() && a.rate_hz > 0.0) {
+        return Err(format!("--rate-hz {}: must be positive", a.rate_hz));
+    }
+    let mut link = LinkConfig::new(a.bind, a.remote, a.format);
+    link.rcvbuf = a.rcvbuf;
+    link.dscp = a.dscp;
+    let mut cfg = EmuConfig::new(plant, link);
+    cfg.attack = attack;
+    cfg.period_s = 1.0 / a.rate_hz;
+    cfg.mode = a.mode;
+    cfg.duration_s = a.duration;
+    cfg.watchdog_after_s = a.watchdog_ms * 1e-3;
+    cfg.idle_exit_s = a.idle_exit_s;
+    cfg.dev_id = a.dev_id;
+    Ok(cfg)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if let Err(e) = install_handlers() {
+        eprintln!("op5650-emu: installing signal handlers: {e}");
+        return ExitCode::from(2);
+    }
+    let cfg = match config(&args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("op5650-emu: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let emu = match Emulator::open(&cfg) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("op5650-emu: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(addr) = emu.local_addr() {
+        eprintln!("{}", serde_json::json!({ "listening": addr.to_string() }));
+    }
+    let report = emu.run(&STOP);
+    match serde_json::to_string_pretty(&report) {
+        Ok(j) => println!("{j}"),
+        Err(e) => eprintln!("op5650-emu: report: {e}"),
+    }
+    if report.exit == ExitReason::PlantDiverged {
+        eprintln!(
+            "op5650-emu: plant diverged: {}",
+            report.plant_error.as_deref().unwrap_or("?")
+        );
+        return ExitCode::from(1);
+    }
+    ExitCode::SUCCESS
+}
