@@ -271,6 +271,14 @@ enum Cmd {
     FailSafe,
 }
 
+/// What one receive produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Taken {
+    Nothing,
+    Valid(u32, Cmd),
+    Rejected,
+}
+
 /// Why a controller frame was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Refusal {
@@ -549,11 +557,13 @@ impl Emulator {
     }
 
     /// Receive the newest controller frame and validate it; count refusals. No allocation.
-    fn take_frame(&mut self, now_ns: u64) -> Option<(u32, Cmd)> {
-        let h = self.link.recv_latest(now_ns, &mut self.buf.rx)?;
-        // Header sequence when the format has one (it is the one the link tracked).
+    fn take_frame(&mut self, now_ns: u64) -> Taken {
+        let Some(h) = self.link.recv_latest(now_ns, &mut self.buf.rx) else {
+            return Taken::Nothing;
+        };
         match self.validate(h.count) {
             Ok((slot_seq, cmd)) => {
+                // The header's sequence when the format has one (the one the link tracked).
                 let seq = h.seq.unwrap_or(slot_seq);
                 let r = &mut self.report;
                 r.frames_received += 1;
@@ -562,7 +572,7 @@ impl Emulator {
                     Cmd::Run => {}
                     Cmd::FailSafe => r.failsafe_frames += 1,
                 }
-                Some((seq, cmd))
+                Taken::Valid(seq, cmd)
             }
             Err(why) => {
                 let r = &mut self.report;
@@ -572,7 +582,7 @@ impl Emulator {
                     Refusal::NonFinite => r.rejected_nonfinite += 1,
                     Refusal::Mode => r.rejected_mode += 1,
                 }
-                None
+                Taken::Rejected
             }
         }
     }
@@ -684,7 +694,7 @@ impl Emulator {
             self.report.max_late_ns = self.report.max_late_ns.max(late_ns);
             let now_ns = ns_since(start, now);
 
-            if let Some((seq, cmd)) = self.take_frame(now_ns) {
+            if let Taken::Valid(seq, cmd) = self.take_frame(now_ns) {
                 self.last_seq = Some(seq);
                 since = Some(0);
                 if tripped {
@@ -757,7 +767,7 @@ impl Emulator {
             let frame = self.take_frame(now_ns);
             let dups = self.link.stats().seq.duplicated;
             match frame {
-                Some((seq, cmd)) => {
+                Taken::Valid(seq, cmd) => {
                     last_frame = now;
                     if tripped {
                         tripped = false;
@@ -771,7 +781,9 @@ impl Emulator {
                     }
                     self.last_seq = Some(seq);
                     match cmd {
-                        Cmd::Sync => {}
+                        // A sync starts a new exchange: the next run frame advances whatever
+                        // its seq (a restarted controller counts from 0 again).
+                        Cmd::Sync => self.last_advanced = None,
                         Cmd::Run | Cmd::FailSafe => {
                             let zero = cmd == Cmd::FailSafe;
                             if !zero {
@@ -788,7 +800,15 @@ impl Emulator {
                     dup_seen = self.link.stats().seq.duplicated;
                     continue;
                 }
-                None if dups > dup_seen => {
+                Taken::Rejected => {
+                    // Not applied, not advanced: answer with the unchanged measurement (its
+                    // echo_seq is still the last valid frame's), so the controller learns it
+                    // at once instead of at its own timeout.
+                    self.send_measurement(now_ns);
+                    dup_seen = self.link.stats().seq.duplicated;
+                    continue;
+                }
+                Taken::Nothing if dups > dup_seen => {
                     // The controller repeated a frame (its reply was lost or late): answer
                     // again, do not advance.
                     dup_seen = dups;
@@ -796,7 +816,7 @@ impl Emulator {
                     self.resend_last(now_ns);
                     continue;
                 }
-                None => {}
+                Taken::Nothing => {}
             }
             let quiet = now.saturating_duration_since(last_frame);
             if quiet >= idle {
