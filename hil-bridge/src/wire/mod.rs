@@ -325,7 +325,7 @@ impl Format {
                     needed: villas::HEADER_LEN,
                     got: 0,
                 })?;
-                let repr = villas::Repr::parse(&msg, out_values)?;
+                let repr = villas::Repr::parse_checked(&msg, out_values)?;
                 Ok(Header {
                     seq: Some(repr.sequence),
                     count: repr.values.len(),

@@ -285,6 +285,15 @@ impl<'a> Repr<'a> {
         out: &'a mut [f64],
     ) -> Result<Repr<'a>, WireError> {
         msg.check_len()?;
+        Repr::parse_checked(msg, out)
+    }
+
+    /// [`parse`](Self::parse) for a message that already passed `check_len` (as every item
+    /// [`Messages`] yields has). Still panic-free on any input; skips re-checking the header.
+    pub(crate) fn parse_checked<T: AsRef<[u8]>>(
+        msg: &Message<T>,
+        out: &'a mut [f64],
+    ) -> Result<Repr<'a>, WireError> {
         let n = usize::from(msg.length());
         let capacity = out.len();
         let dst = out.get_mut(..n).ok_or(WireError::TooManyValues {
