@@ -743,6 +743,15 @@ impl SignalMaps {
         })
     }
 
+    /// Load from configuration and check against the link's format in one step: what a
+    /// configuration loader calls (serde alone cannot know the format, so
+    /// `Deserialize` checks everything but the slot limit).
+    pub fn load(cfg: SignalMapsConfig, format: &Format) -> Result<SignalMaps, SignalError> {
+        let maps = SignalMaps::try_from(cfg)?;
+        maps.check_format(format)?;
+        Ok(maps)
+    }
+
     /// The default maps for `n_dg` DGs.
     pub fn default_for(n_dg: usize) -> SignalMaps {
         SignalMaps::new(
@@ -939,6 +948,25 @@ mod tests {
             }
         );
         assert!(m.check_format(&Format::VillasBinary).is_ok());
+    }
+
+    #[test]
+    fn load_checks_the_format() {
+        let names = |m: &SignalMap| m.signals().iter().map(|s| s.name.clone()).collect();
+        let cfg = |n| SignalMapsConfig {
+            plant_to_controller: names(&SignalMap::plant_to_controller_default(n)),
+            controller_to_plant: names(&SignalMap::controller_to_plant_default(n)),
+        };
+        assert!(SignalMaps::load(cfg(10), &Format::OpalAsyncIp).is_ok()); // 63 slots
+        assert!(matches!(
+            SignalMaps::load(cfg(11), &Format::OpalAsyncIp),
+            Err(SignalError::TooManySlots {
+                slots: 69,
+                max: 64,
+                ..
+            })
+        ));
+        assert!(SignalMaps::load(cfg(11), &Format::VillasBinary).is_ok());
     }
 
     #[test]
