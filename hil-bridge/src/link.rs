@@ -40,7 +40,7 @@ pub struct LinkConfig {
     /// Local address to bind (`"0.0.0.0:50001"`; port 0 picks one).
     pub local: SocketAddr,
     /// The only peer accepted and the one sent to. Port 0 accepts any port of that address
-    /// (but then [`Link::send`] cannot send: it reports `AddrNotAvailable`).
+    /// (receive only: [`Link::send`] to port 0 fails and is counted in `send_errors`).
     pub remote: SocketAddr,
     /// Wire format (default `opal-asyncip`).
     #[serde(default)]

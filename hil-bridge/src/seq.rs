@@ -77,7 +77,7 @@ pub struct ReclassifiedRun {
     pub stale: u32,
 }
 
-/// The sequence tracker. `Copy`, 40 bytes, O(1) per observation.
+/// The sequence tracker. `Copy`, a few words, O(1) per observation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SeqTracker {
     newest: Option<u32>,
