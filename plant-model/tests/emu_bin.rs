@@ -1,0 +1,154 @@
+//! The `op5650-emu` binary: serves, exits cleanly on SIGTERM/SIGINT with a JSON report, and
+//! ends a lockstep run after `--duration`.
+#![cfg(feature = "emu")]
+
+use std::io::{BufRead, BufReader, Read};
+use std::net::{SocketAddr, UdpSocket};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use hil_bridge::signals::SignalMaps;
+use hil_bridge::wire::Format;
+
+const BIN: &str = env!("CARGO_BIN_EXE_op5650-emu");
+
+/// Spawn with `args`, wait for the `{"listening": …}` line on stderr, return the address.
+fn spawn(args: &[&str]) -> (Child, SocketAddr) {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn op5650-emu");
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).expect("read stderr");
+    let v: serde_json::Value =
+        serde_json::from_str(line.trim()).unwrap_or_else(|e| panic!("{e}: {line:?}"));
+    let addr = v["listening"].as_str().expect("listening").parse().unwrap();
+    // Keep draining stderr so the child never blocks on it.
+    std::thread::spawn(move || {
+        let mut rest = String::new();
+        let _ = err.read_to_string(&mut rest);
+        if !rest.is_empty() {
+            eprintln!("op5650-emu stderr: {rest}");
+        }
+    });
+    (child, addr)
+}
+
+fn wait_report(mut child: Child) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "op5650-emu did not exit");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut out = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    assert!(status.success(), "exit status {status}, stdout {out}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"))
+}
+
+#[test]
+fn sigterm_exits_cleanly_with_a_report() {
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        let ctrl = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let remote = ctrl.local_addr().unwrap().to_string();
+        let (child, _addr) = spawn(&[
+            "--bind",
+            "127.0.0.1:0",
+            "--remote",
+            &remote,
+            "--rate-hz",
+            "1000",
+        ]);
+        // Wait until it serves: one plant frame arrives.
+        ctrl.set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let mut buf = [0u8; 1024];
+        let (n, _) = ctrl.recv_from(&mut buf).expect("a plant frame");
+        let mut vals = [0.0; 64];
+        let h = Format::OpalAsyncIp.decode(&buf[..n], &mut vals).unwrap();
+        assert_eq!(h.count, SignalMaps::default_for(4).plant_layout().len);
+        // SAFETY: kill(2) on our own child's pid.
+        let rc = unsafe { libc::kill(child.id() as libc::pid_t, sig) };
+        assert_eq!(rc, 0);
+        let r = wait_report(child);
+        assert_eq!(r["exit"], "stopped");
+        assert_eq!(r["mode"], "realtime");
+        assert!(r["periods"].as_u64().unwrap() >= 1);
+        assert_eq!(r["frames_sent"], r["periods"]);
+        assert!(r["link"]["sent"].as_u64().unwrap() >= 1);
+        assert_eq!(
+            r["watchdog_trips"], 0,
+            "never armed: no controller frame came"
+        );
+    }
+}
+
+#[test]
+fn lockstep_duration_and_bad_config() {
+    let ctrl = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let remote = ctrl.local_addr().unwrap().to_string();
+    let (child, addr) = spawn(&[
+        "--bind",
+        "127.0.0.1:0",
+        "--remote",
+        &remote,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.01",
+        "--attack",
+        "table1",
+    ]);
+    let maps = SignalMaps::default_for(4);
+    let cl = maps.controller_layout();
+    let pl = maps.plant_layout();
+    let mut v = vec![0.0; cl.len];
+    let mut tx = [0u8; 1024];
+    let mut rx = [0u8; 1024];
+    let mut vals = [0.0; 64];
+    ctrl.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    for seq in 0..=10u32 {
+        let mode = if seq == 0 { 0.0 } else { 1.0 };
+        cl.write(&mut v, seq, 0, mode, &[(0.1, 0.1); 4]);
+        let n = Format::OpalAsyncIp.encode(seq, 0, &v, &mut tx).unwrap();
+        ctrl.send_to(&tx[..n], addr).unwrap();
+        let (n, _) = ctrl.recv_from(&mut rx).expect("reply");
+        Format::OpalAsyncIp.decode(&rx[..n], &mut vals).unwrap();
+        assert_eq!(pl.echo_seq(&vals), Some(seq));
+        assert_eq!(pl.t_sim(&vals), Some(f64::from(seq) * 1e-3));
+    }
+    let r = wait_report(child);
+    assert_eq!(r["exit"], "duration");
+    assert_eq!(r["periods"], 10);
+    assert_eq!(r["frames_applied"], 10);
+    assert_eq!(r["sync_frames"], 1);
+
+    // A period that is not a multiple of the plant step: refused, exit status 2.
+    let out = Command::new(BIN)
+        .args([
+            "--bind",
+            "127.0.0.1:0",
+            "--remote",
+            &remote,
+            "--rate-hz",
+            "3000",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a positive integer multiple"), "{err}");
+}
