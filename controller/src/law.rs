@@ -446,7 +446,10 @@ impl Law {
     /// limited to ±rate_max; zero when there is no valid last step or prediction is off. O(1).
     fn actuation_residual(&self, i: usize, m: &Measurement) -> (f64, f64) {
         let last = &self.agents[i].last;
-        if !(self.cfg.predict_actuation && last.valid && self.cfg.discretisation == Discretisation::Implicit) {
+        if !(self.cfg.predict_actuation
+            && last.valid
+            && self.cfg.discretisation == Discretisation::Implicit)
+        {
             return (0.0, 0.0);
         }
         let r = |x: f64, x0: f64, u0: f64, lim: f64| {
@@ -458,7 +461,12 @@ impl Law {
             }
         };
         (
-            r(m.omega_n, last.omega_n, last.u_f, self.cfg.frequency.rate_max),
+            r(
+                m.omega_n,
+                last.omega_n,
+                last.u_f,
+                self.cfg.frequency.rate_max,
+            ),
             r(m.v_n, last.v_n, last.u_v, self.cfg.voltage.rate_max),
         )
     }
@@ -507,12 +515,37 @@ impl Law {
             let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
             let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
             let (r_f, r_v) = self.actuation_residual(i, &meas[i]);
-            let (u_f, gamma_f) =
-                self.loop_rate(i, Loop::Frequency, xi_f, r_f, t, dt, freeze_adaptation, meas, &mut report);
-            let (u_v, gamma_v) =
-                self.loop_rate(i, Loop::Voltage, xi_v, r_v, t, dt, freeze_adaptation, meas, &mut report);
+            let (u_f, gamma_f) = self.loop_rate(
+                i,
+                Loop::Frequency,
+                xi_f,
+                r_f,
+                t,
+                dt,
+                freeze_adaptation,
+                meas,
+                &mut report,
+            );
+            let (u_v, gamma_v) = self.loop_rate(
+                i,
+                Loop::Voltage,
+                xi_v,
+                r_v,
+                t,
+                dt,
+                freeze_adaptation,
+                meas,
+                &mut report,
+            );
             let a = &mut self.agents[i];
-            a.last = LastStep { valid: true, dt, omega_n: meas[i].omega_n, v_n: meas[i].v_n, u_f, u_v };
+            a.last = LastStep {
+                valid: true,
+                dt,
+                omega_n: meas[i].omega_n,
+                v_n: meas[i].v_n,
+                u_f,
+                u_v,
+            };
             a.out = AgentOutput {
                 u_f,
                 u_v,

@@ -2,16 +2,18 @@
 //! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the
 //! fixed-period loop and watchdogs, and the pieces of the `resync` binary.
 
+pub mod executor;
+pub mod firmware;
+pub mod frame_cmd;
 pub mod graph;
+pub mod hil_cmd;
 pub mod law;
 pub mod plot;
+pub mod record;
 pub mod report;
+pub mod rtsys;
 pub mod scenario;
 pub mod sim;
 pub mod sim_cmd;
-pub mod executor;
-pub mod frame_cmd;
-pub mod record;
-pub mod rtsys;
 pub mod telemetry;
 pub mod watchdog;

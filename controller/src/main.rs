@@ -2,7 +2,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "resync", version, about = "Resilient secondary control firmware for inverter-based AC microgrids")]
+#[command(
+    name = "resync",
+    version,
+    about = "Resilient secondary control firmware for inverter-based AC microgrids"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -12,6 +16,12 @@ struct Cli {
 enum Command {
     /// Run a scenario against the averaged plant, faster than real time (no sockets)
     Sim(controller::sim_cmd::SimArgs),
+    /// The controller against the bundled OP5650 twin over UDP on loopback (the main job)
+    Sil(controller::hil_cmd::SilArgs),
+    /// The firmware against a real OP5650 (or any peer speaking the configured format)
+    Run(controller::hil_cmd::RunArgs),
+    /// Print the signal table and ports for the OPAL-RT model's UDP blocks
+    OpalMap(controller::hil_cmd::OpalMapArgs),
     /// Decode, encode and listen to resync datagrams
     Frame(controller::frame_cmd::FrameArgs),
 }
@@ -20,6 +30,9 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Sim(a) => controller::sim_cmd::run(&a),
+        Command::Sil(a) => controller::hil_cmd::sil(&a),
+        Command::Run(a) => controller::hil_cmd::run(&a),
+        Command::OpalMap(a) => controller::hil_cmd::opal_map(&a),
         Command::Frame(a) => controller::frame_cmd::run(&a),
     }
 }

@@ -34,14 +34,27 @@ pub struct DgRow {
 
 /// Column suffixes of [`DgRow`], in CSV order.
 pub const DG_COLUMNS: [&str; 14] = [
-    "f_hz", "vod", "p", "q", "omega_n", "v_n", "xi_f", "xi_v", "u_f", "u_v", "mu_f", "mu_v", "phi_f", "phi_v",
+    "f_hz", "vod", "p", "q", "omega_n", "v_n", "xi_f", "xi_v", "u_f", "u_v", "mu_f", "mu_v",
+    "phi_f", "phi_v",
 ];
 
 impl DgRow {
     fn values(&self) -> [f64; 14] {
         [
-            self.f_hz, self.vod, self.p, self.q, self.omega_n, self.v_n, self.xi_f, self.xi_v, self.u_f, self.u_v,
-            self.mu_f, self.mu_v, self.phi_f, self.phi_v,
+            self.f_hz,
+            self.vod,
+            self.p,
+            self.q,
+            self.omega_n,
+            self.v_n,
+            self.xi_f,
+            self.xi_v,
+            self.u_f,
+            self.u_v,
+            self.mu_f,
+            self.mu_v,
+            self.phi_f,
+            self.phi_v,
         ]
     }
 }
@@ -57,12 +70,19 @@ pub struct StepRow {
 
 impl StepRow {
     pub fn new(t: f64, n: usize) -> Self {
-        StepRow { t, n, dg: [DgRow::default(); MAX_DG] }
+        StepRow {
+            t,
+            n,
+            dg: [DgRow::default(); MAX_DG],
+        }
     }
 
     /// True when every value is finite.
     pub fn is_finite(&self) -> bool {
-        self.t.is_finite() && self.dg[..self.n].iter().all(|d| d.values().iter().all(|v| v.is_finite()))
+        self.t.is_finite()
+            && self.dg[..self.n]
+                .iter()
+                .all(|d| d.values().iter().all(|v| v.is_finite()))
     }
 }
 
@@ -158,7 +178,13 @@ pub struct Recorder {
 impl Recorder {
     /// Creates `dir/timeseries.csv`. `m_p` are the plant's droop gains (for m_P·P),
     /// `expected_steps` sizes the plot decimation.
-    pub fn create(dir: &Path, m_p: &[f64], cfg: &ReportConfig, duration_s: f64, expected_steps: u64) -> std::io::Result<Self> {
+    pub fn create(
+        dir: &Path,
+        m_p: &[f64],
+        cfg: &ReportConfig,
+        duration_s: f64,
+        expected_steps: u64,
+    ) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
         let csv_path = dir.join("timeseries.csv");
         let mut csv = BufWriter::new(File::create(&csv_path)?);
@@ -187,7 +213,14 @@ impl Recorder {
             phi_f_max: f64::NEG_INFINITY,
             phi_v_max: f64::NEG_INFINITY,
             last: None,
-            series: Series { f_hz: empty(), vod: empty(), mpp: empty(), phi_f: empty(), phi_v: empty(), t: Vec::new() },
+            series: Series {
+                f_hz: empty(),
+                vod: empty(),
+                mpp: empty(),
+                phi_f: empty(),
+                phi_v: empty(),
+                t: Vec::new(),
+            },
             line: String::with_capacity(4096),
         })
     }
@@ -257,8 +290,11 @@ impl Recorder {
         let finite_or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
         summary.assess_from_s = self.cfg.assess_from_s;
         summary.freq_dev_max_hz = self.freq_dev_max;
-        summary.freq_dev_rms_last5s_hz =
-            if self.rms_count > 0 { (self.rms_sum / self.rms_count as f64).sqrt() } else { 0.0 };
+        summary.freq_dev_rms_last5s_hz = if self.rms_count > 0 {
+            (self.rms_sum / self.rms_count as f64).sqrt()
+        } else {
+            0.0
+        };
         summary.vod_min_v = finite_or_zero(self.vod_min);
         summary.vod_max_v = finite_or_zero(self.vod_max);
         summary.phi_f_max = finite_or_zero(self.phi_f_max);
@@ -266,9 +302,17 @@ impl Recorder {
         summary.steps = self.rows;
         if let Some(last) = &self.last {
             let mpp: Vec<f64> = (0..self.n).map(|i| self.m_p[i] * last.dg[i].p).collect();
-            let (lo, hi) = mpp.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
+            let (lo, hi) = mpp
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                    (l.min(v), h.max(v))
+                });
             let mean = mpp.iter().sum::<f64>() / self.n as f64;
-            summary.sharing_spread_pct = if mean.abs() > 0.0 { finite_or_zero(100.0 * (hi - lo) / mean.abs()) } else { 0.0 };
+            summary.sharing_spread_pct = if mean.abs() > 0.0 {
+                finite_or_zero(100.0 * (hi - lo) / mean.abs())
+            } else {
+                0.0
+            };
         }
         Ok(self.series)
     }

@@ -51,6 +51,12 @@ struct ScenarioFile {
     #[serde(default)]
     attack: AttackConfig,
     report: ReportConfig,
+    #[serde(default)]
+    link: Option<hil_bridge::link::LinkConfig>,
+    #[serde(default)]
+    executor: Option<crate::executor::ExecutorConfig>,
+    #[serde(default)]
+    watchdog: Option<crate::watchdog::WatchdogConfig>,
 }
 
 /// A validated scenario.
@@ -64,6 +70,12 @@ pub struct Scenario {
     pub attack: AttackConfig,
     pub plant: PlantParams,
     pub report: ReportConfig,
+    /// `[link]`: the UDP link to the plant (`resync run`).
+    pub link: Option<hil_bridge::link::LinkConfig>,
+    /// `[executor]`: the fixed-period loop (`resync run`).
+    pub executor: Option<crate::executor::ExecutorConfig>,
+    /// `[watchdog]`: timeouts and input ranges (`resync run`).
+    pub watchdog: Option<crate::watchdog::WatchdogConfig>,
 }
 
 /// A refused scenario: which key, and why.
@@ -90,7 +102,8 @@ pub struct Overrides {
 impl Scenario {
     /// The embedded paper scenario.
     pub fn paper() -> Self {
-        Self::from_toml(PAPER_SCENARIO_TOML, "paper", None).expect("the embedded paper scenario is valid")
+        Self::from_toml(PAPER_SCENARIO_TOML, "paper", None)
+            .expect("the embedded paper scenario is valid")
     }
 
     /// `paper` (embedded) or a path to a TOML file.
@@ -109,7 +122,11 @@ impl Scenario {
 
     /// Parses and validates. `plant` is either a table (the [`PlantParams`] keys) or a file name,
     /// resolved against `base_dir`; `paper-plant.toml` without a base dir is the embedded one.
-    pub fn from_toml(text: &str, source_name: &str, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
+    pub fn from_toml(
+        text: &str,
+        source_name: &str,
+        base_dir: Option<&Path>,
+    ) -> Result<Self, ScenarioError> {
         let err = |key: &str, reason: String| ScenarioError {
             source_name: source_name.into(),
             key: key.into(),
@@ -123,14 +140,22 @@ impl Scenario {
             toml::Value::String(name) => {
                 let plant_text = match base_dir {
                     None if name == "paper-plant.toml" => plant_model::PAPER_PLANT_TOML.to_string(),
-                    None => return Err(err("plant", format!("cannot resolve `{name}` without a directory"))),
+                    None => {
+                        return Err(err(
+                            "plant",
+                            format!("cannot resolve `{name}` without a directory"),
+                        ))
+                    }
                     Some(dir) => std::fs::read_to_string(dir.join(name))
                         .map_err(|e| err("plant", format!("{}: {e}", dir.join(name).display())))?,
                 };
                 PlantParams::from_toml_str(&plant_text).map_err(|e| err("plant", e.to_string()))?
             }
             table @ toml::Value::Table(_) => {
-                let p: PlantParams = table.clone().try_into().map_err(|e: toml::de::Error| err("plant", e.message().to_string()))?;
+                let p: PlantParams = table
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| err("plant", e.message().to_string()))?;
                 p.validate().map_err(|e| err("plant", e.to_string()))?;
                 p
             }
@@ -145,6 +170,9 @@ impl Scenario {
             attack: file.attack,
             plant,
             report: file.report,
+            link: file.link,
+            executor: file.executor,
+            watchdog: file.watchdog,
         };
         s.validate().map_err(|(key, reason)| err(&key, reason))?;
         Ok(s)
@@ -159,7 +187,10 @@ impl Scenario {
             self.law.discretisation = d;
         }
         if let Some(p) = o.attack {
-            self.attack = AttackConfig { preset: Some(p), signals: vec![] };
+            self.attack = AttackConfig {
+                preset: Some(p),
+                signals: vec![],
+            };
         }
         if let Some(r) = o.rate_hz {
             self.rate_hz = r;
@@ -184,20 +215,33 @@ impl Scenario {
     /// Whole-scenario checks: each section, and that they fit together (N, the step sizes).
     fn validate(&self) -> Result<(), (String, String)> {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
-            return Err(("rate_hz".into(), format!("{} must be finite and > 0", self.rate_hz)));
+            return Err((
+                "rate_hz".into(),
+                format!("{} must be finite and > 0", self.rate_hz),
+            ));
         }
         if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return Err(("duration_s".into(), format!("{} must be finite and > 0", self.duration_s)));
+            return Err((
+                "duration_s".into(),
+                format!("{} must be finite and > 0", self.duration_s),
+            ));
         }
         let graph = Graph::new(&self.graph).map_err(|e| ("graph".to_string(), e.to_string()))?;
         if graph.len() != self.plant.dg.len() {
             return Err((
                 "graph.followers".into(),
-                format!("{} followers but the plant has {} DGs", graph.len(), self.plant.dg.len()),
+                format!(
+                    "{} followers but the plant has {} DGs",
+                    graph.len(),
+                    self.plant.dg.len()
+                ),
             ));
         }
-        self.law.validate().map_err(|e| (e.key.clone(), e.to_string()))?;
-        Attack::new(&self.attack, graph.len()).map_err(|e| ("attack".to_string(), e.to_string()))?;
+        self.law
+            .validate()
+            .map_err(|e| (e.key.clone(), e.to_string()))?;
+        Attack::new(&self.attack, graph.len())
+            .map_err(|e| ("attack".to_string(), e.to_string()))?;
         let period = self.period_s();
         let ratio = period / self.plant.step_s;
         if (ratio - ratio.round()).abs() > 1e-9 * ratio || ratio.round() < 1.0 {
@@ -209,16 +253,31 @@ impl Scenario {
                 ),
             ));
         }
+        let period_ns = crate::executor::Nanos((period * 1e9).round() as u64);
+        if let Some(w) = &self.watchdog {
+            w.validate(period_ns)
+                .map_err(|e| (e.key.to_string(), e.reason.clone()))?;
+        }
+        if let Some(e) = &self.executor {
+            e.validate()
+                .map_err(|e| (e.key.to_string(), e.reason.clone()))?;
+        }
         let r = &self.report;
         if r.log_every == 0 {
             return Err(("report.log_every".into(), "must be ≥ 1".into()));
         }
         if !(r.assess_from_s.is_finite() && r.assess_from_s >= 0.0) {
-            return Err(("report.assess_from_s".into(), "must be finite and ≥ 0".into()));
+            return Err((
+                "report.assess_from_s".into(),
+                "must be finite and ≥ 0".into(),
+            ));
         }
         let d = &r.divergence;
         if !(d.f_dev_hz > 0.0 && d.vod_min_v < d.vod_max_v) {
-            return Err(("report.divergence".into(), "needs f_dev_hz > 0 and vod_min_v < vod_max_v".into()));
+            return Err((
+                "report.divergence".into(),
+                "needs f_dev_hz > 0 and vod_min_v < vod_max_v".into(),
+            ));
         }
         Ok(())
     }
@@ -284,7 +343,8 @@ mod tests {
         // Every follower is still reachable via dg2, so this one loads …
         Scenario::from_toml(&bad, "t", None).unwrap();
         // … but cutting dg4's inputs leaves it unreachable, named in the error.
-        let bad = PAPER_SCENARIO_TOML.replace("[1.0, 0.0, 1.0, 0.0],\n]", "[0.0, 0.0, 0.0, 0.0],\n]");
+        let bad =
+            PAPER_SCENARIO_TOML.replace("[1.0, 0.0, 1.0, 0.0],\n]", "[0.0, 0.0, 0.0, 0.0],\n]");
         let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
         assert!(e.reason.contains("dg4"), "{e}");
     }

@@ -6,7 +6,7 @@
 
 use crate::law::{Law, Measurement};
 use crate::report::{DgRow, Recorder, Series, StepRow, Summary, MAX_DG};
-use crate::scenario::Scenario;
+use crate::scenario::{ReportConfig, Scenario};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
 use std::path::Path;
@@ -14,7 +14,12 @@ use std::time::Instant;
 
 /// Converts a plant measurement into what the law reads.
 pub fn law_measurement(m: &DgMeasurement) -> Measurement {
-    Measurement { omega: m.omega, v_od: m.v_od, omega_n: m.omega_n, v_n: m.v_n }
+    Measurement {
+        omega: m.omega,
+        v_od: m.v_od,
+        omega_n: m.omega_n,
+        v_n: m.v_n,
+    }
 }
 
 /// Fills the row of one DG from what the law saw and produced and the attack applied.
@@ -38,16 +43,41 @@ pub fn dg_row(m: &DgMeasurement, law: &Law, i: usize, mu: (f64, f64)) -> DgRow {
     }
 }
 
-/// Checks the divergence envelope of the scenario; returns the reason if outside.
-pub fn divergence(s: &Scenario, meas: &[DgMeasurement]) -> Option<String> {
-    let d = &s.report.divergence;
-    for (i, m) in meas.iter().enumerate() {
-        let dev = (m.f_hz - s.report.f_nominal_hz).abs();
-        if !(dev <= d.f_dev_hz) {
-            return Some(format!("DG{} frequency {:.3} Hz is more than {} Hz from nominal", i + 1, m.f_hz, d.f_dev_hz));
-        }
-        if !(m.v_od >= d.vod_min_v && m.v_od <= d.vod_max_v) {
-            return Some(format!("DG{} v_od {:.1} V left [{}, {}] V", i + 1, m.v_od, d.vod_min_v, d.vod_max_v));
+/// A measurement outside the divergence envelope of the scenario.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Diverged {
+    /// DG number, from 1.
+    pub dg: usize,
+    pub f_hz: f64,
+    pub v_od: f64,
+}
+
+impl std::fmt::Display for Diverged {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "DG{} left the divergence envelope: f = {:.3} Hz, v_od = {:.1} V",
+            self.dg, self.f_hz, self.v_od
+        )
+    }
+}
+
+/// Checks (f_i, v_odi) against `report.divergence`; the first DG outside it. O(N), no
+/// allocation (the firmware cycle calls it too).
+pub fn divergence(
+    r: &ReportConfig,
+    f_and_vod: impl Iterator<Item = (f64, f64)>,
+) -> Option<Diverged> {
+    let d = &r.divergence;
+    for (i, (f_hz, v_od)) in f_and_vod.enumerate() {
+        let f_ok = (f_hz - r.f_nominal_hz).abs() <= d.f_dev_hz;
+        let v_ok = v_od >= d.vod_min_v && v_od <= d.vod_max_v;
+        if !(f_ok && v_ok) {
+            return Some(Diverged {
+                dg: i + 1,
+                f_hz,
+                v_od,
+            });
         }
     }
     None
@@ -62,8 +92,12 @@ pub fn containment_errors(law: &Law, meas: &[Measurement]) -> (f64, f64) {
     let mut lf = Vec::new();
     let mut lv = Vec::new();
     for (k, leader) in g.leaders().iter().enumerate() {
-        let pinned: Vec<usize> = (0..n).filter(|&i| g.pins(i).iter().any(|p| p.leader == k)).collect();
-        let mean = |f: &dyn Fn(&Measurement) -> f64| pinned.iter().map(|&i| f(&meas[i])).sum::<f64>() / pinned.len().max(1) as f64;
+        let pinned: Vec<usize> = (0..n)
+            .filter(|&i| g.pins(i).iter().any(|p| p.leader == k))
+            .collect();
+        let mean = |f: &dyn Fn(&Measurement) -> f64| {
+            pinned.iter().map(|&i| f(&meas[i])).sum::<f64>() / pinned.len().max(1) as f64
+        };
         lf.push(vec![leader.omega_ref + mean(&|m| m.omega_n - m.omega); n]);
         lv.push(vec![leader.v_ref + mean(&|m| m.v_n - m.v_od); n]);
     }
@@ -84,7 +118,10 @@ pub struct SimOutcome {
 /// draws a bar (the caller decides whether stderr is a terminal).
 pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
     let n = s.graph.followers.len();
-    anyhow::ensure!(n <= MAX_DG, "at most {MAX_DG} DGs per run, the scenario has {n}");
+    anyhow::ensure!(
+        n <= MAX_DG,
+        "at most {MAX_DG} DGs per run, the scenario has {n}"
+    );
     let mut plant = Plant::new(&s.plant)?;
     let mut law = s.build_law();
     let attack: Attack = s.build_attack();
@@ -110,9 +147,11 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
     let bar = progress.then(|| {
         let b = indicatif::ProgressBar::new(steps);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} sim t={msg} [{bar:40}] {percent}% eta {eta}")
-                .expect("static template")
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{spinner} sim t={msg} [{bar:40}] {percent}% eta {eta}",
+            )
+            .expect("static template")
+            .progress_chars("=> "),
         );
         b
     });
@@ -120,9 +159,9 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
     for k in 0..steps {
         let t = k as f64 * h;
         plant.measure(&mut meas);
-        if let Some(reason) = divergence(s, &meas) {
+        if let Some(d) = divergence(&s.report, meas.iter().map(|m| (m.f_hz, m.v_od))) {
             summary.diverged = true;
-            summary.diverged_reason = Some(reason);
+            summary.diverged_reason = Some(d.to_string());
             summary.diverged_at_s = Some(t);
             break;
         }
@@ -142,7 +181,8 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
         if !rec.record(&row)? {
             summary.nonfinite_events += 1;
             summary.diverged = true;
-            summary.diverged_reason = Some("a non-finite value appeared in the controller step".into());
+            summary.diverged_reason =
+                Some("a non-finite value appeared in the controller step".into());
             summary.diverged_at_s = Some(t);
             break;
         }
@@ -166,7 +206,11 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
     let elapsed = wall.elapsed().as_secs_f64();
     summary.plant_saturation_events = plant.saturation_events();
     let simulated = rec.rows() as f64 * h;
-    summary.realtime_factor = if elapsed > 0.0 { simulated / elapsed } else { 0.0 };
+    summary.realtime_factor = if elapsed > 0.0 {
+        simulated / elapsed
+    } else {
+        0.0
+    };
     if let Some(last) = rec.last() {
         let m: Vec<Measurement> = (0..n)
             .map(|i| Measurement {

@@ -73,7 +73,10 @@ fn run_one(s: &Scenario, out: &std::path::Path, plots: bool) -> anyhow::Result<s
     let progress = std::io::stderr().is_terminal();
     let outcome = sim::run(s, out, progress)?;
     if plots {
-        let label = format!("{} law, {} attack", outcome.summary.law, outcome.summary.attack);
+        let label = format!(
+            "{} law, {} attack",
+            outcome.summary.law, outcome.summary.attack
+        );
         plot::plot_run(out, &label, &outcome.series).map_err(|e| anyhow::anyhow!("plots: {e}"))?;
     }
     print_summary(out, &outcome.summary);
@@ -99,7 +102,10 @@ pub fn print_summary(out: &std::path::Path, s: &crate::report::Summary) {
         s.realtime_factor
     );
     if s.clamp_saturated {
-        println!("CLAMP-SATURATED: the engineering clamps acted {} times in {} steps", s.clamp_events, s.steps);
+        println!(
+            "CLAMP-SATURATED: the engineering clamps acted {} times in {} steps",
+            s.clamp_events, s.steps
+        );
     }
     if s.diverged {
         println!(
@@ -117,13 +123,20 @@ pub fn run(a: &SimArgs) -> anyhow::Result<()> {
         run_one(&s, &a.scenario.out, !a.no_plots)?;
         return Ok(());
     }
-    let conv = s.clone().with(&Overrides { law: Some(LawKind::Conventional), ..Default::default() })?;
-    let res = s.with(&Overrides { law: Some(LawKind::Resilient), ..Default::default() })?;
+    let conv = s.clone().with(&Overrides {
+        law: Some(LawKind::Conventional),
+        ..Default::default()
+    })?;
+    let res = s.with(&Overrides {
+        law: Some(LawKind::Resilient),
+        ..Default::default()
+    })?;
     let c = run_one(&conv, &a.scenario.out.join("conventional"), !a.no_plots)?;
     let r = run_one(&res, &a.scenario.out.join("resilient"), !a.no_plots)?;
     if !a.no_plots {
         let path = a.scenario.out.join("compare.png");
-        plot::plot_compare(&path, &c.series, &r.series).map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+        plot::plot_compare(&path, &c.series, &r.series)
+            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
         println!("wrote {}", path.display());
     }
     Ok(())

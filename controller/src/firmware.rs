@@ -1,0 +1,431 @@
+//! The firmware cycle: one period of the controller against an OP5650 (or `op5650-emu`).
+//!
+//! Per cycle: take the newest plant frame → validate it (finite, in range) → watchdog →
+//! the law (eqs 9/11 or 20–21), or zero rates when Holding / FailSafe → output guard → encode
+//! and send the controller frame → hand a [`StepRow`] and the datagrams to the logger thread.
+//! The cycle allocates nothing, takes no lock, reads no clock (the executor's [`Tick`] carries
+//! the time) and logs nothing itself. Bound: O(N + edges + slots) per cycle.
+
+use crate::executor::{CycleControl, FrameSource, Nanos, Tick, Trigger};
+use crate::law::{Law, Measurement};
+use crate::record::{Datagram, Direction};
+use crate::report::{DgRow, StepRow, MAX_DG};
+use crate::scenario::ReportConfig;
+use crate::telemetry::TelemetryTx;
+use crate::watchdog::{self, FrameStatus, InputRanges, Reaction, SignalKind, Watchdog};
+use hil_bridge::link::{Link, SendOutcome};
+use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout};
+use plant_model::attack::Attack;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// Largest frame in values (the opal-asyncip limit).
+pub const MAX_VALUES: usize = 64;
+const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
+
+/// `mode` slot values of the controller frame (see `docs/protocol.md`).
+pub mod mode {
+    /// Do not apply rates or advance; reply with the current measurement.
+    pub const SYNC: f64 = 0.0;
+    /// Apply the rates.
+    pub const RUN: f64 = 1.0;
+    /// Zero rates: the controller is in fail-safe.
+    pub const FAILSAFE: f64 = 2.0;
+}
+
+/// What the logger thread receives.
+#[derive(Clone, Copy, Debug)]
+pub enum Telemetry {
+    Step(StepRow),
+    Datagram(Datagram),
+}
+
+/// How cycles are started and the law's time is kept.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clocking {
+    /// The executor's own clock: t = (tick − start), dt = tick.dt().
+    Periodic,
+    /// Each plant frame starts a cycle (executor on-frame mode): one law step per frame,
+    /// t = k·period, dt = period, as the plant advances one period per frame. `resend`
+    /// (lockstep, where the plant waits for us): when no frame comes within the budget, send
+    /// our last frame again instead of counting the link silent. Lockstep SIL then equals
+    /// `resync sim` step for step.
+    OnFrame { resend: bool },
+}
+
+/// Counters the summary reports.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct CycleCounts {
+    pub cycles: u64,
+    pub law_steps: u64,
+    pub frames_ok: u64,
+    pub frames_rejected: u64,
+    pub cycles_without_frame: u64,
+    pub clamp_events: u64,
+    pub nonfinite_events: u64,
+    pub outputs_sanitized: u64,
+    pub plant_restarts: u64,
+    pub resends: u64,
+}
+
+/// The firmware's per-period state, built once at start-up.
+pub struct FirmwareCycle {
+    link: Link,
+    plant: PlantFrameLayout,
+    ctrl: ControllerFrameLayout,
+    kinds: [SignalKind; MAX_VALUES],
+    ranges: InputRanges,
+    law: Law,
+    attack: Attack,
+    watchdog: Watchdog,
+    clocking: Clocking,
+    period_s: f64,
+    start: Option<Nanos>,
+    rate_max: (f64, f64),
+    rx: [f64; MAX_VALUES],
+    tx: [f64; MAX_VALUES],
+    tx_bytes: [u8; 8 + 8 * MAX_VALUES],
+    meas: [Measurement; MAX_DG],
+    rates: [(f64, f64); MAX_DG],
+    mu: [(f64, f64); MAX_DG],
+    n: usize,
+    seq: u32,
+    last_plant_seq: u32,
+    have_frame: bool,
+    restarts_seen: u64,
+    steps_limit: u64,
+    telemetry: TelemetryTx<Telemetry>,
+    heartbeat: Arc<AtomicU64>,
+    counts: CycleCounts,
+    stopped_reason: Option<&'static str>,
+    report: ReportConfig,
+    diverged: Option<crate::sim::Diverged>,
+}
+
+/// Everything the cycle is built from.
+pub struct FirmwareParts {
+    pub link: Link,
+    pub plant: PlantFrameLayout,
+    pub ctrl: ControllerFrameLayout,
+    pub kinds: Vec<SignalKind>,
+    pub ranges: InputRanges,
+    pub law: Law,
+    pub attack: Attack,
+    pub watchdog: Watchdog,
+    pub clocking: Clocking,
+    pub period_s: f64,
+    /// Stop after this many law steps.
+    pub steps_limit: u64,
+    pub telemetry: TelemetryTx<Telemetry>,
+    pub heartbeat: Arc<AtomicU64>,
+    /// The divergence envelope (the same as `resync sim`'s).
+    pub report: ReportConfig,
+}
+
+impl FirmwareCycle {
+    /// Builds the cycle. Allocates nothing later.
+    pub fn new(p: FirmwareParts) -> Self {
+        let n = p.law.len();
+        assert!(n <= MAX_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
+        let mut kinds = [SignalKind::Finite; MAX_VALUES];
+        for (k, kind) in kinds.iter_mut().zip(&p.kinds) {
+            *k = *kind;
+        }
+        let rate_max = (
+            p.law.config().frequency.rate_max,
+            p.law.config().voltage.rate_max,
+        );
+        FirmwareCycle {
+            link: p.link,
+            plant: p.plant,
+            ctrl: p.ctrl,
+            kinds,
+            ranges: p.ranges,
+            law: p.law,
+            attack: p.attack,
+            watchdog: p.watchdog,
+            clocking: p.clocking,
+            period_s: p.period_s,
+            start: None,
+            rate_max,
+            rx: [0.0; MAX_VALUES],
+            tx: [0.0; MAX_VALUES],
+            tx_bytes: [0; 8 + 8 * MAX_VALUES],
+            meas: [Measurement::default(); MAX_DG],
+            rates: [(0.0, 0.0); MAX_DG],
+            mu: [(0.0, 0.0); MAX_DG],
+            n,
+            seq: 0,
+            last_plant_seq: 0,
+            have_frame: false,
+            restarts_seen: 0,
+            steps_limit: p.steps_limit,
+            telemetry: p.telemetry,
+            heartbeat: p.heartbeat,
+            counts: CycleCounts::default(),
+            stopped_reason: None,
+            report: p.report,
+            diverged: None,
+        }
+    }
+
+    pub fn counts(&self) -> CycleCounts {
+        self.counts
+    }
+
+    pub fn watchdog(&self) -> &Watchdog {
+        &self.watchdog
+    }
+
+    pub fn link(&self) -> &Link {
+        &self.link
+    }
+
+    /// The divergence that stopped the run, if any.
+    pub fn diverged(&self) -> Option<crate::sim::Diverged> {
+        self.diverged
+    }
+
+    /// Why the cycle asked to stop, if it did (`duration`, `diverged`).
+    pub fn stopped_reason(&self) -> Option<&'static str> {
+        self.stopped_reason
+    }
+
+    /// Sends a `sync` frame (zero rates, mode 0): the emulator answers with its measurement
+    /// without advancing. Used once before a lockstep run.
+    pub fn send_sync(&mut self, now: Nanos) {
+        self.rates = [(0.0, 0.0); MAX_DG];
+        self.send(now, mode::SYNC);
+    }
+
+    /// Sends the fail-safe frame (zero rates, mode 2); for shutdown and the supervisor.
+    pub fn send_failsafe(&mut self, now: Nanos) {
+        self.rates = [(0.0, 0.0); MAX_DG];
+        self.send(now, mode::FAILSAFE);
+    }
+
+    fn receive(&mut self, now: Nanos) -> bool {
+        let before = self.link.stats();
+        let got = self.link.recv_latest(now.0, &mut self.rx).is_some();
+        let after = self.link.stats();
+        if after.seq.restarts > before.seq.restarts {
+            self.restarts_seen += 1;
+            self.counts.plant_restarts += 1;
+            self.law.reset_prediction();
+        }
+        if got {
+            self.capture(now, Direction::PlantToController);
+        }
+        got
+    }
+
+    /// Re-encodes the received values into a record datagram (the codec is exact, so the bytes
+    /// equal what arrived for opal-asyncip). O(slots).
+    fn capture(&mut self, now: Nanos, direction: Direction) {
+        let values = match direction {
+            Direction::PlantToController => &self.rx[..self.plant.len],
+            Direction::ControllerToPlant => &self.tx[..self.ctrl.len],
+        };
+        let seq = if direction == Direction::PlantToController {
+            self.plant.seq(values)
+        } else {
+            self.seq
+        };
+        if let Ok(len) = self
+            .link
+            .format()
+            .encode(seq, 0, values, &mut self.tx_bytes)
+        {
+            let _ = self.telemetry.send(Telemetry::Datagram(Datagram::capture(
+                now,
+                direction,
+                &self.tx_bytes[..len],
+            )));
+        }
+    }
+
+    fn send(&mut self, now: Nanos, mode: f64) {
+        let mut flat = [0.0f64; 2 * MAX_DG];
+        for (i, r) in self.rates[..self.n].iter().enumerate() {
+            flat[2 * i] = r.0;
+            flat[2 * i + 1] = r.1;
+        }
+        let (mf, mv) = self.rate_max;
+        let mut bad = 0;
+        for (i, v) in flat[..2 * self.n].iter_mut().enumerate() {
+            let lim = if i % 2 == 0 { mf } else { mv };
+            bad += watchdog::sanitize_rates(std::slice::from_mut(v), lim);
+        }
+        self.counts.outputs_sanitized += bad as u64;
+        for i in 0..self.n {
+            self.rates[i] = (flat[2 * i], flat[2 * i + 1]);
+        }
+        self.tx[..self.ctrl.len].fill(0.0);
+        self.ctrl.write(
+            &mut self.tx,
+            self.seq,
+            self.last_plant_seq,
+            mode,
+            &self.rates[..self.n],
+        );
+        if let SendOutcome::Sent(_) = self
+            .link
+            .send_at(self.seq, &self.tx[..self.ctrl.len], now.0)
+        {
+            self.capture(now, Direction::ControllerToPlant);
+        }
+        self.seq = self.seq.wrapping_add(1);
+    }
+
+    fn read_measurements(&mut self) {
+        for i in 0..self.n {
+            let m = self.plant.dg[i].read(&self.rx);
+            self.meas[i] = Measurement {
+                omega: m.omega,
+                v_od: m.v_od,
+                omega_n: m.omega_n,
+                v_n: m.v_n,
+            };
+        }
+    }
+
+    fn row(&self, t: f64) -> StepRow {
+        let mut row = StepRow::new(t, self.n);
+        for i in 0..self.n {
+            let m = self.plant.dg[i].read(&self.rx);
+            let o = self.law.output(i);
+            row.dg[i] = DgRow {
+                f_hz: m.omega / TWO_PI,
+                vod: m.v_od,
+                p: m.p,
+                q: m.q,
+                omega_n: m.omega_n,
+                v_n: m.v_n,
+                xi_f: o.xi_f,
+                xi_v: o.xi_v,
+                u_f: o.u_f,
+                u_v: o.u_v,
+                mu_f: self.mu[i].0,
+                mu_v: self.mu[i].1,
+                phi_f: o.phi_f,
+                phi_v: o.phi_v,
+            };
+        }
+        row
+    }
+}
+
+impl FrameSource for FirmwareCycle {
+    /// On-frame (lockstep) trigger: a non-blocking drain of the socket. O(datagrams queued).
+    fn poll(&mut self, now: Nanos) -> bool {
+        if self.receive(now) {
+            self.have_frame = true;
+        }
+        self.have_frame
+    }
+}
+
+impl crate::executor::Cycle for FirmwareCycle {
+    fn run_cycle(&mut self, tick: &Tick) -> CycleControl {
+        let now = tick.woke;
+        let start = *self.start.get_or_insert(tick.deadline);
+        self.counts.cycles += 1;
+        self.heartbeat.fetch_add(1, Ordering::Relaxed);
+        let got = match self.clocking {
+            Clocking::Periodic => self.receive(now),
+            Clocking::OnFrame { .. } => std::mem::take(&mut self.have_frame),
+        };
+        if self.clocking == (Clocking::OnFrame { resend: true }) && !got {
+            // The plant waits for us in lockstep: our last frame may have been lost; send it
+            // again (the emulator answers a repeated sequence without advancing).
+            if tick.trigger == Trigger::Timeout && self.seq > 0 {
+                self.seq = self.seq.wrapping_sub(1);
+                self.send(now, mode::RUN);
+                self.counts.resends += 1;
+            }
+            return CycleControl::Continue;
+        }
+        let status = if !got {
+            self.counts.cycles_without_frame += 1;
+            FrameStatus::Missing
+        } else if watchdog::validate_frame(
+            &self.rx[..self.plant.len],
+            &self.kinds[..self.plant.len],
+            &self.ranges,
+        )
+        .is_err()
+        {
+            self.counts.frames_rejected += 1;
+            FrameStatus::Rejected
+        } else {
+            self.counts.frames_ok += 1;
+            FrameStatus::Ok
+        };
+        if status == FrameStatus::Ok {
+            let seq = self.plant.seq(&self.rx);
+            // A plant frame that did not see our last frame applied breaks the prediction.
+            if self.plant.echo_seq(&self.rx) != Some(self.seq.wrapping_sub(1)) {
+                self.law.reset_prediction();
+            }
+            self.last_plant_seq = seq;
+        }
+        let reaction = self.watchdog.on_cycle(now, status, tick.overran());
+        let (t, dt) = match self.clocking {
+            Clocking::Periodic => (
+                Nanos(now.0.saturating_sub(start.0)).as_secs_f64(),
+                tick.dt().as_secs_f64(),
+            ),
+            Clocking::OnFrame { .. } => {
+                (self.counts.law_steps as f64 * self.period_s, self.period_s)
+            }
+        };
+        let mut frame_mode = mode::RUN;
+        match (reaction, status) {
+            (Reaction::Run, FrameStatus::Ok) => {
+                self.read_measurements();
+                let m = &self.meas[..self.n];
+                if let Some(d) = crate::sim::divergence(
+                    &self.report,
+                    m.iter().map(|m| (m.omega / TWO_PI, m.v_od)),
+                ) {
+                    self.diverged = Some(d);
+                    self.stopped_reason = Some("diverged");
+                    self.send_failsafe(now);
+                    return CycleControl::Stop;
+                }
+                let r = self.law.step(
+                    t,
+                    dt,
+                    &self.meas[..self.n],
+                    false,
+                    &mut self.rates[..self.n],
+                );
+                self.counts.clamp_events += r.clamps as u64;
+                self.counts.nonfinite_events += r.nonfinite as u64;
+                self.counts.law_steps += 1;
+                self.attack.eval(t, &mut self.mu[..self.n]);
+                let row = self.row(t);
+                let _ = self.telemetry.send(Telemetry::Step(row));
+            }
+            (Reaction::Run, _) => {
+                // Normal link, but nothing usable this cycle: hold the last rates one period.
+                self.law.reset_prediction();
+            }
+            (Reaction::HoldZeroRates { .. }, _) => {
+                self.rates = [(0.0, 0.0); MAX_DG];
+                self.law.reset_prediction();
+            }
+            (Reaction::FailSafe { .. }, _) => {
+                self.rates = [(0.0, 0.0); MAX_DG];
+                self.law.reset_prediction();
+                frame_mode = mode::FAILSAFE;
+            }
+        }
+        self.send(now, frame_mode);
+        if self.counts.law_steps >= self.steps_limit {
+            self.stopped_reason = Some("duration");
+            return CycleControl::Stop;
+        }
+        CycleControl::Continue
+    }
+}

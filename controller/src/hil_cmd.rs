@@ -1,0 +1,448 @@
+//! `resync sil` (the controller against the bundled OP5650 twin over real UDP on loopback) and
+//! `resync run` (against a real OP5650 or any peer speaking the configured format), plus
+//! `resync opal-map`. Both runs drive the same [`FirmwareCycle`] with the same executor.
+
+use crate::executor::{
+    self, Executor, ExecutorConfig, MonotonicClock, Nanos, TimingMode, TimingSummary,
+};
+use crate::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use crate::record::{self, RecordWriter};
+use crate::report::{self, Recorder, Summary};
+use crate::scenario::Scenario;
+use crate::sim_cmd::ScenarioArgs;
+use crate::telemetry::{self, Logger};
+use crate::watchdog::{SignalKind, Watchdog, WatchdogConfig};
+use anyhow::Context;
+use hil_bridge::link::{Link, LinkConfig};
+use hil_bridge::signals::{Quantity, SignalMap};
+use hil_bridge::wire::Format;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// How `resync sil` paces the emulator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SilMode {
+    /// The emulator on its own real-time clock; the controller periodic on its own.
+    Realtime,
+    /// One emulator period per controller frame: deterministic, as fast as the CPU allows.
+    Lockstep,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct SilArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub mode: SilMode,
+    /// Fail if SCHED_FIFO, mlockall or pinning is refused (otherwise a warning).
+    #[arg(long)]
+    pub require_rt: bool,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct RunArgs {
+    /// Scenario TOML with `[link]`, and optionally `[executor]` and `[watchdog]` tables.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Override `[link].local`.
+    #[arg(long)]
+    pub local: Option<SocketAddr>,
+    /// Override `[link].remote`.
+    #[arg(long)]
+    pub remote: Option<SocketAddr>,
+    /// Run this long, s (default: the scenario's duration).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub require_rt: bool,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct OpalMapArgs {
+    /// Scenario TOML (its `[link]` table gives the ports); `paper` prints the defaults.
+    #[arg(long, default_value = "paper")]
+    pub config: String,
+}
+
+fn kind(q: Quantity) -> SignalKind {
+    match q {
+        Quantity::Omega => SignalKind::Omega,
+        Quantity::VOd => SignalKind::VOd,
+        Quantity::P => SignalKind::P,
+        Quantity::Q => SignalKind::Q,
+        Quantity::OmegaN => SignalKind::OmegaN,
+        Quantity::VN => SignalKind::VN,
+        _ => SignalKind::Finite,
+    }
+}
+
+/// The logger thread's end of a run: the CSV/summary recorder and the session record.
+struct RunSink {
+    recorder: Recorder,
+    writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
+    /// The first write error; the run reports it at the end.
+    error: Option<std::io::Error>,
+}
+
+impl telemetry::Sink<Telemetry> for RunSink {
+    fn put(&mut self, item: Telemetry) {
+        let r = match item {
+            Telemetry::Step(row) => self.recorder.record(&row).map(|_| ()),
+            Telemetry::Datagram(d) => self.writer.write(&d),
+        };
+        if let Err(e) = r {
+            self.error.get_or_insert(e);
+        }
+    }
+}
+
+/// The run-level configuration a firmware run needs beyond the scenario.
+pub struct RunSetup {
+    pub link: LinkConfig,
+    pub executor: ExecutorConfig,
+    pub watchdog: WatchdogConfig,
+    pub clocking: Clocking,
+    pub out: PathBuf,
+    pub steps: u64,
+}
+
+/// What a firmware run ends with.
+pub struct RunResult {
+    pub summary: Summary,
+    pub series: report::Series,
+}
+
+/// Runs the firmware: RT thread (executor + cycle), logger thread (CSV, session.rec). Returns
+/// once the cycle stops (duration, divergence) or a shutdown signal arrives.
+pub fn run_firmware(
+    s: &Scenario,
+    setup: RunSetup,
+    stop: &'static AtomicBool,
+) -> anyhow::Result<RunResult> {
+    let n = s.graph.followers.len();
+    let plant_map = SignalMap::plant_to_controller_default(n);
+    let ctrl_map = SignalMap::controller_to_plant_default(n);
+    let plant = plant_map.plant_layout()?;
+    let ctrl = ctrl_map.controller_layout()?;
+    let kinds: Vec<SignalKind> = plant_map
+        .signals()
+        .iter()
+        .map(|sg| kind(sg.quantity))
+        .collect();
+    let period = Nanos((s.period_s() * 1e9).round() as u64);
+    let timeouts = setup
+        .watchdog
+        .validate(period)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut link_cfg = setup.link.clone();
+    link_cfg.echo_slot = plant_map.slot_of("echo_seq");
+    let link =
+        Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?;
+    let capacity = match setup.clocking {
+        Clocking::OnFrame { resend: true } => 2 * setup.steps as usize + 64,
+        _ => 8192,
+    };
+    let (tx, rx) = telemetry::channel::<Telemetry>(capacity);
+    let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
+    std::fs::create_dir_all(&setup.out)?;
+    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?;
+    let rec_file = std::io::BufWriter::new(std::fs::File::create(setup.out.join("session.rec"))?);
+    let rec_header = record::Header {
+        format: format!("{:?}", link_cfg.format),
+        n_dg: n as u16,
+        period_ns: period.0,
+        start_unix_ns: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0),
+        start_mono_ns: crate::rtsys::monotonic_ns(),
+    };
+    let writer = RecordWriter::new(rec_file, &rec_header)?;
+    let sink = RunSink {
+        recorder,
+        writer,
+        error: None,
+    };
+    let logger = Logger::spawn("resync-log", rx, Duration::from_micros(200), sink)?;
+
+    let heartbeat = Arc::new(AtomicU64::new(0));
+    let mut cycle = FirmwareCycle::new(FirmwareParts {
+        link,
+        plant,
+        ctrl,
+        kinds,
+        ranges: setup.watchdog.ranges,
+        law: s.build_law(),
+        attack: s.build_attack(),
+        watchdog: Watchdog::new(timeouts),
+        clocking: setup.clocking,
+        period_s: s.period_s(),
+        steps_limit: setup.steps,
+        telemetry: tx,
+        heartbeat,
+        report: s.report.clone(),
+    });
+    let mut exec_cfg = setup.executor.clone();
+    exec_cfg.period_us = (s.period_s() * 1e6).round() as u32;
+    exec_cfg.mode = match setup.clocking {
+        Clocking::OnFrame { .. } => TimingMode::OnFrame,
+        Clocking::Periodic => TimingMode::Periodic,
+    };
+    let timing = exec_cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let require_rt = exec_cfg.require_rt;
+    let lockstep = setup.clocking == (Clocking::OnFrame { resend: true });
+    let stop_rt = stop;
+    let wall = std::time::Instant::now();
+    let handle = executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
+        let mut ex = Executor::with_timing(timing.for_rt(&rt), MonotonicClock);
+        if lockstep {
+            cycle.send_sync(Nanos(crate::rtsys::monotonic_ns()));
+        }
+        let end = ex.run(&mut cycle, &stop_rt);
+        cycle.send_failsafe(Nanos(crate::rtsys::monotonic_ns()));
+        let summary: TimingSummary = ex.summary();
+        (cycle, summary, rt, end)
+    })?;
+    let (cycle, timing_summary, rt, _end) = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("the RT thread panicked"))?;
+    let elapsed = wall.elapsed().as_secs_f64();
+    eprintln!("real-time: {rt}");
+    if require_rt && rt.any_refused() {
+        anyhow::bail!("--require-rt: a real-time request was refused ({rt})");
+    }
+    let counts = cycle.counts();
+    let link_stats = cycle.link().stats();
+    let transitions: Vec<serde_json::Value> = cycle
+        .watchdog()
+        .transitions()
+        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .collect();
+    let diverged = cycle.diverged();
+    let wd_counts = cycle.watchdog().counts();
+    drop(cycle); // drops the telemetry sender: the logger drains and stops
+    let end = logger
+        .join()
+        .map_err(|_| anyhow::anyhow!("the logger thread panicked"))?;
+    let RunSink {
+        recorder,
+        writer,
+        error,
+    } = end.sink;
+    if let Some(e) = error {
+        return Err(e).context("writing the run's files");
+    }
+    writer.finish()?;
+    let mut summary = Summary {
+        law: format!("{:?}", s.law.kind).to_lowercase(),
+        attack: s.attack_label(),
+        discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
+        rate_hz: s.rate_hz,
+        duration_s: s.duration_s,
+        clamp_events: counts.clamp_events,
+        nonfinite_events: counts.nonfinite_events + counts.frames_rejected,
+        ..Summary::default()
+    };
+    if let Some(d) = diverged {
+        summary.diverged = true;
+        summary.diverged_reason = Some(d.to_string());
+    }
+    let series = recorder.finish(&mut summary)?;
+    summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
+    summary.realtime_factor = if elapsed > 0.0 {
+        summary.steps as f64 * s.period_s() / elapsed
+    } else {
+        0.0
+    };
+    summary.link = Some(serde_json::json!({
+        "stats": link_stats,
+        "cycles": counts,
+        "telemetry_dropped": end.dropped,
+    }));
+    summary.watchdog = Some(serde_json::json!({ "transitions": transitions, "counts": wd_counts }));
+    summary.timing = Some(serde_json::to_value(timing_summary)?);
+    report::write_summary(&setup.out, &summary)?;
+    Ok(RunResult { summary, series })
+}
+
+/// Two free loopback UDP ports (bound and released; the window in which another program could
+/// take one is a few microseconds).
+fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
+    let a = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    let b = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    Ok((a.local_addr()?, b.local_addr()?))
+}
+
+/// `resync sil`.
+pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
+    let s = a.scenario.load()?;
+    let out = a.scenario.out.clone();
+    let result = run_sil(&s, a.mode, &out, a.require_rt)?;
+    if !a.no_plots {
+        let label = format!(
+            "SIL {:?}: {} law, {} attack",
+            a.mode, result.summary.law, result.summary.attack
+        );
+        crate::plot::plot_run(&out, &label, &result.series)
+            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+    }
+    crate::sim_cmd::print_summary(&out, &result.summary);
+    if let Some(t) = &result.summary.timing {
+        println!("timing: {t}");
+    }
+    Ok(())
+}
+
+/// The SIL run itself (for the binary and the tests): `op5650-emu` in a thread pinned to CPU 1,
+/// the firmware's RT thread pinned to CPU 0, real UDP on loopback.
+pub fn run_sil(
+    s: &Scenario,
+    mode: SilMode,
+    out: &Path,
+    require_rt: bool,
+) -> anyhow::Result<RunResult> {
+    let (ctrl_addr, emu_addr) = free_ports()?;
+    let mut emu_cfg = plant_model::emu::EmuConfig::new(
+        s.plant.clone(),
+        LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
+    );
+    emu_cfg.attack = s.attack.clone();
+    emu_cfg.period_s = s.period_s();
+    emu_cfg.mode = match mode {
+        SilMode::Realtime => plant_model::emu::EmuMode::Realtime,
+        SilMode::Lockstep => plant_model::emu::EmuMode::Lockstep,
+    };
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let emu_stop2 = emu_stop.clone();
+    let emu = std::thread::Builder::new()
+        .name("op5650-emu".into())
+        .spawn(move || {
+            let _ = crate::rtsys::apply(&crate::rtsys::RtRequest {
+                priority: 70,
+                mlockall: false,
+                cpu: Some(1),
+            });
+            plant_model::emu::run(&emu_cfg, &emu_stop2)
+        })?;
+    let executor = ExecutorConfig {
+        cpu: Some(0),
+        require_rt,
+        ..ExecutorConfig::default()
+    };
+    let setup = RunSetup {
+        link: LinkConfig::new(ctrl_addr, emu_addr, Format::OpalAsyncIp),
+        executor,
+        watchdog: WatchdogConfig::default(),
+        // Each emulator frame starts a cycle: the OP5650's own rate paces the firmware.
+        clocking: Clocking::OnFrame {
+            resend: mode == SilMode::Lockstep,
+        },
+        out: out.to_path_buf(),
+        steps: s.steps(),
+    };
+    if mode == SilMode::Realtime {
+        // Let the emulator start its clock and send its first frames.
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let result = run_firmware(s, setup, crate::rtsys::shutdown_flag());
+    emu_stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let emu_report = emu
+        .join()
+        .map_err(|_| anyhow::anyhow!("the emulator thread panicked"))?;
+    let mut result = result?;
+    if let Ok(r) = emu_report {
+        if let Some(link) = result.summary.link.as_mut() {
+            link["emulator"] = serde_json::to_value(r)?;
+        }
+        report::write_summary(out, &result.summary)?;
+    }
+    Ok(result)
+}
+
+/// `resync run`.
+pub fn run(a: &RunArgs) -> anyhow::Result<()> {
+    let path = a.config.to_string_lossy().to_string();
+    let s = Scenario::load(&path)?;
+    let s = match a.duration {
+        Some(d) => s.with(&crate::scenario::Overrides {
+            duration_s: Some(d),
+            ..Default::default()
+        })?,
+        None => s,
+    };
+    let mut link = s
+        .link
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("{path}: a `[link]` table is required by `resync run`"))?;
+    if let Some(l) = a.local {
+        link.local = l;
+    }
+    if let Some(r) = a.remote {
+        link.remote = r;
+    }
+    let mut executor = s.executor.clone().unwrap_or_default();
+    executor.require_rt |= a.require_rt;
+    let setup = RunSetup {
+        link,
+        executor,
+        watchdog: s.watchdog.unwrap_or_default(),
+        clocking: match s.executor.as_ref().map(|e| e.mode) {
+            Some(TimingMode::OnFrame) => Clocking::OnFrame { resend: false },
+            _ => Clocking::Periodic,
+        },
+        out: a.out.clone(),
+        steps: s.steps(),
+    };
+    crate::rtsys::install_shutdown_signals()?;
+    let result = run_firmware(&s, setup, crate::rtsys::shutdown_flag())?;
+    crate::sim_cmd::print_summary(&a.out, &result.summary);
+    Ok(())
+}
+
+/// `resync opal-map`: the signal table and ports for the OPAL-RT blocks.
+pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
+    let s = Scenario::load(&a.config)?;
+    let n = s.graph.followers.len();
+    if let Some(l) = &s.link {
+        println!(
+            "controller (resync) at {} ⇄ OP5650 at {}, format {:?}",
+            l.local, l.remote, l.format
+        );
+        println!(
+            "OpIPSocketCtrl: remote = {} (resync), local port = {}",
+            l.local,
+            l.remote.port()
+        );
+    } else {
+        println!("(no [link] table: ports not configured; format opal-asyncip)");
+    }
+    for (title, map) in [
+        (
+            "OP5650 → resync (OpAsyncSend)",
+            SignalMap::plant_to_controller_default(n),
+        ),
+        (
+            "resync → OP5650 (OpAsyncRecv)",
+            SignalMap::controller_to_plant_default(n),
+        ),
+    ] {
+        println!(
+            "\n{title}: {} signals, {} data bytes (msg_len)",
+            map.len(),
+            8 * map.len()
+        );
+        println!("{:>5}  {:<14} {:<8}", "index", "name", "unit");
+        for (i, sg) in map.signals().iter().enumerate() {
+            println!("{:>5}  {:<14} {:<8}", i, sg.name, sg.unit);
+        }
+    }
+    Ok(())
+}
