@@ -1,0 +1,95 @@
+//! The emulator's loop allocates nothing per frame (lockstep and realtime): a counting global
+//! allocator, read before and after many exchanges once warmed up. One test in this binary, so
+//! no other test thread allocates meanwhile; the test side uses fixed buffers only.
+#![cfg(feature = "emu")]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use hil_bridge::link::LinkConfig;
+use hil_bridge::signals::SignalMaps;
+use hil_bridge::wire::Format;
+use plant_model::emu::{EmuConfig, EmuMode, Emulator};
+use plant_model::PlantParams;
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn exchange_allocations(mode: EmuMode) -> u64 {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let link = LinkConfig::new(
+        "127.0.0.1:0".parse().unwrap(),
+        sock.local_addr().unwrap(),
+        Format::OpalAsyncIp,
+    );
+    let mut cfg = EmuConfig::new(PlantParams::paper_4dg(), link);
+    cfg.mode = mode;
+    cfg.attack.preset = Some(plant_model::attack::Preset::Table1);
+    let emu = Emulator::open(&cfg).unwrap();
+    let addr = emu.local_addr().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let h = std::thread::spawn(move || emu.run(&s2));
+
+    let maps = SignalMaps::default_for(4);
+    let cl = maps.controller_layout().clone();
+    let mut v = [0.0f64; 64];
+    let mut vals = [0.0f64; 64];
+    let mut tx = [0u8; 1024];
+    let mut rx = [0u8; 1024];
+    let rates = [(0.01, 0.02); 4];
+    sock.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let mut seq = 0u32;
+    let send = |seq: u32, mode: f64, v: &mut [f64], tx: &mut [u8]| {
+        cl.write(&mut v[..cl.len], seq, 0, mode, &rates);
+        let n = Format::OpalAsyncIp
+            .encode(seq, 0, &v[..cl.len], tx)
+            .unwrap();
+        sock.send_to(&tx[..n], addr).unwrap();
+    };
+    if mode == EmuMode::Lockstep {
+        send(0, 0.0, &mut v, &mut tx);
+    }
+    let mut before = 0;
+    for i in 0..1200 {
+        let (n, _) = sock.recv_from(&mut rx).expect("plant frame");
+        Format::OpalAsyncIp.decode(&rx[..n], &mut vals).unwrap();
+        if i == 200 {
+            before = ALLOCS.load(Ordering::Relaxed);
+        }
+        seq += 1;
+        send(seq, 1.0, &mut v, &mut tx);
+    }
+    let after = ALLOCS.load(Ordering::Relaxed);
+    stop.store(true, Ordering::Relaxed);
+    let r = h.join().unwrap();
+    assert!(r.frames_applied >= 1000, "{}", r.frames_applied);
+    after - before
+}
+
+#[test]
+fn loop_allocates_nothing_per_frame() {
+    assert_eq!(exchange_allocations(EmuMode::Lockstep), 0, "lockstep");
+    assert_eq!(exchange_allocations(EmuMode::Realtime), 0, "realtime");
+}
