@@ -313,11 +313,7 @@ fn listen_cmd(
         } else {
             match decode_json(format, &buf[..n], values) {
                 Ok((frame, seq)) => {
-                    stats.received_ok += 1;
-                    match seq {
-                        Some(s) => line["seq_event"] = json!(stats.observe_seq(s)),
-                        None => stats.seq.in_order += 1,
-                    }
+                    line["newest"] = json!(stats.count_decoded(seq));
                     line["frame"] = frame;
                 }
                 Err(e) => {

@@ -196,6 +196,7 @@ fn listen_prints_frames_and_stats() {
         .collect();
     assert_eq!(lines.len(), 4, "{stdout}");
     assert_eq!(lines[0]["frame"]["msg_id"], 5);
+    assert_eq!(lines[0]["newest"], true);
     assert_eq!(lines[0]["src"], tx.local_addr().unwrap().to_string());
     assert!(lines[0]["t_unix_ns"].as_u64().unwrap() > 0);
     assert_eq!(lines[1]["reason"], "truncated");

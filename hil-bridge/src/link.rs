@@ -202,7 +202,7 @@ struct SentAt {
 /// and `received_ok = seq.in_order + seq.reordered + seq.duplicated + seq.stale` (frames
 /// without a sequence number count as in order). `seq.lost` counts numbers skipped and never
 /// seen late.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct LinkStats {
     /// Datagrams read from the socket, from anyone.
     pub datagrams: u64,
@@ -232,63 +232,39 @@ pub struct LinkStats {
     #[serde(skip)]
     tracker: SeqTracker,
     #[serde(skip)]
-    ring: [SentAt; RTT_RING],
+    ring: SendRing,
 }
 
-impl Default for LinkStats {
+/// Send times by `seq mod RTT_RING` (a newtype: arrays this long have no `Default`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct SendRing([SentAt; RTT_RING]);
+
+impl Default for SendRing {
     fn default() -> Self {
-        LinkStats::new(DEFAULT_RESTART_AFTER)
+        SendRing([SentAt::default(); RTT_RING])
     }
 }
 
 impl LinkStats {
     /// Counters at zero, restart threshold `restart_after` for the sequence tracker.
-    pub const fn new(restart_after: u32) -> LinkStats {
-        const EMPTY: SentAt = SentAt {
-            seq: 0,
-            t_ns: 0,
-            filled: false,
-            pending: false,
-        };
+    pub fn new(restart_after: u32) -> LinkStats {
         LinkStats {
-            datagrams: 0,
-            foreign: 0,
-            malformed: MalformedCounts {
-                truncated: 0,
-                length_mismatch: 0,
-                bad_msg_len: 0,
-                too_many_values: 0,
-                buffer_too_small: 0,
-                bad_version: 0,
-                bad_type: 0,
-                bad_reserved: 0,
-                field_range: 0,
-            },
-            received_ok: 0,
-            seq: SeqCounts {
-                in_order: 0,
-                lost: 0,
-                reordered: 0,
-                duplicated: 0,
-                stale: 0,
-                restarts: 0,
-            },
-            superseded: 0,
-            recv_errors: 0,
-            sent: 0,
-            send_would_block: 0,
-            send_errors: 0,
-            encode_errors: 0,
-            rtt: RttStats {
-                samples: 0,
-                last_ns: 0,
-                min_ns: 0,
-                max_ns: 0,
-                sum_ns: 0,
-                unmatched: 0,
-            },
             tracker: SeqTracker::new(restart_after),
-            ring: [EMPTY; RTT_RING],
+            ..LinkStats::default()
+        }
+    }
+
+    /// Count a datagram from the remote that decoded, with its sequence number if it has
+    /// one: returns true if it is the newest so far (the one to act on). Frames without a
+    /// sequence number count as in order. O(1).
+    pub fn count_decoded(&mut self, seq: Option<u32>) -> bool {
+        self.received_ok += 1;
+        match seq {
+            Some(s) => self.observe_seq(s).is_newest(),
+            None => {
+                self.seq.in_order += 1;
+                true
+            }
         }
     }
 
@@ -307,7 +283,7 @@ impl LinkStats {
     /// Remember that `seq` was sent at `now_ns`, for [`observe_echo`](Self::observe_echo).
     /// O(1): the ring slot is `seq mod RTT_RING`.
     pub fn note_sent(&mut self, seq: u32, now_ns: u64) {
-        if let Some(slot) = self.ring.get_mut(seq as usize % RTT_RING) {
+        if let Some(slot) = self.ring.0.get_mut(seq as usize % RTT_RING) {
             *slot = SentAt {
                 seq,
                 t_ns: now_ns,
@@ -321,7 +297,7 @@ impl LinkStats {
     /// time a sent number is echoed (later repeats of the same echo return `None` and count
     /// nothing; an echo not in the ring counts as unmatched). O(1).
     pub fn observe_echo(&mut self, echo_seq: u32, now_ns: u64) -> Option<u64> {
-        let slot = self.ring.get_mut(echo_seq as usize % RTT_RING)?;
+        let slot = self.ring.0.get_mut(echo_seq as usize % RTT_RING)?;
         if !slot.filled || slot.seq != echo_seq {
             self.rtt.unmatched += 1;
             return None;
@@ -521,21 +497,13 @@ impl Link {
                     continue;
                 }
             };
-            self.stats.received_ok += 1;
             let seq = h.seq.or_else(|| {
                 let slot = self.seq_slot.unwrap_or(0);
                 matches!(self.format, Format::Raw { .. })
                     .then(|| scratch.get(slot).map(|v| *v as u32))
                     .flatten()
             });
-            let newest = match seq {
-                Some(s) => self.stats.observe_seq(s).is_newest(),
-                None => {
-                    self.stats.seq.in_order += 1;
-                    true
-                }
-            };
-            if !newest {
+            if !self.stats.count_decoded(seq) {
                 continue;
             }
             if best.is_some() {
