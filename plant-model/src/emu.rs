@@ -20,7 +20,10 @@
 //! `resync sim` uses), never a running sum.
 //!
 //! Frames from the controller are refused and counted (never applied) when their length is
-//! not the controller map's, a value is not finite, or `mode` is not 0, 1 or 2.
+//! not the controller map's, a value is not finite, or `mode` is not 0, 1 or 2; in lockstep a
+//! refused frame is answered with the unchanged measurement (`echo_seq` still the last valid
+//! frame's). A duplicate in lockstep is answered again with the last reply, not advanced.
+//! `echo_seq` is −1 before any valid controller frame.
 //!
 //! The hot loop allocates nothing: every buffer is sized in [`Emulator::open`]. Time comes from
 //! one `Instant` taken at the start of [`Emulator::run`]; the plant, the attack and the link are
