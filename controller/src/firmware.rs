@@ -66,6 +66,10 @@ pub struct CycleCounts {
     pub outputs_sanitized: u64,
     pub plant_restarts: u64,
     pub resends: u64,
+    /// Plant frames that repeated the last one's sequence (ignored).
+    pub repeated_frames: u64,
+    /// Plant frames whose echo_seq was not our last frame (it arrived late or was lost).
+    pub echo_mismatches: u64,
 }
 
 /// The firmware's per-period state, built once at start-up.
@@ -90,6 +94,8 @@ pub struct FirmwareCycle {
     mu: [(f64, f64); MAX_DG],
     n: usize,
     seq: u32,
+    /// The mode of the last frame sent (a resend repeats it).
+    last_mode: f64,
     last_plant_seq: u32,
     have_frame: bool,
     restarts_seen: u64,
@@ -156,6 +162,7 @@ impl FirmwareCycle {
             mu: [(0.0, 0.0); MAX_DG],
             n,
             seq: 0,
+            last_mode: mode::SYNC,
             last_plant_seq: 0,
             have_frame: false,
             restarts_seen: 0,
@@ -236,15 +243,23 @@ impl FirmwareCycle {
             .format()
             .encode(seq, 0, values, &mut self.tx_bytes)
         {
-            let _ = self.telemetry.send(Telemetry::Datagram(Datagram::capture(
-                now,
-                direction,
-                &self.tx_bytes[..len],
-            )));
+            let d = Datagram::capture(now, direction, &self.tx_bytes[..len]);
+            self.emit(Telemetry::Datagram(d));
+        }
+    }
+
+    /// To the logger: never blocking in real time (a full channel drops and counts); in
+    /// lockstep, which is not real-time, waiting so no record is lost.
+    fn emit(&self, item: Telemetry) {
+        if self.clocking == (Clocking::OnFrame { resend: true }) {
+            self.telemetry.send_wait(item);
+        } else {
+            self.telemetry.send(item);
         }
     }
 
     fn send(&mut self, now: Nanos, mode: f64) {
+        self.last_mode = mode;
         let mut flat = [0.0f64; 2 * MAX_DG];
         for (i, r) in self.rates[..self.n].iter().enumerate() {
             flat[2 * i] = r.0;
@@ -331,16 +346,26 @@ impl crate::executor::Cycle for FirmwareCycle {
         let start = *self.start.get_or_insert(tick.deadline);
         self.counts.cycles += 1;
         self.heartbeat.fetch_add(1, Ordering::Relaxed);
-        let got = match self.clocking {
+        let mut got = match self.clocking {
             Clocking::Periodic => self.receive(now),
             Clocking::OnFrame { .. } => std::mem::take(&mut self.have_frame),
         };
+        let lockstep = self.clocking == (Clocking::OnFrame { resend: true });
+        let repeated = self.counts.frames_ok > 0 && self.plant.seq(&self.rx) == self.last_plant_seq;
+        // In lockstep only the answer to our last frame moves time on; an answer to an older
+        // one (a resend crossed the reply) carries nothing new.
+        let stale_echo =
+            lockstep && self.plant.echo_seq(&self.rx) != Some(self.seq.wrapping_sub(1));
+        if got && (repeated || stale_echo) {
+            self.counts.repeated_frames += 1;
+            got = false;
+        }
         if self.clocking == (Clocking::OnFrame { resend: true }) && !got {
             // The plant waits for us in lockstep: our last frame may have been lost; send it
             // again (the emulator answers a repeated sequence without advancing).
             if tick.trigger == Trigger::Timeout && self.seq > 0 {
                 self.seq = self.seq.wrapping_sub(1);
-                self.send(now, mode::RUN);
+                self.send(now, self.last_mode);
                 self.counts.resends += 1;
             }
             return CycleControl::Continue;
@@ -363,9 +388,11 @@ impl crate::executor::Cycle for FirmwareCycle {
         };
         if status == FrameStatus::Ok {
             let seq = self.plant.seq(&self.rx);
-            // A plant frame that did not see our last frame applied breaks the prediction.
+            // A plant frame that did not see our last frame applied: the last period's residual
+            // cannot be computed; hold the previous estimate.
             if self.plant.echo_seq(&self.rx) != Some(self.seq.wrapping_sub(1)) {
-                self.law.reset_prediction();
+                self.counts.echo_mismatches += 1;
+                self.law.distrust_last_step();
             }
             self.last_plant_seq = seq;
         }
@@ -405,11 +432,11 @@ impl crate::executor::Cycle for FirmwareCycle {
                 self.counts.law_steps += 1;
                 self.attack.eval(t, &mut self.mu[..self.n]);
                 let row = self.row(t);
-                let _ = self.telemetry.send(Telemetry::Step(row));
+                self.emit(Telemetry::Step(row));
             }
             (Reaction::Run, _) => {
                 // Normal link, but nothing usable this cycle: hold the last rates one period.
-                self.law.reset_prediction();
+                self.law.distrust_last_step();
             }
             (Reaction::HoldZeroRates { .. }, _) => {
                 self.rates = [(0.0, 0.0); MAX_DG];

@@ -146,11 +146,7 @@ pub fn run_firmware(
     link_cfg.echo_slot = plant_map.slot_of("echo_seq");
     let link =
         Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?;
-    let capacity = match setup.clocking {
-        Clocking::OnFrame { resend: true } => 2 * setup.steps as usize + 64,
-        _ => 8192,
-    };
-    let (tx, rx) = telemetry::channel::<Telemetry>(capacity);
+    let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     std::fs::create_dir_all(&setup.out)?;
     let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?;
@@ -196,9 +192,14 @@ pub fn run_firmware(
         Clocking::OnFrame { .. } => TimingMode::OnFrame,
         Clocking::Periodic => TimingMode::Periodic,
     };
+    let lockstep = setup.clocking == (Clocking::OnFrame { resend: true });
+    if lockstep {
+        // The plant answers within microseconds and waits for us: poll the whole period
+        // instead of sleeping to the expected arrival, so lockstep runs as fast as it can.
+        exec_cfg.spin_us = Some(exec_cfg.period_us);
+    }
     let timing = exec_cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     let require_rt = exec_cfg.require_rt;
-    let lockstep = setup.clocking == (Clocking::OnFrame { resend: true });
     let stop_rt = stop;
     let wall = std::time::Instant::now();
     let handle = executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {

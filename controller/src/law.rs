@@ -337,7 +337,10 @@ pub fn implicit_error(xi: f64, a: f64, e_phi: f64, eta: f64) -> f64 {
 /// What an agent remembers of its last step, for the actuation residual.
 #[derive(Clone, Copy, Debug, Default)]
 struct LastStep {
+    /// The setpoints and rates below are those of the last period as the plant applied them.
     valid: bool,
+    /// The last residual estimate (held over a step whose data cannot be trusted).
+    residual: (f64, f64),
     dt: f64,
     omega_n: f64,
     v_n: f64,
@@ -436,21 +439,33 @@ impl Law {
         (self.agents[i].f, self.agents[i].v)
     }
 
-    /// Forgets the last step, so the next one predicts no actuation residual: call it when a
-    /// frame was lost or the plant restarted (the rate we sent may not have been applied). O(N).
+    /// Forgets the actuation residual entirely: the next step predicts none. Call it when the
+    /// plant restarted or the rates were held at zero (Holding, FailSafe). O(N).
     pub fn reset_prediction(&mut self) {
+        self.agents.iter_mut().for_each(|a| {
+            a.last.valid = false;
+            a.last.residual = (0.0, 0.0);
+        });
+    }
+
+    /// The last period's data cannot be trusted (a frame was missed, or the plant applied
+    /// another of our frames than the last): the next step keeps the previous residual estimate
+    /// instead of computing one. The attack changes little in one period, so this is far better
+    /// than predicting none. O(N).
+    pub fn distrust_last_step(&mut self) {
         self.agents.iter_mut().for_each(|a| a.last.valid = false);
     }
 
     /// The actuation residual r = (x_k − x_{k−1})/h − u_{k−1} of agent i (frequency, voltage),
-    /// limited to ±rate_max; zero when there is no valid last step or prediction is off. O(1).
+    /// limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
+    /// reset or when prediction is off. O(1).
     fn actuation_residual(&self, i: usize, m: &Measurement) -> (f64, f64) {
         let last = &self.agents[i].last;
-        if !(self.cfg.predict_actuation
-            && last.valid
-            && self.cfg.discretisation == Discretisation::Implicit)
-        {
+        if !(self.cfg.predict_actuation && self.cfg.discretisation == Discretisation::Implicit) {
             return (0.0, 0.0);
+        }
+        if !last.valid {
+            return last.residual;
         }
         let r = |x: f64, x0: f64, u0: f64, lim: f64| {
             let r = (x - x0) / last.dt - u0;
@@ -540,6 +555,7 @@ impl Law {
             let a = &mut self.agents[i];
             a.last = LastStep {
                 valid: true,
+                residual: (r_f, r_v),
                 dt,
                 omega_n: meas[i].omega_n,
                 v_n: meas[i].v_n,

@@ -70,6 +70,17 @@ impl<T: Copy + Send> TelemetryTx<T> {
         }
     }
 
+    /// Hands `item` to the logger, waiting while the channel is full; for runs that are not
+    /// real-time (lockstep SIL, replay), where losing a record would break the comparison with
+    /// `resync sim`. Returns false (and counts a drop) only if the logger is gone.
+    pub fn send_wait(&self, item: T) -> bool {
+        if self.tx.send(item).is_ok() {
+            return true;
+        }
+        self.dropped.fetch_add(1, Ordering::Relaxed);
+        false
+    }
+
     /// Records dropped so far (all clones).
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
