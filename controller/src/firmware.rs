@@ -13,7 +13,7 @@ use crate::report::{DgRow, StepRow, MAX_DG};
 use crate::scenario::ReportConfig;
 use crate::telemetry::TelemetryTx;
 use crate::watchdog::{self, FrameStatus, InputRanges, Reaction, SignalKind, Watchdog};
-use hil_bridge::link::{Link, SendOutcome};
+use hil_bridge::link::{Link, SendOutcome, Transport};
 use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout};
 use plant_model::attack::Attack;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -73,8 +73,8 @@ pub struct CycleCounts {
 }
 
 /// The firmware's per-period state, built once at start-up.
-pub struct FirmwareCycle {
-    link: Link,
+pub struct FirmwareCycle<L: Transport = Link> {
+    link: L,
     plant: PlantFrameLayout,
     ctrl: ControllerFrameLayout,
     kinds: [SignalKind; MAX_VALUES],
@@ -109,8 +109,8 @@ pub struct FirmwareCycle {
 }
 
 /// Everything the cycle is built from.
-pub struct FirmwareParts {
-    pub link: Link,
+pub struct FirmwareParts<L: Transport = Link> {
+    pub link: L,
     pub plant: PlantFrameLayout,
     pub ctrl: ControllerFrameLayout,
     pub kinds: Vec<SignalKind>,
@@ -128,9 +128,9 @@ pub struct FirmwareParts {
     pub report: ReportConfig,
 }
 
-impl FirmwareCycle {
+impl<L: Transport> FirmwareCycle<L> {
     /// Builds the cycle. Allocates nothing later.
-    pub fn new(p: FirmwareParts) -> Self {
+    pub fn new(p: FirmwareParts<L>) -> Self {
         let n = p.law.len();
         assert!(n <= MAX_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
         let mut kinds = [SignalKind::Finite; MAX_VALUES];
@@ -184,7 +184,7 @@ impl FirmwareCycle {
         &self.watchdog
     }
 
-    pub fn link(&self) -> &Link {
+    pub fn link(&self) -> &L {
         &self.link
     }
 
@@ -330,7 +330,7 @@ impl FirmwareCycle {
     }
 }
 
-impl FrameSource for FirmwareCycle {
+impl<L: Transport> FrameSource for FirmwareCycle<L> {
     /// On-frame (lockstep) trigger: a non-blocking drain of the socket. O(datagrams queued).
     fn poll(&mut self, now: Nanos) -> bool {
         if self.receive(now) {
@@ -340,7 +340,7 @@ impl FrameSource for FirmwareCycle {
     }
 }
 
-impl crate::executor::Cycle for FirmwareCycle {
+impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
     fn run_cycle(&mut self, tick: &Tick) -> CycleControl {
         let now = tick.woke;
         let start = *self.start.get_or_insert(tick.deadline);

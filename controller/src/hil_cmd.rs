@@ -321,6 +321,8 @@ pub fn run_sil(
         SilMode::Realtime => plant_model::emu::EmuMode::Realtime,
         SilMode::Lockstep => plant_model::emu::EmuMode::Lockstep,
     };
+    // Bind (and settle the plant) before the firmware sends its first frame, so none is lost.
+    let emulator = plant_model::emu::Emulator::open(&emu_cfg)?;
     let emu_stop = Arc::new(AtomicBool::new(false));
     let emu_stop2 = emu_stop.clone();
     let emu = std::thread::Builder::new()
@@ -331,7 +333,7 @@ pub fn run_sil(
                 mlockall: false,
                 cpu: Some(1),
             });
-            plant_model::emu::run(&emu_cfg, &emu_stop2)
+            emulator.run(&emu_stop2)
         })?;
     let executor = ExecutorConfig {
         cpu: Some(0),
@@ -359,12 +361,10 @@ pub fn run_sil(
         .join()
         .map_err(|_| anyhow::anyhow!("the emulator thread panicked"))?;
     let mut result = result?;
-    if let Ok(r) = emu_report {
-        if let Some(link) = result.summary.link.as_mut() {
-            link["emulator"] = serde_json::to_value(r)?;
-        }
-        report::write_summary(out, &result.summary)?;
+    if let Some(link) = result.summary.link.as_mut() {
+        link["emulator"] = serde_json::to_value(emu_report)?;
     }
+    report::write_summary(out, &result.summary)?;
     Ok(result)
 }
 

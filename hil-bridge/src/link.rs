@@ -629,3 +629,32 @@ mod tests {
         assert!(j.get("tracker").is_none());
     }
 }
+
+/// What the firmware cycle needs of a link: the UDP [`Link`], or a stand-in (recorded frames
+/// for `resync replay`, a fault-injecting wrapper in tests). Same contract as [`Link`]:
+/// non-blocking, no allocation, time passed in.
+pub trait Transport {
+    /// See [`Link::recv_latest`].
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header>;
+    /// See [`Link::send_at`].
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome;
+    /// See [`Link::stats`].
+    fn stats(&self) -> LinkStats;
+    /// See [`Link::format`].
+    fn format(&self) -> Format;
+}
+
+impl Transport for Link {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+        Link::recv_latest(self, now_ns, values)
+    }
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
+        Link::send_at(self, seq, values, now_ns)
+    }
+    fn stats(&self) -> LinkStats {
+        Link::stats(self)
+    }
+    fn format(&self) -> Format {
+        Link::format(self)
+    }
+}
