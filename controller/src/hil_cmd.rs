@@ -13,7 +13,7 @@ use crate::sim_cmd::ScenarioArgs;
 use crate::telemetry::{self, Logger};
 use crate::watchdog::{SignalKind, Watchdog, WatchdogConfig};
 use anyhow::Context;
-use hil_bridge::link::{Link, LinkConfig};
+use hil_bridge::link::{Link, LinkConfig, Transport};
 use hil_bridge::signals::{Quantity, SignalMap};
 use hil_bridge::wire::Format;
 use std::net::SocketAddr;
@@ -127,6 +127,21 @@ pub fn run_firmware(
     setup: RunSetup,
     stop: &'static AtomicBool,
 ) -> anyhow::Result<RunResult> {
+    run_firmware_with(s, setup, stop, |link| link)
+}
+
+/// [`run_firmware`] with the opened [`Link`] wrapped by `wrap` (a fault injector, say) before
+/// the cycle uses it.
+pub fn run_firmware_with<T, F>(
+    s: &Scenario,
+    setup: RunSetup,
+    stop: &'static AtomicBool,
+    wrap: F,
+) -> anyhow::Result<RunResult>
+where
+    T: Transport + Send + 'static,
+    F: FnOnce(Link) -> T,
+{
     let n = s.graph.followers.len();
     let plant_map = SignalMap::plant_to_controller_default(n);
     let ctrl_map = SignalMap::controller_to_plant_default(n);
@@ -144,8 +159,9 @@ pub fn run_firmware(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut link_cfg = setup.link.clone();
     link_cfg.echo_slot = plant_map.slot_of("echo_seq");
-    let link =
-        Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?;
+    let link = wrap(
+        Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?,
+    );
     let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     std::fs::create_dir_all(&setup.out)?;
