@@ -12,11 +12,11 @@ use crate::record::{Datagram, Direction};
 use crate::report::{DgRow, StepRow, MAX_DG};
 use crate::scenario::ReportConfig;
 use crate::telemetry::TelemetryTx;
-use crate::watchdog::{self, FrameStatus, InputRanges, Reaction, SignalKind, Watchdog};
+use crate::watchdog::{self, FrameStatus, Heartbeat, InputRanges, Reaction, SignalKind, Watchdog};
 use hil_bridge::link::{Link, SendOutcome, Transport};
 use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout};
 use plant_model::attack::Attack;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
 /// Largest frame in values (the opal-asyncip limit).
@@ -101,7 +101,9 @@ pub struct FirmwareCycle<L: Transport = Link> {
     restarts_seen: u64,
     steps_limit: u64,
     telemetry: TelemetryTx<Telemetry>,
-    heartbeat: Arc<AtomicU64>,
+    heartbeat: Heartbeat,
+    /// Our next sequence number, mirrored for the supervisor's fail-safe frame.
+    seq_mirror: Arc<AtomicU32>,
     counts: CycleCounts,
     stopped_reason: Option<&'static str>,
     report: ReportConfig,
@@ -123,7 +125,8 @@ pub struct FirmwareParts<L: Transport = Link> {
     /// Stop after this many law steps.
     pub steps_limit: u64,
     pub telemetry: TelemetryTx<Telemetry>,
-    pub heartbeat: Arc<AtomicU64>,
+    pub heartbeat: Heartbeat,
+    pub seq_mirror: Arc<AtomicU32>,
     /// The divergence envelope (the same as `resync sim`'s).
     pub report: ReportConfig,
 }
@@ -169,6 +172,7 @@ impl<L: Transport> FirmwareCycle<L> {
             steps_limit: p.steps_limit,
             telemetry: p.telemetry,
             heartbeat: p.heartbeat,
+            seq_mirror: p.seq_mirror,
             counts: CycleCounts::default(),
             stopped_reason: None,
             report: p.report,
@@ -290,6 +294,7 @@ impl<L: Transport> FirmwareCycle<L> {
             self.capture(now, Direction::ControllerToPlant);
         }
         self.seq = self.seq.wrapping_add(1);
+        self.seq_mirror.store(self.seq, Ordering::Relaxed);
     }
 
     fn read_measurements(&mut self) {
@@ -345,7 +350,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         let now = tick.woke;
         let start = *self.start.get_or_insert(tick.deadline);
         self.counts.cycles += 1;
-        self.heartbeat.fetch_add(1, Ordering::Relaxed);
+        self.heartbeat.beat();
         let mut got = match self.clocking {
             Clocking::Periodic => self.receive(now),
             Clocking::OnFrame { .. } => std::mem::take(&mut self.have_frame),

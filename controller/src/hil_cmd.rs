@@ -11,14 +11,14 @@ use crate::report::{self, Recorder, Summary};
 use crate::scenario::Scenario;
 use crate::sim_cmd::ScenarioArgs;
 use crate::telemetry::{self, Logger};
-use crate::watchdog::{SignalKind, Watchdog, WatchdogConfig};
+use crate::watchdog::{Heartbeat, SignalKind, Supervisor, Watchdog, WatchdogConfig};
 use anyhow::Context;
 use hil_bridge::link::{Link, LinkConfig, Transport};
 use hil_bridge::signals::{Quantity, SignalMap};
 use hil_bridge::wire::Format;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -159,9 +159,10 @@ where
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut link_cfg = setup.link.clone();
     link_cfg.echo_slot = plant_map.slot_of("echo_seq");
-    let link = wrap(
-        Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?,
-    );
+    let opened =
+        Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?;
+    let supervisor_socket = opened.try_clone_socket()?;
+    let link = wrap(opened);
     let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     std::fs::create_dir_all(&setup.out)?;
@@ -185,7 +186,17 @@ where
     };
     let logger = Logger::spawn("resync-log", rx, Duration::from_micros(200), sink)?;
 
-    let heartbeat = Arc::new(AtomicU64::new(0));
+    let heartbeat = Heartbeat::new();
+    let seq_mirror = Arc::new(AtomicU32::new(0));
+    let supervisor = spawn_supervisor(
+        &heartbeat,
+        &seq_mirror,
+        timeouts.stall_after,
+        supervisor_socket,
+        &link_cfg,
+        &ctrl,
+        n,
+    )?;
     let mut cycle = FirmwareCycle::new(FirmwareParts {
         link,
         plant,
@@ -200,6 +211,7 @@ where
         steps_limit: setup.steps,
         telemetry: tx,
         heartbeat,
+        seq_mirror,
         report: s.report.clone(),
     });
     let mut exec_cfg = setup.executor.clone();
@@ -228,9 +240,11 @@ where
         let summary: TimingSummary = ex.summary();
         (cycle, summary, rt, end)
     })?;
-    let (cycle, timing_summary, rt, _end) = handle
+    let joined = handle
         .join()
-        .map_err(|_| anyhow::anyhow!("the RT thread panicked"))?;
+        .map_err(|_| anyhow::anyhow!("the RT thread panicked"));
+    let stalls = supervisor.stop();
+    let (cycle, timing_summary, rt, _end) = joined?;
     let elapsed = wall.elapsed().as_secs_f64();
     eprintln!("real-time: {rt}");
     if require_rt && rt.any_refused() {
@@ -284,10 +298,54 @@ where
         "cycles": counts,
         "telemetry_dropped": end.dropped,
     }));
-    summary.watchdog = Some(serde_json::json!({ "transitions": transitions, "counts": wd_counts }));
+    summary.watchdog = Some(serde_json::json!({
+        "transitions": transitions,
+        "counts": wd_counts,
+        "supervisor_stalls": stalls,
+    }));
     summary.timing = Some(serde_json::to_value(timing_summary)?);
     report::write_summary(&setup.out, &summary)?;
     Ok(RunResult { summary, series })
+}
+
+/// The supervisor: when the RT thread's heartbeat stops for `stall_after`, it sends the
+/// fail-safe frame (zero rates, mode 2) from the link's own socket and records the stall.
+fn spawn_supervisor(
+    heartbeat: &Heartbeat,
+    seq: &Arc<AtomicU32>,
+    stall_after: Nanos,
+    socket: std::net::UdpSocket,
+    link: &LinkConfig,
+    ctrl: &hil_bridge::signals::ControllerFrameLayout,
+    n: usize,
+) -> anyhow::Result<Supervisor> {
+    let (seq, ctrl, format, remote, dev_id) = (
+        seq.clone(),
+        ctrl.clone(),
+        link.format,
+        link.remote,
+        link.dev_id,
+    );
+    let zero = vec![(0.0, 0.0); n];
+    let mut values = vec![0.0; ctrl.len];
+    let mut bytes = vec![0u8; 8 + 8 * crate::firmware::MAX_VALUES];
+    Ok(Supervisor::spawn(
+        heartbeat.clone(),
+        stall_after,
+        move |_stall| {
+            let k = seq.load(Ordering::Relaxed);
+            ctrl.write(
+                &mut values,
+                k,
+                k.wrapping_sub(1),
+                crate::firmware::mode::FAILSAFE,
+                &zero,
+            );
+            if let Ok(len) = format.encode(k, dev_id, &values, &mut bytes) {
+                let _ = socket.send_to(&bytes[..len], remote);
+            }
+        },
+    )?)
 }
 
 /// Two free loopback UDP ports (bound and released; the window in which another program could

@@ -426,6 +426,12 @@ impl Link {
         })
     }
 
+    /// A second handle on the same socket, for a supervisor thread that must send a fail-safe
+    /// frame from the link's own address when the real-time thread stalls. Start-up only.
+    pub fn try_clone_socket(&self) -> io::Result<UdpSocket> {
+        self.sock.try_clone()
+    }
+
     /// The bound local address (useful with port 0).
     pub fn local_addr(&self) -> io::Result<SocketAddr> {
         self.sock.local_addr()
