@@ -360,6 +360,7 @@ fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
+    crate::rtsys::install_shutdown_signals()?;
     let result = run_sil(&s, a.mode, &out, a.require_rt)?;
     if !a.no_plots {
         let label = format!(
