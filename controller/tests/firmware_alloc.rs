@@ -1,0 +1,195 @@
+//! The firmware cycle allocates nothing: 10 000 cycles of the real `FirmwareCycle` (frame
+//! validation, watchdog, the resilient law of eqs 20–21 on the paper graph, output guard,
+//! encode, telemetry of a row and two datagrams) after 1 000 cycles of warm-up allocate zero
+//! bytes on the cycle's thread. The plant is an in-process `Plant` behind a `Transport`
+//! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
+use controller::executor::{Cycle, FrameSource, Nanos, Tick, Trigger};
+use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use controller::scenario::Scenario;
+use controller::telemetry::{self, Logger};
+use controller::watchdog::{Heartbeat, InputRanges, SignalKind, Watchdog, WatchdogConfig};
+use hil_bridge::link::{LinkStats, SendOutcome, Transport};
+use hil_bridge::signals::SignalMap;
+use hil_bridge::wire::{Format, Header};
+use plant_model::attack::Attack;
+use plant_model::{DgMeasurement, Plant};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::AtomicU32;
+use std::sync::Arc;
+use std::time::Duration;
+
+struct Counting;
+
+thread_local! {
+    static CALLS: Cell<u64> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
+        System.alloc(l)
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
+        System.alloc_zeroed(l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
+        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
+        System.realloc(p, l, new)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+fn calls() -> u64 {
+    CALLS.with(|c| c.get())
+}
+
+/// The plant side of the wire, in-process: applies u + μ, advances one period, answers.
+struct PlantTransport {
+    plant: Plant,
+    attack: Attack,
+    period: f64,
+    k: u64,
+    seq: u32,
+    echo: f64,
+    meas: [DgMeasurement; 4],
+    mu: [(f64, f64); 4],
+    u_f: [f64; 4],
+    u_v: [f64; 4],
+    pending: bool,
+    stats: LinkStats,
+}
+
+impl PlantTransport {
+    fn frame(&self, out: &mut [f64]) -> usize {
+        out[0] = self.seq as f64;
+        out[1] = self.k as f64 * self.period;
+        out[2] = self.echo;
+        for (i, m) in self.meas.iter().enumerate() {
+            let o = 3 + 6 * i;
+            out[o..o + 6].copy_from_slice(&[m.omega, m.v_od, m.p, m.q, m.omega_n, m.v_n]);
+        }
+        27
+    }
+}
+
+impl Transport for PlantTransport {
+    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Header> {
+        if !std::mem::take(&mut self.pending) {
+            return None;
+        }
+        let count = self.frame(values);
+        self.stats.received_ok += 1;
+        Some(Header { seq: Some(self.seq), count, source: 0, ts: None })
+    }
+
+    fn send_at(&mut self, _seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
+        // Controller frame: seq, echo_seq, (u_f, u_v) × 4, mode.
+        let t = self.k as f64 * self.period;
+        self.attack.eval(t, &mut self.mu);
+        for i in 0..4 {
+            self.u_f[i] = values[2 + 2 * i] + self.mu[i].0;
+            self.u_v[i] = values[3 + 2 * i] + self.mu[i].1;
+        }
+        self.echo = values[0];
+        self.plant.set_rates(&self.u_f, &self.u_v);
+        self.plant.advance(self.period).expect("the plant stays finite");
+        self.k += 1;
+        self.plant.measure(&mut self.meas);
+        self.seq += 1;
+        self.pending = true;
+        self.stats.sent += 1;
+        SendOutcome::Sent(8 + 8 * values.len())
+    }
+
+    fn stats(&self) -> LinkStats {
+        self.stats
+    }
+
+    fn format(&self) -> Format {
+        Format::OpalAsyncIp
+    }
+}
+
+#[test]
+fn ten_thousand_firmware_cycles_allocate_nothing() {
+    let s = Scenario::paper();
+    let n = 4;
+    let plant_map = SignalMap::plant_to_controller_default(n);
+    let ctrl_map = SignalMap::controller_to_plant_default(n);
+    let mut plant = Plant::new(&s.plant).unwrap();
+    let mut meas = [DgMeasurement::default(); 4];
+    plant.measure(&mut meas);
+    let transport = PlantTransport {
+        plant,
+        attack: s.build_attack(),
+        period: s.period_s(),
+        k: 0,
+        seq: 0,
+        echo: -1.0,
+        meas,
+        mu: [(0.0, 0.0); 4],
+        u_f: [0.0; 4],
+        u_v: [0.0; 4],
+        pending: true,
+        stats: LinkStats::default(),
+    };
+    let period = Nanos(1_000_000);
+    let timeouts = WatchdogConfig::default().validate(period).unwrap();
+    let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
+    let logger = Logger::spawn("sink", rx, Duration::from_micros(50), |_t: Telemetry| {}).unwrap();
+    let kinds: Vec<SignalKind> = (0..plant_map.len()).map(|_| SignalKind::Finite).collect();
+    let mut cycle = FirmwareCycle::new(FirmwareParts {
+        link: transport,
+        plant: plant_map.plant_layout().unwrap(),
+        ctrl: ctrl_map.controller_layout().unwrap(),
+        kinds,
+        ranges: InputRanges::default(),
+        law: s.build_law(),
+        attack: s.build_attack(),
+        watchdog: Watchdog::new(timeouts),
+        clocking: Clocking::OnFrame { resend: false },
+        period_s: s.period_s(),
+        steps_limit: u64::MAX,
+        telemetry: tx,
+        heartbeat: Heartbeat::new(),
+        seq_mirror: Arc::new(AtomicU32::new(0)),
+        report: s.report.clone(),
+    });
+    let mut run = |k: u64| {
+        let now = Nanos(1_000_000_000 + k * period.0);
+        assert!(cycle.poll(now));
+        let tick = Tick {
+            k,
+            deadline: now,
+            woke: now,
+            period,
+            overruns: 0,
+            skipped: 0,
+            trigger: Trigger::Frame,
+        };
+        cycle.run_cycle(&tick);
+    };
+    // Warm-up: 1 000 cycles (past the start-up transient of the law).
+    for k in 0..1_000 {
+        run(k);
+    }
+    let before = calls();
+    // 10 000 cycles: t = 1 … 11 s, through the attacks that start at 5 s.
+    for k in 1_000..11_000 {
+        run(k);
+    }
+    let allocations = calls() - before;
+    assert_eq!(cycle.counts().law_steps, 11_000, "every cycle ran the law");
+    assert_eq!(cycle.counts().frames_ok, 11_000);
+    assert!(cycle.diverged().is_none());
+    assert_eq!(allocations, 0, "the firmware cycle allocated {allocations} times");
+    drop(cycle);
+    logger.join().unwrap();
+}
