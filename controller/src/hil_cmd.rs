@@ -43,6 +43,11 @@ pub struct SilArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Inject link faults on the controller's link, e.g.
+    /// `loss=0.1,dup=0.01,reorder=0.02,jitter-us=2000,corrupt=0.01,seed=7` or `cut=8..8.5`
+    /// (see `docs/reliability.md`); counted in summary.json `link.faults`.
+    #[arg(long)]
+    pub faults: Option<hil_bridge::fault::FaultSpec>,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -252,6 +257,7 @@ where
     }
     let counts = cycle.counts();
     let link_stats = cycle.link().stats();
+    let cycle_faults = cycle.link().fault_stats();
     let transitions: Vec<serde_json::Value> = cycle
         .watchdog()
         .transitions()
@@ -294,6 +300,7 @@ where
         0.0
     };
     summary.link = Some(serde_json::json!({
+        "faults": cycle_faults,
         "stats": link_stats,
         "cycles": counts,
         "telemetry_dropped": end.dropped,
@@ -361,7 +368,7 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
     crate::rtsys::install_shutdown_signals()?;
-    let result = run_sil(&s, a.mode, &out, a.require_rt)?;
+    let result = run_sil_with_faults(&s, a.mode, &out, a.require_rt, a.faults)?;
     if !a.no_plots {
         let label = format!(
             "SIL {:?}: {} law, {} attack",
@@ -384,6 +391,18 @@ pub fn run_sil(
     mode: SilMode,
     out: &Path,
     require_rt: bool,
+) -> anyhow::Result<RunResult> {
+    run_sil_with_faults(s, mode, out, require_rt, None)
+}
+
+/// [`run_sil`] with the controller's link wrapped in a [`hil_bridge::fault::FaultyTransport`]
+/// when `faults` is given.
+pub fn run_sil_with_faults(
+    s: &Scenario,
+    mode: SilMode,
+    out: &Path,
+    require_rt: bool,
+    faults: Option<hil_bridge::fault::FaultSpec>,
 ) -> anyhow::Result<RunResult> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = plant_model::emu::EmuConfig::new(
@@ -430,7 +449,12 @@ pub fn run_sil(
         // Let the emulator start its clock and send its first frames.
         std::thread::sleep(Duration::from_millis(20));
     }
-    let result = run_firmware(s, setup, crate::rtsys::shutdown_flag());
+    let result = match faults {
+        Some(spec) => run_firmware_with(s, setup, crate::rtsys::shutdown_flag(), move |l| {
+            hil_bridge::fault::FaultyTransport::new(l, spec)
+        }),
+        None => run_firmware(s, setup, crate::rtsys::shutdown_flag()),
+    };
     emu_stop.store(true, std::sync::atomic::Ordering::SeqCst);
     let emu_report = emu
         .join()

@@ -8,11 +8,13 @@
 //! - [`seq`]: the wrapping sequence-number tracker (lost, reordered, duplicate, stale, restart),
 //!   reusable by a fault-injection layer.
 //! - [`link`]: the UDP endpoint (socket2) with its [`link::LinkStats`].
+//! - [`fault`]: a seeded fault injector wrapping any [`link::Transport`] (tests, `resync sil --faults`).
 //!
 //! The library never reads a clock: every function that needs the time takes `now_ns: u64`.
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod fault;
 pub mod link;
 pub mod seq;
 pub mod signals;

@@ -648,6 +648,11 @@ pub trait Transport {
     fn stats(&self) -> LinkStats;
     /// See [`Link::format`].
     fn format(&self) -> Format;
+    /// The fault injector's counters, if this transport is one
+    /// ([`crate::fault::FaultyTransport`]); `None` for a plain link.
+    fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
+        None
+    }
 }
 
 impl Transport for Link {
