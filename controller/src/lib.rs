@@ -15,5 +15,6 @@ pub mod rtsys;
 pub mod scenario;
 pub mod sim;
 pub mod sim_cmd;
+pub mod soak_cmd;
 pub mod telemetry;
 pub mod watchdog;

@@ -24,6 +24,8 @@ enum Command {
     OpalMap(controller::hil_cmd::OpalMapArgs),
     /// Decode, encode and listen to resync datagrams
     Frame(controller::frame_cmd::FrameArgs),
+    /// `resync sil` for a long time (default 1 h): deadline misses, watchdog, RSS, link counters
+    Soak(controller::soak_cmd::SoakArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -34,5 +36,6 @@ fn main() -> anyhow::Result<()> {
         Command::Run(a) => controller::hil_cmd::run(&a),
         Command::OpalMap(a) => controller::hil_cmd::opal_map(&a),
         Command::Frame(a) => controller::frame_cmd::run(&a),
+        Command::Soak(a) => controller::soak_cmd::run(&a),
     }
 }
