@@ -1,0 +1,1367 @@
+//! `resync bench jitter` and `resync bench rtt`: timing benchmarks of the real loop, each beside
+//! a baseline run in the same invocation (the machine is shared and noisy; only ratios taken
+//! minutes apart on the same host mean anything). See `docs/timing.md` for the method.
+//!
+//! - **jitter**: the executor of `resync run` ([`executor::spawn_rt`], [`Executor`] in periodic
+//!   mode, the same real-time requests) driving (1) an empty [`Cycle`] and (2) the full paper
+//!   cycle — [`crate::hil_cmd::run_firmware_with`], the function `resync run` calls, with the
+//!   real [`crate::firmware::FirmwareCycle`] exchanging UDP frames with an `op5650-emu` in
+//!   realtime mode on the other core (as `resync sil` runs it) — and, with `--vs-cyclictest`,
+//!   Debian's cyclictest with the same period, priority, core, mlockall and number of loops.
+//!   Wake-up latency is `cycle start − deadline` for resync and cyclictest's own latency
+//!   (`wake − programmed expiry`): the same quantity.
+//! - **rtt**: the controller ⇄ `op5650-emu` round trip measured by the firmware itself through
+//!   the plant's `echo_seq` slot (lockstep SIL: each controller frame is answered at once), and
+//!   a bare UDP ping-pong of the same datagram sizes on the same cores as its baseline.
+//!
+//! Results go to `DIR/jitter.json` / `DIR/rtt.json` and PNG histograms (log-scale counts).
+//! This module is a measurement tool: it allocates and prints freely outside the timed loops;
+//! inside them it does what the firmware does and nothing more (the probes below add one
+//! atomic store per cycle).
+
+use crate::executor::{self, Cycle, CycleControl, Executor, ExecutorConfig, MonotonicClock, Tick};
+use crate::firmware::Clocking;
+use crate::hil_cmd::{run_firmware_with, RunSetup};
+use crate::rtsys::{self, RtReport, RtRequest};
+use crate::scenario::{Overrides, Scenario};
+use crate::watchdog::WatchdogConfig;
+use anyhow::Context;
+use hdrhistogram::Histogram;
+use hil_bridge::link::{LinkConfig, LinkStats, SendOutcome, Transport};
+use hil_bridge::signals::SignalMap;
+use hil_bridge::wire::{Format, Header};
+use plotters::prelude::*;
+use serde::Serialize;
+use serde_json::json;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub what: BenchWhat,
+}
+
+#[derive(clap::Subcommand, Clone, Debug)]
+pub enum BenchWhat {
+    /// Wake-up latency, compute time and period jitter of the executor (empty cycle and the
+    /// full paper cycle against op5650-emu), optionally beside cyclictest
+    Jitter(JitterArgs),
+    /// Controller ⇄ op5650-emu round trip through the echo slots, beside a bare UDP ping-pong
+    Rtt(RttArgs),
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct JitterArgs {
+    /// Loop period, µs (the full cycle needs a whole multiple of the plant step, 50 µs).
+    #[arg(long, default_value_t = 1000)]
+    pub period_us: u32,
+    /// Length of each measured run, s (empty cycle, full cycle, cyclictest: one after another).
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Keep CPUs busy during the runs (SCHED_OTHER busy loops, started and stopped here).
+    /// Default: every CPU but the measured one; see --load-cpus.
+    #[arg(long)]
+    pub load: bool,
+    /// With --load: which CPUs to keep busy (e.g. `0` for the measured core itself).
+    #[arg(long, value_delimiter = ',')]
+    pub load_cpus: Option<Vec<usize>>,
+    /// Also run cyclictest (rt-tests; installed with apt-get when missing) with the same
+    /// period, priority, core and number of loops, and print the ratios.
+    #[arg(long)]
+    pub vs_cyclictest: bool,
+    /// The measured core (the emulator of the full cycle runs on another one).
+    #[arg(long, default_value_t = 0)]
+    pub cpu: usize,
+    /// SCHED_FIFO priority (0 = SCHED_OTHER), for resync and cyclictest alike.
+    #[arg(long, default_value_t = 80)]
+    pub priority: u8,
+    /// Spin window before each deadline, µs (default: the executor's own rule).
+    #[arg(long)]
+    pub spin_us: Option<u32>,
+    /// Skip the full paper cycle (empty cycle and cyclictest only).
+    #[arg(long)]
+    pub no_full: bool,
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct RttArgs {
+    /// Round trips measured on each side (after a warm-up of 10 %).
+    #[arg(long, default_value_t = 10_000)]
+    pub count: u64,
+    /// Exchange rate of the SIL side, Hz: the emulator advances 1/rate of plant time per
+    /// frame before answering, and that compute is part of the round trip.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// The controller's core (the emulator and the ping-pong server run on another one).
+    #[arg(long, default_value_t = 0)]
+    pub cpu: usize,
+    #[arg(long, default_value_t = 80)]
+    pub priority: u8,
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+}
+
+/// `resync bench …`.
+pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
+    match &a.what {
+        BenchWhat::Jitter(j) => jitter(j),
+        BenchWhat::Rtt(r) => rtt(r),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Statistics
+
+/// The figures of one latency distribution, µs.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Percentiles {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    pub samples: u64,
+}
+
+impl Percentiles {
+    fn of_hdr(h: &Histogram<u64>) -> Percentiles {
+        let us = |q: f64| {
+            if h.is_empty() {
+                0.0
+            } else {
+                h.value_at_quantile(q) as f64 / 1e3
+            }
+        };
+        Percentiles {
+            p50_us: us(0.5),
+            p99_us: us(0.99),
+            p999_us: us(0.999),
+            max_us: h.max() as f64 / 1e3,
+            samples: h.len(),
+        }
+    }
+
+    fn row(&self, name: &str) -> String {
+        format!(
+            "{name:<34} {:>9.2} {:>9.2} {:>9.2} {:>9.1} {:>9}",
+            self.p50_us, self.p99_us, self.p999_us, self.max_us, self.samples
+        )
+    }
+}
+
+fn header_row(title: &str) -> String {
+    format!(
+        "{title:<34} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "p50 µs", "p99 µs", "p99.9 µs", "max µs", "samples"
+    )
+}
+
+fn new_hist() -> Histogram<u64> {
+    // 1 ns .. 10 s, 3 significant digits (0.1 % resolution).
+    Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("static bounds")
+}
+
+/// a / b, or None when b is 0 (JSON null).
+fn ratio(a: f64, b: f64) -> Option<f64> {
+    (b > 0.0 && a.is_finite() && b.is_finite()).then(|| a / b)
+}
+
+/// A fixed-capacity sample buffer written by the RT thread (one relaxed store per sample, no
+/// allocation, no lock) and read after the run.
+struct Samples {
+    v: Box<[AtomicU64]>,
+    n: AtomicUsize,
+}
+
+impl Samples {
+    fn new(cap: usize) -> Arc<Samples> {
+        Arc::new(Samples {
+            v: (0..cap).map(|_| AtomicU64::new(0)).collect(),
+            n: AtomicUsize::new(0),
+        })
+    }
+
+    #[inline]
+    fn push(&self, x: u64) {
+        let i = self.n.fetch_add(1, Ordering::Relaxed);
+        if let Some(s) = self.v.get(i) {
+            s.store(x, Ordering::Relaxed);
+        }
+    }
+
+    fn to_vec(&self) -> Vec<u64> {
+        let n = self.n.load(Ordering::Acquire).min(self.v.len());
+        self.v[..n]
+            .iter()
+            .map(|a| a.load(Ordering::Relaxed))
+            .collect()
+    }
+}
+
+/// A [`Transport`] around the firmware's link that records, per received frame, the round trip
+/// the link measured from `echo_seq` (from the cycle start the firmware hands it), the round
+/// trip from the moment of the actual send (a clock read just before the send), the delay
+/// between the cycle start and that send, and the time between successive receive calls (in
+/// periodic mode: between successive cycle starts). One clock read per send, a few relaxed
+/// stores per frame; no allocation, no lock.
+struct Probe<L: Transport> {
+    inner: L,
+    rec: Arc<ProbeSamples>,
+    record_starts: bool,
+    echo_slot: Option<usize>,
+    /// Clock at the actual send, by `seq % 64`.
+    sent_at: [(u32, u64); 64],
+    rtt_seen: u64,
+    prev: u64,
+}
+
+struct ProbeSamples {
+    /// The firmware's own echo round trip (link statistics).
+    rtt: Arc<Samples>,
+    /// Actual send → reply seen.
+    wire: Arc<Samples>,
+    /// Cycle start → actual send.
+    pre_send: Arc<Samples>,
+    /// Between successive receive calls.
+    starts: Arc<Samples>,
+}
+
+impl ProbeSamples {
+    fn new(cap: usize, starts: bool) -> Arc<ProbeSamples> {
+        Arc::new(ProbeSamples {
+            rtt: Samples::new(cap),
+            wire: Samples::new(cap),
+            pre_send: Samples::new(cap),
+            starts: Samples::new(if starts { cap } else { 0 }),
+        })
+    }
+}
+
+impl<L: Transport> Probe<L> {
+    fn new(
+        inner: L,
+        rec: Arc<ProbeSamples>,
+        record_starts: bool,
+        echo_slot: Option<usize>,
+    ) -> Self {
+        Probe {
+            inner,
+            rec,
+            record_starts,
+            echo_slot,
+            sent_at: [(u32::MAX, 0); 64],
+            rtt_seen: 0,
+            prev: 0,
+        }
+    }
+}
+
+impl<L: Transport> Transport for Probe<L> {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+        if self.record_starts {
+            if self.prev != 0 {
+                self.rec.starts.push(now_ns.saturating_sub(self.prev));
+            }
+            self.prev = now_ns;
+        }
+        let h = self.inner.recv_latest(now_ns, values);
+        if h.is_some() {
+            let r = self.inner.stats().rtt;
+            if r.samples != self.rtt_seen {
+                self.rtt_seen = r.samples;
+                self.rec.rtt.push(r.last_ns);
+                if let Some(e) = self.echo_slot.and_then(|i| values.get(i)) {
+                    let e = *e as u32;
+                    let (seq, t) = self.sent_at[e as usize % 64];
+                    if seq == e {
+                        self.rec.wire.push(now_ns.saturating_sub(t));
+                    }
+                }
+            }
+        }
+        h
+    }
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
+        let t = rtsys::monotonic_ns();
+        self.sent_at[seq as usize % 64] = (seq, t);
+        self.rec.pre_send.push(t.saturating_sub(now_ns));
+        self.inner.send_at(seq, values, now_ns)
+    }
+    fn stats(&self) -> LinkStats {
+        self.inner.stats()
+    }
+    fn format(&self) -> Format {
+        self.inner.format()
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The machine
+
+fn read_trim(p: &str) -> Option<String> {
+    std::fs::read_to_string(p).ok().map(|s| s.trim().to_owned())
+}
+
+fn loadavg() -> String {
+    read_trim("/proc/loadavg").unwrap_or_default()
+}
+
+fn machine() -> serde_json::Value {
+    let version = read_trim("/proc/sys/kernel/version").unwrap_or_default();
+    let preempt = read_trim("/sys/kernel/debug/sched/preempt").unwrap_or_else(|| {
+        if read_trim("/sys/kernel/realtime").as_deref() == Some("1")
+            || version.contains("PREEMPT_RT")
+        {
+            "PREEMPT_RT".into()
+        } else if version.contains("PREEMPT_DYNAMIC") {
+            "PREEMPT_DYNAMIC".into()
+        } else if version.contains("PREEMPT") {
+            "PREEMPT".into()
+        } else {
+            "unknown".into()
+        }
+    });
+    let cpus = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(0);
+    let governor = read_trim("/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor")
+        .unwrap_or_else(|| "none (no cpufreq: a VM)".into());
+    json!({
+        "kernel": read_trim("/proc/sys/kernel/osrelease").unwrap_or_default(),
+        "version": version,
+        "preemption": preempt,
+        "cpus": cpus,
+        "governor": governor,
+        "isolcpus": read_trim("/sys/devices/system/cpu/isolated").unwrap_or_default(),
+        "nohz_full": read_trim("/sys/devices/system/cpu/nohz_full").unwrap_or_default(),
+        "sched_rt_runtime_us": read_trim("/proc/sys/kernel/sched_rt_runtime_us"),
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Load
+
+/// SCHED_OTHER busy loops pinned to `cpus`, stopped on drop.
+struct Load {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+    cpus: Vec<usize>,
+}
+
+impl Load {
+    fn start(cpus: &[usize]) -> anyhow::Result<Load> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut threads = Vec::new();
+        for &cpu in cpus {
+            let stop = stop.clone();
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("bench-load-{cpu}"))
+                    .spawn(move || {
+                        let r = rtsys::apply(&RtRequest {
+                            priority: 0,
+                            mlockall: false,
+                            cpu: Some(cpu),
+                        });
+                        if r.affinity.is_refused() {
+                            eprintln!("load: pinning to CPU {cpu} {}", r.affinity);
+                        }
+                        let mut x = 1u64;
+                        while !stop.load(Ordering::Relaxed) {
+                            for _ in 0..1000 {
+                                x = std::hint::black_box(x.wrapping_mul(6364136223846793005) + 1);
+                            }
+                        }
+                    })?,
+            );
+        }
+        Ok(Load {
+            stop,
+            threads,
+            cpus: cpus.to_vec(),
+        })
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// jitter
+
+/// What one executor run with the empty cycle measured.
+struct EmptyRun {
+    rt: RtReport,
+    wake: Histogram<u64>,
+    compute: Percentiles,
+    jitter: Percentiles,
+    overruns: u64,
+    max_skipped: u64,
+    min_interval_us: f64,
+    spin_us: f64,
+}
+
+fn exec_config(a: &JitterArgs) -> ExecutorConfig {
+    ExecutorConfig {
+        period_us: a.period_us,
+        spin_us: a.spin_us,
+        priority: a.priority,
+        cpu: Some(a.cpu),
+        ..ExecutorConfig::default()
+    }
+}
+
+/// The empty cycle: the executor exactly as `resync run` builds it, a trivial cycle that only
+/// counts. A warm-up run of 0.2 s (at most 1000 cycles) on the same thread comes first and is
+/// discarded.
+fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
+    let cfg = exec_config(a);
+    let timing = cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let period = timing.period.0;
+    let warm = (200_000_000 / period).clamp(10, 1000);
+    let h = executor::spawn_rt("resync-bench-rt", cfg.rt_request(), move |rt| {
+        let timing = timing.for_rt(&rt);
+        let stop = AtomicBool::new(false);
+        let mut ex = Executor::with_timing(timing, MonotonicClock);
+        let mut n = 0u64;
+        let mut warm_cycle = |_: &Tick| {
+            n += 1;
+            if n >= warm {
+                CycleControl::Stop
+            } else {
+                CycleControl::Continue
+            }
+        };
+        ex.run_periodic(&mut warm_cycle, &stop);
+        let mut ex = Executor::with_timing(timing, MonotonicClock);
+        let (mut n, mut max_skipped, mut prev, mut min_iv) = (0u64, 0u64, 0u64, u64::MAX);
+        let mut cycle = |t: &Tick| {
+            n += 1;
+            max_skipped = max_skipped.max(t.skipped);
+            if prev != 0 {
+                min_iv = min_iv.min(t.woke.0.saturating_sub(prev));
+            }
+            prev = t.woke.0;
+            if n >= cycles {
+                CycleControl::Stop
+            } else {
+                CycleControl::Continue
+            }
+        };
+        ex.run_periodic(&mut cycle as &mut dyn Cycle, &stop);
+        let s = ex.stats().clone();
+        (rt, s, max_skipped, min_iv, timing.spin)
+    })?;
+    let (rt, s, max_skipped, min_iv, spin) = h
+        .join()
+        .map_err(|_| anyhow::anyhow!("the RT thread panicked"))?;
+    Ok(EmptyRun {
+        rt,
+        wake: s.wake_histogram().clone(),
+        compute: Percentiles::of_hdr(s.compute_histogram()),
+        jitter: Percentiles::of_hdr(s.jitter_histogram()),
+        overruns: s.overruns(),
+        max_skipped,
+        min_interval_us: if min_iv == u64::MAX {
+            0.0
+        } else {
+            min_iv as f64 / 1e3
+        },
+        spin_us: spin.as_us_f64(),
+    })
+}
+
+/// Two free loopback UDP ports.
+fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
+    let a = UdpSocket::bind("127.0.0.1:0")?;
+    let b = UdpSocket::bind("127.0.0.1:0")?;
+    Ok((a.local_addr()?, b.local_addr()?))
+}
+
+/// The other core of a two-core machine (or the next one).
+fn other_cpu(cpu: usize) -> usize {
+    let n = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(2);
+    if n <= 1 {
+        cpu
+    } else {
+        (cpu + 1) % n
+    }
+}
+
+/// The paper scenario at `rate_hz` for `duration_s`.
+fn paper_at(rate_hz: f64, duration_s: f64) -> anyhow::Result<Scenario> {
+    Ok(Scenario::paper().with(&Overrides {
+        rate_hz: Some(rate_hz),
+        duration_s: Some(duration_s),
+        ..Default::default()
+    })?)
+}
+
+/// One SIL run of the real firmware path against an in-process `op5650-emu` pinned to
+/// `emu_cpu` (SCHED_FIFO 70, as `resync sil`), through a [`Probe`].
+struct SilRun {
+    summary: crate::report::Summary,
+    rtt: Vec<u64>,
+    wire: Vec<u64>,
+    pre_send: Vec<u64>,
+    starts: Vec<u64>,
+    emu: serde_json::Value,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_sil_probed(
+    s: &Scenario,
+    emu_mode: plant_model::emu::EmuMode,
+    clocking: Clocking,
+    executor: ExecutorConfig,
+    emu_cpu: usize,
+    out: &Path,
+    record_starts: bool,
+) -> anyhow::Result<SilRun> {
+    let (ctrl_addr, emu_addr) = free_ports()?;
+    let mut emu_cfg = plant_model::emu::EmuConfig::new(
+        s.plant.clone(),
+        LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
+    );
+    emu_cfg.attack = s.attack.clone();
+    emu_cfg.period_s = s.period_s();
+    emu_cfg.mode = emu_mode;
+    let emulator = plant_model::emu::Emulator::open(&emu_cfg)?;
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let emu_stop2 = emu_stop.clone();
+    let emu = std::thread::Builder::new()
+        .name("op5650-emu".into())
+        .spawn(move || {
+            let _ = rtsys::apply(&RtRequest {
+                priority: 70,
+                mlockall: false,
+                cpu: Some(emu_cpu),
+            });
+            emulator.run(&emu_stop2)
+        })?;
+    let cap = (s.steps() as usize)
+        .saturating_mul(2)
+        .clamp(1024, 20_000_000);
+    let rec = ProbeSamples::new(cap, record_starts);
+    let echo_slot =
+        SignalMap::plant_to_controller_default(s.graph.followers.len()).slot_of("echo_seq");
+    let setup = RunSetup {
+        link: LinkConfig::new(ctrl_addr, emu_addr, Format::OpalAsyncIp),
+        executor,
+        watchdog: WatchdogConfig::default(),
+        clocking,
+        out: out.to_path_buf(),
+        steps: s.steps(),
+    };
+    if emu_mode == plant_model::emu::EmuMode::Realtime {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let rec2 = rec.clone();
+    let result = run_firmware_with(s, setup, rtsys::shutdown_flag(), move |link| {
+        Probe::new(link, rec2, record_starts, echo_slot)
+    });
+    emu_stop.store(true, Ordering::SeqCst);
+    let emu_report = emu
+        .join()
+        .map_err(|_| anyhow::anyhow!("the emulator thread panicked"))?;
+    let result = result?;
+    Ok(SilRun {
+        summary: result.summary,
+        rtt: rec.rtt.to_vec(),
+        wire: rec.wire.to_vec(),
+        pre_send: rec.pre_send.to_vec(),
+        starts: rec.starts.to_vec(),
+        emu: json!({
+            "periods": emu_report.periods,
+            "overruns": emu_report.overruns,
+            "max_late_us": emu_report.max_late_ns as f64 / 1e3,
+            "frames_received": emu_report.frames_received,
+        }),
+    })
+}
+
+/// cyclictest's result: its latency histogram (1 µs buckets) and summary.
+struct CyclicRun {
+    /// (latency µs, count)
+    buckets: Vec<(u64, u64)>,
+    stats: Percentiles,
+    cmdline: String,
+}
+
+/// Finds cyclictest, installing Debian's rt-tests when it is missing. Err: why it cannot run.
+fn ensure_cyclictest() -> Result<(), String> {
+    let present = || {
+        Command::new("cyclictest")
+            .arg("--help")
+            .output()
+            .map(|_| ())
+            .is_ok()
+    };
+    if present() {
+        return Ok(());
+    }
+    eprintln!("cyclictest not found: installing Debian's rt-tests (apt-get install -y rt-tests)");
+    // SAFETY: plain syscall without arguments.
+    if unsafe { libc::geteuid() } != 0 {
+        return Err(
+            "cyclictest is not installed and installing rt-tests needs root \
+                    (run `sudo apt-get install rt-tests` once)"
+                .into(),
+        );
+    }
+    let install = || {
+        Command::new("apt-get")
+            .args(["install", "-y", "-qq", "rt-tests"])
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false)
+    };
+    if !install() {
+        eprintln!("apt-get install failed; running apt-get update and retrying");
+        let _ = Command::new("apt-get").args(["update", "-qq"]).status();
+        if !install() {
+            return Err(
+                "apt-get install -y rt-tests failed (no apt-get, no network or no \
+                        Debian registry): install cyclictest by hand"
+                    .into(),
+            );
+        }
+    }
+    if present() {
+        eprintln!("rt-tests installed");
+        Ok(())
+    } else {
+        Err("rt-tests installed but no cyclictest on PATH".into())
+    }
+}
+
+/// Runs cyclictest for `loops` cycles with the same period, priority, core and mlockall.
+fn run_cyclictest(a: &JitterArgs, loops: u64, out: &Path) -> Result<CyclicRun, String> {
+    ensure_cyclictest()?;
+    let json_path = out.join("cyclictest.json");
+    let hist_max_us = 100_000u64.max(u64::from(a.period_us) * 10);
+    let args: Vec<String> = vec![
+        "-m".into(),
+        "-p".into(),
+        a.priority.to_string(),
+        "-a".into(),
+        a.cpu.to_string(),
+        "-t".into(),
+        "1".into(),
+        "-i".into(),
+        a.period_us.to_string(),
+        "-l".into(),
+        loops.to_string(),
+        "-q".into(),
+        "-h".into(),
+        hist_max_us.to_string(),
+        format!("--json={}", json_path.display()),
+    ];
+    let cmdline = format!("cyclictest {}", args.join(" "));
+    let output = Command::new("cyclictest")
+        .args(&args)
+        .output()
+        .map_err(|e| format!("{cmdline}: {e}"))?;
+    if !output.status.success() {
+        return Err(format!(
+            "{cmdline} failed ({}): {}",
+            output.status,
+            String::from_utf8_lossy(&output.stderr).trim()
+        ));
+    }
+    let text = std::fs::read_to_string(&json_path).map_err(|e| format!("{json_path:?}: {e}"))?;
+    parse_cyclictest_json(&text)
+        .map(|(buckets, stats)| CyclicRun {
+            buckets,
+            stats,
+            cmdline,
+        })
+        .ok_or_else(|| format!("{json_path:?}: not the JSON cyclictest 2.x writes"))
+}
+
+/// Parses cyclictest's `--json` file (thread 0): the histogram (µs → count) and `cycles`,
+/// `max`. Percentiles are bucket values (1 µs resolution, rounded down as cyclictest counts);
+/// latencies above the histogram's range count at `max`.
+pub fn parse_cyclictest_json(text: &str) -> Option<(Vec<(u64, u64)>, Percentiles)> {
+    let v: serde_json::Value = serde_json::from_str(text).ok()?;
+    let t = v.get("thread")?.get("0")?;
+    let mut buckets: Vec<(u64, u64)> = t
+        .get("histogram")?
+        .as_object()?
+        .iter()
+        .filter_map(|(k, c)| Some((k.parse().ok()?, c.as_u64()?)))
+        .collect();
+    buckets.sort_unstable();
+    let cycles = t.get("cycles")?.as_u64()?;
+    let max = t.get("max")?.as_f64()?;
+    let at = |q: f64| {
+        let want = (q * cycles as f64).ceil() as u64;
+        let mut cum = 0;
+        for &(v, c) in &buckets {
+            cum += c;
+            if cum >= want.max(1) {
+                return v as f64;
+            }
+        }
+        max
+    };
+    Some((
+        buckets.clone(),
+        Percentiles {
+            p50_us: at(0.5),
+            p99_us: at(0.99),
+            p999_us: at(0.999),
+            max_us: max,
+            samples: cycles,
+        },
+    ))
+}
+
+/// `resync bench jitter`.
+pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.duration.is_finite() && a.duration > 0.0,
+        "--duration must be positive"
+    );
+    anyhow::ensure!(a.period_us > 0, "--period-us must be positive");
+    rtsys::install_shutdown_signals()?;
+    std::fs::create_dir_all(&a.out)?;
+    let cycles = ((a.duration * 1e6 / f64::from(a.period_us)).round() as u64).max(10);
+    let load_before = loadavg();
+    let load = if a.load {
+        let cpus = a.load_cpus.clone().unwrap_or_else(|| {
+            let n = std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(2);
+            (0..n).filter(|&c| c != a.cpu).collect()
+        });
+        eprintln!("load: busy loops on CPU {cpus:?}");
+        Some(Load::start(&cpus)?)
+    } else {
+        None
+    };
+    let load_cpus = load.as_ref().map(|l| l.cpus.clone());
+
+    eprintln!(
+        "empty cycle: {cycles} cycles of {} µs on CPU {}",
+        a.period_us, a.cpu
+    );
+    let empty = run_empty(a, cycles)?;
+    eprintln!("real-time: {}", empty.rt);
+    let wake = Percentiles::of_hdr(&empty.wake);
+
+    let full = if a.no_full {
+        None
+    } else {
+        eprintln!(
+            "full paper cycle: firmware ⇄ op5650-emu (realtime, CPU {})",
+            other_cpu(a.cpu)
+        );
+        let rate = 1e6 / f64::from(a.period_us);
+        let s = paper_at(rate, cycles as f64 / rate).context("the full cycle's scenario")?;
+        let run = run_sil_probed(
+            &s,
+            plant_model::emu::EmuMode::Realtime,
+            Clocking::Periodic,
+            exec_config(a),
+            other_cpu(a.cpu),
+            &a.out.join("full-cycle"),
+            true,
+        )?;
+        Some(run)
+    };
+
+    let cyclic = if a.vs_cyclictest {
+        eprintln!(
+            "cyclictest: {cycles} loops of {} µs on CPU {}",
+            a.period_us, a.cpu
+        );
+        Some(run_cyclictest(a, cycles, &a.out))
+    } else {
+        None
+    };
+    drop(load);
+    let load_after = loadavg();
+
+    // Report.
+    let full_json = full.as_ref().map(|f| full_json(f, a.period_us));
+    let mut lines = vec![header_row("wake-up latency (start − deadline)")];
+    lines.push(wake.row("resync, empty cycle"));
+    if let Some(f) = &full {
+        if let Some(t) = &f.summary.timing {
+            let g = |k: &str| t.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+            lines.push(format!(
+                "{:<34} {:>9.2} {:>9.2} {:>9.2} {:>9.1} {:>9}",
+                "resync, full paper cycle",
+                g("wake_p50_us"),
+                g("wake_p99_us"),
+                g("wake_p999_us"),
+                g("wake_max_us"),
+                t.get("cycles").and_then(|v| v.as_u64()).unwrap_or(0)
+            ));
+        }
+    }
+    let (cyclic_json, cyclic_err) = match &cyclic {
+        Some(Ok(c)) => {
+            lines.push(c.stats.row("cyclictest"));
+            (Some(c.stats), None)
+        }
+        Some(Err(e)) => {
+            eprintln!("cyclictest could not run: {e}");
+            (None, Some(e.clone()))
+        }
+        None => (None, None),
+    };
+    let full_p99 = full_json
+        .as_ref()
+        .and_then(|j| j["wake"]["p99_us"].as_f64())
+        .unwrap_or(f64::NAN);
+    let ratio_p99 = cyclic_json.and_then(|c| ratio(wake.p99_us, c.p99_us));
+    let ratio_p999 = cyclic_json.and_then(|c| ratio(wake.p999_us, c.p999_us));
+    let ratio_p99_full = cyclic_json.and_then(|c| ratio(full_p99, c.p99_us));
+    lines.push(String::new());
+    lines.push(header_row("resync, empty cycle"));
+    lines.push(empty.compute.row("compute time"));
+    lines.push(empty.jitter.row("period jitter"));
+    lines.push(format!(
+        "overruns {}, largest skip {}, shortest start interval {:.2} µs (period {} µs)",
+        empty.overruns, empty.max_skipped, empty.min_interval_us, a.period_us
+    ));
+    if let Some(j) = &full_json {
+        lines.push(String::new());
+        lines.push(format!(
+            "full paper cycle: compute p99 {:.2} µs, max {:.1} µs; period jitter p99 {:.2} µs; \
+             overruns {}; shortest start interval {:.2} µs; longest {:.1} µs",
+            j["compute"]["p99_us"].as_f64().unwrap_or(f64::NAN),
+            j["compute"]["max_us"].as_f64().unwrap_or(f64::NAN),
+            j["jitter"]["p99_us"].as_f64().unwrap_or(f64::NAN),
+            j["overruns"],
+            j["min_interval_us"].as_f64().unwrap_or(f64::NAN),
+            j["max_interval_us"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    if let Some(r) = ratio_p99 {
+        lines.push(format!(
+            "ratio resync/cyclictest: p99 {r:.3}, p99.9 {}, full-cycle p99 {}",
+            ratio_p999.map_or("-".into(), |r| format!("{r:.3}")),
+            ratio_p99_full.map_or("-".into(), |r| format!("{r:.3}")),
+        ));
+    }
+    for l in &lines {
+        println!("{l}");
+    }
+
+    let doc = json!({
+        "period_us": a.period_us,
+        "duration_s": a.duration,
+        "cycles_requested": cycles,
+        "cpu": a.cpu,
+        "priority": a.priority,
+        "spin_us": empty.spin_us,
+        "load_cpus": load_cpus,
+        "loadavg_before": load_before,
+        "loadavg_after": load_after,
+        "machine": machine(),
+        "rt": empty.rt,
+        "resync": {
+            "p50_us": wake.p50_us, "p99_us": wake.p99_us, "p999_us": wake.p999_us,
+            "max_us": wake.max_us, "samples": wake.samples,
+            "compute": empty.compute,
+            "jitter": empty.jitter,
+            "overruns": empty.overruns,
+            "max_skipped": empty.max_skipped,
+            "min_interval_us": empty.min_interval_us,
+        },
+        "resync_full": full_json,
+        "cyclictest": cyclic_json,
+        "cyclictest_cmdline": cyclic.as_ref().and_then(|c| c.as_ref().ok()).map(|c| c.cmdline.clone()),
+        "cyclictest_error": cyclic_err,
+        "ratio_p99": ratio_p99,
+        "ratio_p999": ratio_p999,
+        "ratio_p99_full": ratio_p99_full,
+    });
+    let path = a.out.join("jitter.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
+    let ct = cyclic.as_ref().and_then(|c| c.as_ref().ok());
+    let mut curves = vec![Curve {
+        label: format!("resync, empty cycle (p99 {:.2} µs)", wake.p99_us),
+        bins: bin_hdr(&empty.wake),
+    }];
+    if let Some(f) = &full {
+        let h = hist_of(&interval_errors(&f.starts, a.period_us));
+        curves.push(Curve {
+            label: format!(
+                "resync, full cycle: period jitter (p99 {:.2} µs)",
+                Percentiles::of_hdr(&h).p99_us
+            ),
+            bins: bin_hdr(&h),
+        });
+    }
+    if let Some(c) = ct {
+        curves.push(Curve {
+            label: format!("cyclictest (p99 {:.0} µs)", c.stats.p99_us),
+            bins: bin_us_buckets(&c.buckets),
+        });
+    }
+    let png = a.out.join("jitter.png");
+    plot_curves(
+        &png,
+        &format!(
+            "wake-up latency at {} µs, CPU {}{}",
+            a.period_us,
+            a.cpu,
+            load_cpus
+                .as_ref()
+                .map_or(String::new(), |c| format!(", load on CPU {c:?}"))
+        ),
+        "latency [µs]",
+        &curves,
+    )
+    .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    eprintln!("wrote {} and {}", path.display(), png.display());
+    Ok(())
+}
+
+/// |interval − n·period| for start intervals (n = the whole number of periods nearest).
+fn interval_errors(starts: &[u64], period_us: u32) -> Vec<u64> {
+    let p = u64::from(period_us) * 1000;
+    starts
+        .iter()
+        .map(|&d| {
+            let n = ((d + p / 2) / p).max(1);
+            d.abs_diff(n * p)
+        })
+        .collect()
+}
+
+fn hist_of(v: &[u64]) -> Histogram<u64> {
+    let mut h = new_hist();
+    for &x in v {
+        h.saturating_record(x.max(1));
+    }
+    h
+}
+
+fn full_json(f: &SilRun, period_us: u32) -> serde_json::Value {
+    let t = f.summary.timing.clone().unwrap_or_default();
+    let g = |k: &str| t.get(k).cloned().unwrap_or(serde_json::Value::Null);
+    let jit = Percentiles::of_hdr(&hist_of(&interval_errors(&f.starts, period_us)));
+    let min_iv = f.starts.iter().copied().min().unwrap_or(0) as f64 / 1e3;
+    let max_iv = f.starts.iter().copied().max().unwrap_or(0) as f64 / 1e3;
+    json!({
+        "wake": {
+            "p50_us": g("wake_p50_us"), "p99_us": g("wake_p99_us"),
+            "p999_us": g("wake_p999_us"), "max_us": g("wake_max_us"), "samples": g("cycles"),
+        },
+        "compute": { "p99_us": g("cycle_p99_us"), "max_us": g("cycle_max_us") },
+        "jitter": jit,
+        "executor_jitter_p99_us": g("jitter_p99_us"),
+        "overruns": g("overruns"),
+        "min_interval_us": min_iv,
+        "max_interval_us": max_iv,
+        "law_steps": f.summary.steps,
+        "diverged": f.summary.diverged,
+        "emulator": f.emu,
+        "link": f.summary.link.as_ref().map(|l| l["cycles"].clone()),
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// rtt
+
+/// Bare UDP ping-pong on loopback: the client (on `cpu`, SCHED_FIFO `prio`) sends a
+/// `req_len`-byte datagram and busy-polls for the `resp_len`-byte answer; the server (on
+/// `server_cpu`, SCHED_FIFO 70, busy-polling) answers each at once. Non-blocking sockets
+/// polled in a loop on both sides, as the firmware and the emulator poll theirs.
+fn ping_pong(
+    count: u64,
+    warm: u64,
+    req_len: usize,
+    resp_len: usize,
+    cpu: usize,
+    server_cpu: usize,
+    prio: u8,
+) -> anyhow::Result<(Histogram<u64>, RtReport)> {
+    let server = UdpSocket::bind("127.0.0.1:0")?;
+    let client = UdpSocket::bind("127.0.0.1:0")?;
+    server.set_nonblocking(true)?;
+    client.set_nonblocking(true)?;
+    let (saddr, caddr) = (server.local_addr()?, client.local_addr()?);
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let srv = std::thread::Builder::new()
+        .name("bench-pong".into())
+        .spawn(move || {
+            let _ = rtsys::apply(&RtRequest {
+                priority: 70,
+                mlockall: false,
+                cpu: Some(server_cpu),
+            });
+            let mut buf = vec![0u8; 65_536];
+            let resp = vec![0x5au8; resp_len];
+            while !stop2.load(Ordering::Relaxed) {
+                match server.recv_from(&mut buf) {
+                    Ok((_, from)) => {
+                        let _ = server.send_to(&resp, from);
+                    }
+                    Err(_) => std::thread::yield_now(),
+                }
+            }
+        })?;
+    let h = executor::spawn_rt(
+        "bench-ping",
+        RtRequest {
+            priority: prio,
+            mlockall: true,
+            cpu: Some(cpu),
+        },
+        move |rt| -> std::io::Result<(Histogram<u64>, RtReport)> {
+            let mut h = new_hist();
+            let req = vec![0xa5u8; req_len];
+            let mut buf = vec![0u8; 65_536];
+            for i in 0..(count + warm) {
+                let t0 = rtsys::monotonic_ns();
+                client.send_to(&req, saddr)?;
+                let deadline = t0 + 1_000_000_000;
+                loop {
+                    match client.recv_from(&mut buf) {
+                        Ok(_) => break,
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                            if rtsys::monotonic_ns() > deadline {
+                                break; // lost: counted as a 1 s round trip is wrong; skip it
+                            }
+                            std::hint::spin_loop();
+                        }
+                        Err(e) => return Err(e),
+                    }
+                }
+                let t1 = rtsys::monotonic_ns();
+                if i >= warm && t1 <= deadline {
+                    h.saturating_record((t1 - t0).max(1));
+                }
+            }
+            let _ = caddr;
+            Ok((h, rt))
+        },
+    )?;
+    let r = h
+        .join()
+        .map_err(|_| anyhow::anyhow!("the ping thread panicked"));
+    stop.store(true, Ordering::SeqCst);
+    let _ = srv.join();
+    Ok(r??)
+}
+
+/// `resync bench rtt`.
+pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.count > 0, "--count must be positive");
+    rtsys::install_shutdown_signals()?;
+    std::fs::create_dir_all(&a.out)?;
+    let load_before = loadavg();
+    let n = Scenario::paper().graph.followers.len();
+    let req_len = 8 + 8 * SignalMap::controller_to_plant_default(n).len();
+    let resp_len = 8 + 8 * SignalMap::plant_to_controller_default(n).len();
+    let warm = (a.count / 10).max(10);
+    let server_cpu = other_cpu(a.cpu);
+
+    eprintln!(
+        "ping-pong baseline: {} round trips, {req_len} B out, {resp_len} B back, CPU {} ⇄ CPU {server_cpu}",
+        a.count, a.cpu
+    );
+    let (base, rt_base) = ping_pong(
+        a.count, warm, req_len, resp_len, a.cpu, server_cpu, a.priority,
+    )?;
+
+    eprintln!(
+        "SIL: firmware ⇄ op5650-emu lockstep at {} Hz, {} frames",
+        a.rate_hz,
+        a.count + warm
+    );
+    let steps = a.count + warm;
+    let s = paper_at(a.rate_hz, steps as f64 / a.rate_hz)?;
+    let exec = ExecutorConfig {
+        priority: a.priority,
+        cpu: Some(a.cpu),
+        ..ExecutorConfig::default()
+    };
+    let run = run_sil_probed(
+        &s,
+        plant_model::emu::EmuMode::Lockstep,
+        Clocking::OnFrame { resend: true },
+        exec,
+        server_cpu,
+        &a.out.join("rtt-sil"),
+        false,
+    )?;
+    let skip = |v: &[u64]| hist_of(&v.iter().copied().skip(warm as usize).collect::<Vec<_>>());
+    let sil = skip(&run.rtt);
+    let wire = skip(&run.wire);
+    let pre = skip(&run.pre_send);
+
+    // The emulator's compute per frame: one period of plant time, timed here on its core.
+    let plant_cost = plant_period_cost(&s, server_cpu, 2000)?;
+
+    let b = Percentiles::of_hdr(&base);
+    let c = Percentiles::of_hdr(&sil);
+    println!("{}", header_row("round trip"));
+    println!("{}", b.row("UDP ping-pong (baseline)"));
+    println!("{}", c.row("controller ⇄ op5650-emu (echo)"));
+    let w = Percentiles::of_hdr(&wire);
+    let p = Percentiles::of_hdr(&pre);
+    println!("{}", w.row("  from the actual send"));
+    println!("{}", p.row("  cycle start → send"));
+    println!("{}", plant_cost.row("  emulator: plant, one period"));
+    let r99 = ratio(c.p99_us, b.p99_us);
+    let r50 = ratio(c.p50_us, b.p50_us);
+    let w99 = ratio(w.p99_us, b.p99_us);
+    let fmt = |r: Option<f64>| r.map_or("-".into(), |r| format!("{r:.3}"));
+    println!(
+        "ratio SIL/baseline: p50 {}, p99 {} (from the actual send: p99 {})",
+        fmt(r50),
+        fmt(r99),
+        fmt(w99)
+    );
+    let doc = json!({
+        "count": a.count,
+        "warmup": warm,
+        "rate_hz": a.rate_hz,
+        "cpu": a.cpu,
+        "server_cpu": server_cpu,
+        "priority": a.priority,
+        "request_bytes": req_len,
+        "response_bytes": resp_len,
+        "loadavg_before": load_before,
+        "loadavg_after": loadavg(),
+        "machine": machine(),
+        "rt": rt_base,
+        "baseline": b,
+        "sil": c,
+        "sil_from_send": w,
+        "sil_cycle_start_to_send": p,
+        "plant_period": plant_cost,
+        "ratio_p50": r50,
+        "ratio_p99": r99,
+        "ratio_p99_from_send": w99,
+        "sil_run": {
+            "law_steps": run.summary.steps,
+            "link": run.summary.link.as_ref().map(|l| l["cycles"].clone()),
+            "emulator": run.emu,
+        },
+    });
+    let path = a.out.join("rtt.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
+    let png = a.out.join("rtt.png");
+    plot_curves(
+        &png,
+        &format!(
+            "round trip on loopback, CPU {} ⇄ CPU {server_cpu}, {req_len}/{resp_len} B",
+            a.cpu
+        ),
+        "round trip [µs]",
+        &[
+            Curve {
+                label: format!("UDP ping-pong (p99 {:.1} µs)", b.p99_us),
+                bins: bin_hdr(&base),
+            },
+            Curve {
+                label: format!("controller ⇄ op5650-emu (p99 {:.1} µs)", c.p99_us),
+                bins: bin_hdr(&sil),
+            },
+        ],
+    )
+    .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    eprintln!("wrote {} and {}", path.display(), png.display());
+    Ok(())
+}
+
+/// Wall time of `Plant::advance(period)` + `measure`, the emulator's work per lockstep frame,
+/// on `cpu` (after the plant's own settle).
+fn plant_period_cost(s: &Scenario, cpu: usize, n: u64) -> anyhow::Result<Percentiles> {
+    let params = s.plant.clone();
+    let period = s.period_s();
+    let h = std::thread::spawn(move || -> anyhow::Result<Histogram<u64>> {
+        let _ = rtsys::apply(&RtRequest {
+            priority: 70,
+            mlockall: false,
+            cpu: Some(cpu),
+        });
+        let mut plant = plant_model::Plant::new(&params)?;
+        let mut m = vec![plant_model::DgMeasurement::default(); params.dg.len()];
+        let mut h = new_hist();
+        for i in 0..(n + n / 10) {
+            let t0 = rtsys::monotonic_ns();
+            plant.advance(period)?;
+            plant.measure(&mut m);
+            let t1 = rtsys::monotonic_ns();
+            if i >= n / 10 {
+                h.saturating_record((t1 - t0).max(1));
+            }
+        }
+        Ok(h)
+    });
+    let h = h
+        .join()
+        .map_err(|_| anyhow::anyhow!("the plant timing thread panicked"))??;
+    Ok(Percentiles::of_hdr(&h))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Plots
+
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Log-spaced bins: 20 per decade from 10 ns to 100 s. (bin centre µs, count).
+struct Curve {
+    label: String,
+    bins: Vec<(f64, u64)>,
+}
+
+const BINS_PER_DECADE: f64 = 20.0;
+const BIN_LO_US: f64 = 0.01;
+
+fn bin_index(us: f64) -> usize {
+    ((us.max(BIN_LO_US) / BIN_LO_US).log10() * BINS_PER_DECADE).floor() as usize
+}
+
+fn bin_centre(i: usize) -> f64 {
+    BIN_LO_US * 10f64.powf((i as f64 + 0.5) / BINS_PER_DECADE)
+}
+
+fn collect_bins(it: impl Iterator<Item = (f64, u64)>) -> Vec<(f64, u64)> {
+    let mut counts = vec![0u64; 200];
+    for (us, c) in it {
+        let i = bin_index(us).min(counts.len() - 1);
+        counts[i] += c;
+    }
+    counts
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| c > 0)
+        .map(|(i, &c)| (bin_centre(i), c))
+        .collect()
+}
+
+fn bin_hdr(h: &Histogram<u64>) -> Vec<(f64, u64)> {
+    collect_bins(
+        h.iter_recorded()
+            .map(|v| (v.value_iterated_to() as f64 / 1e3, v.count_at_value())),
+    )
+}
+
+/// cyclictest's 1 µs buckets: bucket v holds [v, v+1) µs; plotted at v + 0.5.
+fn bin_us_buckets(b: &[(u64, u64)]) -> Vec<(f64, u64)> {
+    collect_bins(b.iter().map(|&(v, c)| (v as f64 + 0.5, c)))
+}
+
+const COLOURS: [RGBColor; 3] = [
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+];
+
+fn plot_curves(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    curves: &[Curve],
+) -> Result<(), Box<dyn std::error::Error>> {
+    register_font();
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let all = curves.iter().flat_map(|c| c.bins.iter());
+    let (mut lo, mut hi, mut cmax) = (f64::INFINITY, 0f64, 1u64);
+    for &(x, c) in all {
+        lo = lo.min(x);
+        hi = hi.max(x);
+        cmax = cmax.max(c);
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.01, 10.0);
+    }
+    let (lo, hi) = (lo / 2.0, (hi * 2.0).max(lo * 10.0));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            (lo..hi).log_scale(),
+            (0.5f64..(cmax as f64 * 3.0)).log_scale(),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("count per bin (20 bins per decade)")
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    for (i, c) in curves.iter().enumerate() {
+        let col = COLOURS[i % COLOURS.len()];
+        let pts: Vec<(f64, f64)> = c.bins.iter().map(|&(x, n)| (x, n as f64)).collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?
+            .label(c.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, col.filled())))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cyclictest_json_percentiles() {
+        let text = r#"{"thread": {"0": {"histogram": {"4": 50, "5": 40, "9": 9, "300": 1},
+            "cycles": 100, "min": 4, "max": 300, "avg": 6.0}}}"#;
+        let (b, p) = parse_cyclictest_json(text).unwrap();
+        assert_eq!(b.len(), 4);
+        assert_eq!(
+            (p.p50_us, p.p99_us, p.p999_us, p.max_us),
+            (4.0, 9.0, 300.0, 300.0)
+        );
+        assert_eq!(p.samples, 100);
+        assert!(parse_cyclictest_json("{}").is_none());
+    }
+
+    #[test]
+    fn interval_errors_fold_skips() {
+        let e = interval_errors(&[1_000_100, 999_000, 2_000_050], 1000);
+        assert_eq!(e, vec![100, 1000, 50]);
+    }
+
+    #[test]
+    fn bins_are_log_spaced() {
+        assert_eq!(bin_index(0.01), 0);
+        assert_eq!(bin_index(0.1), 20);
+        assert!((bin_centre(20) / 0.1 - 10f64.powf(0.025)).abs() < 1e-9);
+    }
+}
