@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""A plant that is not op5650-emu: speaks opal-asyncip like an OP5650's AsyncIP block.
+
+usage: peer.py BIND_PORT CONTROLLER_PORT FRAMES
+
+Each frame: i16 dev_id, i32 msg_id (= seq), i16 msg_len, then 27 little-endian f64 in the
+default plant→controller order (seq, t_sim, echo_seq, then per DG omega, v_od, p, q, omega_n,
+v_n). A toy plant integrates the rates it receives into the setpoints. Along the way it sends
+one malformed datagram, one frame with a NaN, and one frame from a foreign port. Prints a JSON
+report of the replies on stdout.
+"""
+import json, math, socket, struct, sys
+
+bind_port, ctrl_port, frames = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+ctrl = ("127.0.0.1", ctrl_port)
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", bind_port))
+sock.settimeout(0.2)
+foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+foreign.bind(("127.0.0.1", 0))
+
+m_p = [9.4e-5, 9.4e-5, 18.8e-5, 18.8e-5]
+n_q = [1.3e-3, 1.3e-3, 2.6e-3, 2.6e-3]
+p = [21396.0, 21396.0, 10698.0, 10698.0]
+q = [9722.0, 7205.0, 16506.0, 12691.0]
+w_n = [2 * math.pi * 60.0] * 4
+v_n = [352.0, 352.0, 376.0, 376.0]
+h = 1e-3
+
+def frame(seq, echo, poison=False):
+    vals = [float(seq), seq * h, float(echo)]
+    for i in range(4):
+        v_od = v_n[i] - n_q[i] * q[i]
+        vals += [w_n[i] - m_p[i] * p[i], float("nan") if poison and i == 1 else v_od, p[i], q[i], w_n[i], v_n[i]]
+    return struct.pack("<hih", 1, seq, 8 * len(vals)) + struct.pack("<%dd" % len(vals), *vals)
+
+report = {"replies": 0, "finite": True, "bad_length": 0, "modes": {}, "echo_ok": 0, "max_abs_rate": 0.0}
+echo = -1
+seq = 0
+for k in range(frames):
+    if k == 100:
+        sock.sendto(struct.pack("<hih", 1, 99999, 64) + b"\0" * 8, ctrl)  # msg_len says 64, carries 8
+    if k == 300:
+        foreign.sendto(frame(seq, echo), ctrl)
+    sock.sendto(frame(seq, echo, poison=(k == 200)), ctrl)
+    seq += 1
+    try:
+        data, _ = sock.recvfrom(2048)
+    except socket.timeout:
+        if report["replies"] > 0:
+            break
+        continue
+    dev, msg_id, msg_len = struct.unpack_from("<hih", data)
+    if msg_len != len(data) - 8 or msg_len != 8 * 11:
+        report["bad_length"] += 1
+        continue
+    vals = struct.unpack_from("<11d", data, 8)
+    report["replies"] += 1
+    if not all(math.isfinite(v) for v in vals):
+        report["finite"] = False
+    if int(vals[1]) == seq - 1:
+        report["echo_ok"] += 1
+    mode = str(int(vals[10]))
+    report["modes"][mode] = report["modes"].get(mode, 0) + 1
+    echo = int(vals[0])
+    for i in range(4):
+        u_f, u_v = vals[2 + 2 * i], vals[3 + 2 * i]
+        report["max_abs_rate"] = max(report["max_abs_rate"], abs(u_f), abs(u_v))
+        w_n[i] += h * u_f
+        v_n[i] += h * u_v
+print(json.dumps(report))

@@ -1,0 +1,104 @@
+//! `resync run` against a peer that is not `op5650-emu`: `peer.py`, a few lines of Python
+//! speaking opal-asyncip as an OP5650's AsyncIP block does, with a toy plant. It also sends a
+//! malformed datagram, a NaN frame and a frame from a foreign port; each must be counted, none
+//! may reach the law, and every reply must be well-formed and finite.
+use std::net::UdpSocket;
+use std::process::Command;
+
+#[test]
+fn resync_run_serves_a_python_opal_asyncip_peer() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("SKIP: python3 is not installed; the peer script cannot run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let port = |_| {
+        UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let (ctrl_port, peer_port) = (port(0), port(1));
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let paper = std::fs::read_to_string(format!("{root}/scenarios/paper.toml")).unwrap();
+    let cfg = paper
+        .replace(
+            "plant = \"paper-plant.toml\"",
+            &format!("plant = \"{root}/scenarios/paper-plant.toml\""),
+        )
+        .replace("preset = \"table1\"", "preset = \"none\"")
+        + &format!(
+            "\n[link]\nlocal = \"127.0.0.1:{ctrl_port}\"\nremote = \"127.0.0.1:{peer_port}\"\n\
+             format = \"opal-asyncip\"\n\n[executor]\nmode = \"on-frame\"\npriority = 0\nmlockall = false\n"
+        );
+    let cfg_path = dir.path().join("lab.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let out = dir.path().join("out");
+    let mut controller = Command::new(env!("CARGO_BIN_EXE_resync"))
+        .args(["run", "--config"])
+        .arg(&cfg_path)
+        .args(["--duration", "0.5", "--out"])
+        .arg(&out)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let peer = Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer.py"))
+        .args([peer_port.to_string(), ctrl_port.to_string(), "700".into()])
+        .output()
+        .unwrap();
+    let status = controller.wait().unwrap();
+    assert!(status.success(), "resync run failed");
+    assert!(
+        peer.status.success(),
+        "{}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
+    assert_eq!(report["finite"], true, "{report}");
+    assert_eq!(report["bad_length"], 0, "{report}");
+    let replies = report["replies"].as_u64().unwrap();
+    assert!(replies >= 450, "{report}");
+    // Replies answer the frame just sent, except around the rejected and foreign frames and
+    // while the controller is in FailSafe before the peer starts (below).
+    assert!(
+        report["echo_ok"].as_u64().unwrap() >= replies - 20,
+        "{report}"
+    );
+    assert!(report["modes"]["1"].as_u64().unwrap() >= 450, "{report}");
+
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let link = &s["link"]["stats"];
+    assert!(
+        link["malformed"]["bad_msg_len"].as_u64().unwrap()
+            + link["malformed"]["length_mismatch"].as_u64().unwrap()
+            >= 1,
+        "{link}"
+    );
+    assert!(link["foreign"].as_u64().unwrap() >= 1, "{link}");
+    assert_eq!(
+        s["link"]["cycles"]["frames_rejected"], 1,
+        "the NaN frame: {}",
+        s["link"]["cycles"]
+    );
+    assert_eq!(s["steps"], 500);
+    // The peer starts 300 ms after the controller: the watchdog goes to FailSafe at 100 ms of
+    // silence, and back to Normal once frames have been healthy for 50 ms.
+    let tr = s["watchdog"]["transitions"].as_array().unwrap();
+    assert!(
+        tr.iter()
+            .any(|t| t["from"] == "starting" && t["to"] == "fail_safe"),
+        "{tr:?}"
+    );
+    assert!(
+        tr.iter()
+            .any(|t| t["from"] == "fail_safe" && t["to"] == "normal"),
+        "{tr:?}"
+    );
+    let csv = std::fs::read_to_string(out.join("timeseries.csv"))
+        .unwrap()
+        .to_lowercase();
+    assert!(!csv.contains("nan") && !csv.contains("inf"));
+}
