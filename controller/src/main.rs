@@ -24,6 +24,8 @@ enum Command {
     OpalMap(controller::hil_cmd::OpalMapArgs),
     /// Decode, encode and listen to resync datagrams
     Frame(controller::frame_cmd::FrameArgs),
+    /// Timing benchmarks: wake-up jitter and round trip, beside their baselines
+    Bench(controller::bench_cmd::BenchArgs),
     /// `resync sil` for a long time (default 1 h): deadline misses, watchdog, RSS, link counters
     Soak(controller::soak_cmd::SoakArgs),
 }
@@ -36,6 +38,7 @@ fn main() -> anyhow::Result<()> {
         Command::Run(a) => controller::hil_cmd::run(&a),
         Command::OpalMap(a) => controller::hil_cmd::opal_map(&a),
         Command::Frame(a) => controller::frame_cmd::run(&a),
+        Command::Bench(a) => controller::bench_cmd::run(&a),
         Command::Soak(a) => controller::soak_cmd::run(&a),
     }
 }
