@@ -236,14 +236,21 @@ where
     let stop_rt = stop;
     let wall = std::time::Instant::now();
     let handle = executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
+        // Reported once at start, before the loop; a refusal is fatal only with --require-rt.
+        eprintln!("real-time: {rt}");
         let mut ex = Executor::with_timing(timing.for_rt(&rt), MonotonicClock);
+        if require_rt && rt.any_refused() {
+            cycle.send_failsafe(Nanos(crate::rtsys::monotonic_ns()));
+            let summary: TimingSummary = ex.summary();
+            return (cycle, summary, rt, None);
+        }
         if lockstep {
             cycle.send_sync(Nanos(crate::rtsys::monotonic_ns()));
         }
         let end = ex.run(&mut cycle, &stop_rt);
         cycle.send_failsafe(Nanos(crate::rtsys::monotonic_ns()));
         let summary: TimingSummary = ex.summary();
-        (cycle, summary, rt, end)
+        (cycle, summary, rt, Some(end))
     })?;
     let joined = handle
         .join()
@@ -251,7 +258,6 @@ where
     let stalls = supervisor.stop();
     let (cycle, timing_summary, rt, _end) = joined?;
     let elapsed = wall.elapsed().as_secs_f64();
-    eprintln!("real-time: {rt}");
     if require_rt && rt.any_refused() {
         anyhow::bail!("--require-rt: a real-time request was refused ({rt})");
     }
