@@ -86,7 +86,12 @@ impl Transport for PlantTransport {
         }
         let count = self.frame(values);
         self.stats.received_ok += 1;
-        Some(Header { seq: Some(self.seq), count, source: 0, ts: None })
+        Some(Header {
+            seq: Some(self.seq),
+            count,
+            source: 0,
+            ts: None,
+        })
     }
 
     fn send_at(&mut self, _seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
@@ -99,7 +104,9 @@ impl Transport for PlantTransport {
         }
         self.echo = values[0];
         self.plant.set_rates(&self.u_f, &self.u_v);
-        self.plant.advance(self.period).expect("the plant stays finite");
+        self.plant
+            .advance(self.period)
+            .expect("the plant stays finite");
         self.k += 1;
         self.plant.measure(&mut self.meas);
         self.seq += 1;
@@ -189,7 +196,10 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
     assert_eq!(cycle.counts().law_steps, 11_000, "every cycle ran the law");
     assert_eq!(cycle.counts().frames_ok, 11_000);
     assert!(cycle.diverged().is_none());
-    assert_eq!(allocations, 0, "the firmware cycle allocated {allocations} times");
+    assert_eq!(
+        allocations, 0,
+        "the firmware cycle allocated {allocations} times"
+    );
     drop(cycle);
     logger.join().unwrap();
 }
