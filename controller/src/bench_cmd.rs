@@ -409,8 +409,40 @@ struct EmptyRun {
     jitter: Percentiles,
     overruns: u64,
     max_skipped: u64,
-    min_interval_us: f64,
+    bursts: Bursts,
     spin_us: f64,
+}
+
+/// Catch-up bursts: cycles that started less than half a period after the previous one. After
+/// a late start the next on-time start is naturally closer than a period (one such interval);
+/// a burst — the loop running missed deadlines back to back — is two or more in a row.
+#[derive(Clone, Copy, Debug, Serialize)]
+struct Bursts {
+    short_intervals: u64,
+    longest_run_of_short: u64,
+    min_interval_us: f64,
+    max_interval_us: f64,
+}
+
+impl Bursts {
+    fn of(intervals: &[u64], period_ns: u64) -> Bursts {
+        let (mut short, mut run, mut longest) = (0, 0, 0);
+        for &d in intervals {
+            if d < period_ns / 2 {
+                short += 1;
+                run += 1;
+                longest = longest.max(run);
+            } else {
+                run = 0;
+            }
+        }
+        Bursts {
+            short_intervals: short,
+            longest_run_of_short: longest,
+            min_interval_us: intervals.iter().copied().min().unwrap_or(0) as f64 / 1e3,
+            max_interval_us: intervals.iter().copied().max().unwrap_or(0) as f64 / 1e3,
+        }
+    }
 }
 
 fn exec_config(a: &JitterArgs) -> ExecutorConfig {
@@ -446,12 +478,14 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
         };
         ex.run_periodic(&mut warm_cycle, &stop);
         let mut ex = Executor::with_timing(timing, MonotonicClock);
-        let (mut n, mut max_skipped, mut prev, mut min_iv) = (0u64, 0u64, 0u64, u64::MAX);
+        let (mut n, mut max_skipped, mut prev) = (0u64, 0u64, 0u64);
+        // Pre-sized: pushing never allocates inside the loop.
+        let mut starts: Vec<u64> = Vec::with_capacity(cycles as usize + 1);
         let mut cycle = |t: &Tick| {
             n += 1;
             max_skipped = max_skipped.max(t.skipped);
-            if prev != 0 {
-                min_iv = min_iv.min(t.woke.0.saturating_sub(prev));
+            if prev != 0 && starts.len() < starts.capacity() {
+                starts.push(t.woke.0.saturating_sub(prev));
             }
             prev = t.woke.0;
             if n >= cycles {
@@ -462,9 +496,9 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
         };
         ex.run_periodic(&mut cycle as &mut dyn Cycle, &stop);
         let s = ex.stats().clone();
-        (rt, s, max_skipped, min_iv, timing.spin)
+        (rt, s, max_skipped, starts, timing.spin)
     })?;
-    let (rt, s, max_skipped, min_iv, spin) = h
+    let (rt, s, max_skipped, starts, spin) = h
         .join()
         .map_err(|_| anyhow::anyhow!("the RT thread panicked"))?;
     Ok(EmptyRun {
@@ -474,11 +508,7 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
         jitter: Percentiles::of_hdr(s.jitter_histogram()),
         overruns: s.overruns(),
         max_skipped,
-        min_interval_us: if min_iv == u64::MAX {
-            0.0
-        } else {
-            min_iv as f64 / 1e3
-        },
+        bursts: Bursts::of(&starts, period),
         spin_us: spin.as_us_f64(),
     })
 }
@@ -837,21 +867,31 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     lines.push(header_row("resync, empty cycle"));
     lines.push(empty.compute.row("compute time"));
     lines.push(empty.jitter.row("period jitter"));
+    let b = &empty.bursts;
     lines.push(format!(
-        "overruns {}, largest skip {}, shortest start interval {:.2} µs (period {} µs)",
-        empty.overruns, empty.max_skipped, empty.min_interval_us, a.period_us
+        "overruns {}, largest skip {}; start intervals {:.2} ..= {:.1} µs (period {} µs); \
+         short (< period/2) {}, longest run of short {} (≥ 2 = a burst)",
+        empty.overruns,
+        empty.max_skipped,
+        b.min_interval_us,
+        b.max_interval_us,
+        a.period_us,
+        b.short_intervals,
+        b.longest_run_of_short
     ));
     if let Some(j) = &full_json {
         lines.push(String::new());
         lines.push(format!(
             "full paper cycle: compute p99 {:.2} µs, max {:.1} µs; period jitter p99 {:.2} µs; \
-             overruns {}; shortest start interval {:.2} µs; longest {:.1} µs",
+             overruns {}; start intervals {:.2} ..= {:.1} µs; short {}, longest run of short {}",
             j["compute"]["p99_us"].as_f64().unwrap_or(f64::NAN),
             j["compute"]["max_us"].as_f64().unwrap_or(f64::NAN),
             j["jitter"]["p99_us"].as_f64().unwrap_or(f64::NAN),
             j["overruns"],
-            j["min_interval_us"].as_f64().unwrap_or(f64::NAN),
-            j["max_interval_us"].as_f64().unwrap_or(f64::NAN),
+            j["bursts"]["min_interval_us"].as_f64().unwrap_or(f64::NAN),
+            j["bursts"]["max_interval_us"].as_f64().unwrap_or(f64::NAN),
+            j["bursts"]["short_intervals"],
+            j["bursts"]["longest_run_of_short"],
         ));
     }
     if let Some(r) = ratio_p99 {
@@ -884,7 +924,7 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
             "jitter": empty.jitter,
             "overruns": empty.overruns,
             "max_skipped": empty.max_skipped,
-            "min_interval_us": empty.min_interval_us,
+            "bursts": empty.bursts,
         },
         "resync_full": full_json,
         "cyclictest": cyclic_json,
@@ -960,8 +1000,7 @@ fn full_json(f: &SilRun, period_us: u32) -> serde_json::Value {
     let t = f.summary.timing.clone().unwrap_or_default();
     let g = |k: &str| t.get(k).cloned().unwrap_or(serde_json::Value::Null);
     let jit = Percentiles::of_hdr(&hist_of(&interval_errors(&f.starts, period_us)));
-    let min_iv = f.starts.iter().copied().min().unwrap_or(0) as f64 / 1e3;
-    let max_iv = f.starts.iter().copied().max().unwrap_or(0) as f64 / 1e3;
+    let bursts = Bursts::of(&f.starts, u64::from(period_us) * 1000);
     json!({
         "wake": {
             "p50_us": g("wake_p50_us"), "p99_us": g("wake_p99_us"),
@@ -971,8 +1010,7 @@ fn full_json(f: &SilRun, period_us: u32) -> serde_json::Value {
         "jitter": jit,
         "executor_jitter_p99_us": g("jitter_p99_us"),
         "overruns": g("overruns"),
-        "min_interval_us": min_iv,
-        "max_interval_us": max_iv,
+        "bursts": bursts,
         "law_steps": f.summary.steps,
         "diverged": f.summary.diverged,
         "emulator": f.emu,
