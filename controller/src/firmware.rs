@@ -9,7 +9,7 @@
 use crate::executor::{CycleControl, FrameSource, Nanos, Tick, Trigger};
 use crate::law::{Law, Measurement};
 use crate::record::{Datagram, Direction};
-use crate::report::{DgRow, StepRow, MAX_DG};
+use crate::report::{DgRow, PlantValues, StepRow, MAX_DG};
 use crate::scenario::ReportConfig;
 use crate::telemetry::TelemetryTx;
 use crate::watchdog::{self, FrameStatus, Heartbeat, InputRanges, Reaction, SignalKind, Watchdog};
@@ -313,23 +313,15 @@ impl<L: Transport> FirmwareCycle<L> {
         let mut row = StepRow::new(t, self.n);
         for i in 0..self.n {
             let m = self.plant.dg[i].read(&self.rx);
-            let o = self.law.output(i);
-            row.dg[i] = DgRow {
-                f_hz: m.omega / TWO_PI,
-                vod: m.v_od,
+            let pv = PlantValues {
+                omega: m.omega,
+                v_od: m.v_od,
                 p: m.p,
                 q: m.q,
                 omega_n: m.omega_n,
                 v_n: m.v_n,
-                xi_f: o.xi_f,
-                xi_v: o.xi_v,
-                u_f: o.u_f,
-                u_v: o.u_v,
-                mu_f: self.mu[i].0,
-                mu_v: self.mu[i].1,
-                phi_f: o.phi_f,
-                phi_v: o.phi_v,
             };
+            row.dg[i] = DgRow::new(&pv, self.law.output(i), self.mu[i]);
         }
         row
     }

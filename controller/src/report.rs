@@ -32,6 +32,41 @@ pub struct DgRow {
     pub phi_v: f64,
 }
 
+/// What the plant reported of one DG (its measurement slots), in SI units.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlantValues {
+    /// ω_i, rad/s.
+    pub omega: f64,
+    pub v_od: f64,
+    pub p: f64,
+    pub q: f64,
+    pub omega_n: f64,
+    pub v_n: f64,
+}
+
+impl DgRow {
+    /// The row of one DG: what the plant reported, what the law produced (`out`), and the
+    /// attack μ applied at the actuator. f = ω/2π. O(1).
+    pub fn new(m: &PlantValues, out: &crate::law::AgentOutput, mu: (f64, f64)) -> DgRow {
+        DgRow {
+            f_hz: m.omega / (2.0 * std::f64::consts::PI),
+            vod: m.v_od,
+            p: m.p,
+            q: m.q,
+            omega_n: m.omega_n,
+            v_n: m.v_n,
+            xi_f: out.xi_f,
+            xi_v: out.xi_v,
+            u_f: out.u_f,
+            u_v: out.u_v,
+            mu_f: mu.0,
+            mu_v: mu.1,
+            phi_f: out.phi_f,
+            phi_v: out.phi_v,
+        }
+    }
+}
+
 /// Column suffixes of [`DgRow`], in CSV order.
 pub const DG_COLUMNS: [&str; 14] = [
     "f_hz", "vod", "p", "q", "omega_n", "v_n", "xi_f", "xi_v", "u_f", "u_v", "mu_f", "mu_v",

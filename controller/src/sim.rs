@@ -5,7 +5,7 @@
 //! actuator adds the attack (eq 5+) → the plant integrates ū over [t, t + h] (eqs 3–4).
 
 use crate::law::{Law, Measurement};
-use crate::report::{DgRow, Recorder, Series, StepRow, Summary, MAX_DG};
+use crate::report::{DgRow, PlantValues, Recorder, Series, StepRow, Summary, MAX_DG};
 use crate::scenario::{ReportConfig, Scenario};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
@@ -19,27 +19,6 @@ pub fn law_measurement(m: &DgMeasurement) -> Measurement {
         v_od: m.v_od,
         omega_n: m.omega_n,
         v_n: m.v_n,
-    }
-}
-
-/// Fills the row of one DG from what the law saw and produced and the attack applied.
-pub fn dg_row(m: &DgMeasurement, law: &Law, i: usize, mu: (f64, f64)) -> DgRow {
-    let o = law.output(i);
-    DgRow {
-        f_hz: m.f_hz,
-        vod: m.v_od,
-        p: m.p,
-        q: m.q,
-        omega_n: m.omega_n,
-        v_n: m.v_n,
-        xi_f: o.xi_f,
-        xi_v: o.xi_v,
-        u_f: o.u_f,
-        u_v: o.u_v,
-        mu_f: mu.0,
-        mu_v: mu.1,
-        phi_f: o.phi_f,
-        phi_v: o.phi_v,
     }
 }
 
@@ -174,7 +153,16 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);
         for i in 0..n {
-            row.dg[i] = dg_row(&meas[i], &law, i, mu[i]);
+            let m = &meas[i];
+            let pv = PlantValues {
+                omega: m.omega,
+                v_od: m.v_od,
+                p: m.p,
+                q: m.q,
+                omega_n: m.omega_n,
+                v_n: m.v_n,
+            };
+            row.dg[i] = DgRow::new(&pv, law.output(i), mu[i]);
             u_f[i] = rates[i].0 + mu[i].0;
             u_v[i] = rates[i].1 + mu[i].1;
         }
