@@ -5,10 +5,11 @@
 //! Criterion runs, a direct table prints ns per step and ns per (agent + edge) for every case,
 //! which is the figure `docs/timing.md` uses to show the linear growth.
 //!
-//! Graphs: *ring* — follower i listens to i − 1 and i + 1 (2N edges); *random* — follower i
-//! listens to i − 1 (so every follower is reachable from the leader pinned to DG1, as
-//! Assumption 1 requires) and to 3 other followers drawn with a fixed-seed generator (4N
-//! edges). Two leaders (60 Hz, 350 V and 330 V) pin DG1 and DG(N/2 + 1), as in the paper.
+//! Graphs (undirected, as the paper's, so that ΣΦ_k is positive definite — Lemma 1): *ring* —
+//! follower i exchanges with i − 1 and i + 1 (2N directed edges); *random* — the ring (so
+//! every follower is reachable from the leaders, Assumption 1) plus one chord per follower to
+//! a follower drawn with a fixed-seed generator (about 4N directed edges). Two leaders (60 Hz,
+//! 350 V and 330 V) pin DG1 and DG(N/2 + 1), as in the paper.
 
 use controller::graph::{Graph, GraphConfig, LeaderConfig};
 use controller::law::{Law, LawConfig, LawKind, Measurement};
@@ -47,7 +48,7 @@ fn ring(n: usize) -> GraphConfig {
     }
 }
 
-fn random_sparse(n: usize, extra: usize, seed: u64) -> GraphConfig {
+fn random_sparse(n: usize, chords: usize, seed: u64) -> GraphConfig {
     let mut x = seed;
     let mut next = || {
         x = x
@@ -56,13 +57,18 @@ fn random_sparse(n: usize, extra: usize, seed: u64) -> GraphConfig {
         (x >> 33) as usize
     };
     let mut a = vec![vec![0.0; n]; n];
-    for (i, row) in a.iter_mut().enumerate() {
-        row[(i + n - 1) % n] = 1.0;
+    for i in 0..n {
+        let j = (i + 1) % n;
+        a[i][j] = 1.0;
+        a[j][i] = 1.0;
+    }
+    for i in 0..n {
         let mut added = 0;
-        while added < extra {
+        while added < chords {
             let j = next() % n;
-            if j != i && row[j] == 0.0 {
-                row[j] = 1.0;
+            if j != i && a[i][j] == 0.0 {
+                a[i][j] = 1.0;
+                a[j][i] = 1.0;
                 added += 1;
             }
         }
@@ -110,11 +116,11 @@ fn cases() -> Vec<Case> {
         },
         Case {
             name: "random",
-            cfg: random_sparse(64, 3, 7),
+            cfg: random_sparse(64, 1, 7),
         },
         Case {
             name: "random",
-            cfg: random_sparse(256, 3, 7),
+            cfg: random_sparse(256, 1, 7),
         },
     ]
 }
