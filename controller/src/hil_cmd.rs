@@ -201,6 +201,7 @@ where
         &link_cfg,
         &ctrl,
         n,
+        setup.clocking == (Clocking::OnFrame { resend: true }),
     )?;
     let mut cycle = FirmwareCycle::new(FirmwareParts {
         link,
@@ -331,6 +332,7 @@ fn spawn_supervisor(
     link: &LinkConfig,
     ctrl: &hil_bridge::signals::ControllerFrameLayout,
     n: usize,
+    lockstep: bool,
 ) -> anyhow::Result<Supervisor> {
     let (seq, ctrl, format, remote, dev_id) = (
         seq.clone(),
@@ -346,6 +348,12 @@ fn spawn_supervisor(
         heartbeat.clone(),
         stall_after,
         move |_stall| {
+            // In lockstep the plant waits for us, so a stall is harmless; a fail-safe frame
+            // would advance it a period behind the cycle's back (its number is one the cycle
+            // has not sent) and every later answer would echo a frame the cycle never sent.
+            if lockstep {
+                return;
+            }
             let k = seq.load(Ordering::Relaxed);
             ctrl.write(
                 &mut values,

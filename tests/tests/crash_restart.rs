@@ -1,0 +1,228 @@
+//! Plant crash and restart: the `op5650-emu` *process* is killed with SIGKILL in the middle of a
+//! run and started again on the same port. The firmware (`run_firmware`, the code path of
+//! `resync run`, periodic clocking) must hold, fail safe, detect the restart from the plant's
+//! sequence number, re-synchronise and finish its run; `session.rec` shows exactly when.
+
+use controller::executor::ExecutorConfig;
+use controller::firmware::Clocking;
+use controller::hil_cmd::{run_firmware, RunSetup};
+use controller::record::{Direction, RecordReader};
+use controller::scenario::{Overrides, Scenario};
+use controller::watchdog::WatchdogConfig;
+use hil_bridge::link::LinkConfig;
+use hil_bridge::wire::Format;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+/// `target/<profile>/op5650-emu`, built once with `cargo build` (a no-op when up to date).
+fn emulator_binary() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    // target/<profile>/deps/crash_restart-… → target/<profile>
+    let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
+    let bin = profile_dir.join("op5650-emu");
+    let profile = profile_dir
+        .file_name()
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_owned();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(workspace).args([
+        "build",
+        "-q",
+        "-p",
+        "plant-model",
+        "--features",
+        "emu",
+        "--bin",
+        "op5650-emu",
+    ]);
+    if profile != "debug" {
+        cmd.args([
+            "--profile",
+            if profile == "release" {
+                "release"
+            } else {
+                &profile
+            },
+        ]);
+    }
+    cmd.env(
+        "CARGO_TARGET_DIR",
+        profile_dir.parent().unwrap().to_str().unwrap(),
+    );
+    let st = cmd.status().expect("running cargo build for op5650-emu");
+    assert!(st.success(), "building op5650-emu failed");
+    assert!(bin.exists(), "{} missing after the build", bin.display());
+    bin
+}
+
+fn free_port() -> SocketAddr {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// Starts the emulator process and waits until it has bound (its `{"listening":…}` line).
+fn spawn_emulator(bin: &Path, emu: SocketAddr, ctrl: SocketAddr) -> Child {
+    let mut child = Command::new(bin)
+        .args([
+            "--bind",
+            &emu.to_string(),
+            "--remote",
+            &ctrl.to_string(),
+            "--mode",
+            "realtime",
+            "--attack",
+            "table1",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    loop {
+        line.clear();
+        assert!(
+            err.read_line(&mut line).unwrap() > 0,
+            "op5650-emu exited before binding"
+        );
+        if line.contains("listening") {
+            break;
+        }
+    }
+    // Keep draining stderr so the child never blocks on a full pipe.
+    std::thread::spawn(move || {
+        let mut sink = String::new();
+        while err.read_line(&mut sink).map(|n| n > 0).unwrap_or(false) {
+            sink.clear();
+        }
+    });
+    child
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a u64: {v}"))
+}
+
+#[test]
+fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
+    let bin = emulator_binary();
+    let s = Scenario::paper()
+        .with(&Overrides {
+            duration_s: Some(4.0),
+            ..Default::default()
+        })
+        .unwrap();
+    let (ctrl, emu) = (free_port(), free_port());
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = spawn_emulator(&bin, emu, ctrl);
+    let setup = RunSetup {
+        link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
+        executor: ExecutorConfig {
+            cpu: Some(0),
+            ..ExecutorConfig::default()
+        },
+        watchdog: WatchdogConfig::default(),
+        clocking: Clocking::Periodic,
+        out: dir.path().to_path_buf(),
+        steps: s.steps(),
+    };
+    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let s2 = s.clone();
+    let fw = std::thread::spawn(move || run_firmware(&s2, setup, stop));
+    std::thread::sleep(Duration::from_millis(1500));
+    first.kill().unwrap(); // SIGKILL: no report, no last frame, the socket just goes.
+    first.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut second = spawn_emulator(&bin, emu, ctrl);
+    let result = fw.join().unwrap().unwrap();
+    second.kill().unwrap();
+    second.wait().unwrap();
+
+    let j: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        result.summary.steps, 4000,
+        "the run finished after the restart"
+    );
+    assert!(!result.summary.diverged);
+    // Counters: exactly one restart, seen by the link and by the cycle.
+    let link = &j["link"];
+    assert_eq!(u(&link["stats"]["seq"]["restarts"]), 1);
+    assert_eq!(u(&link["cycles"]["plant_restarts"]), 1);
+    assert_eq!(u(&link["cycles"]["outputs_sanitized"]), 0);
+    assert_eq!(u(&link["cycles"]["nonfinite_events"]), 0);
+    assert!(u(&link["cycles"]["cycles_without_frame"]) >= 250);
+    // Watchdog: Holding → FailSafe → (restart) → Normal.
+    let tr = j["watchdog"]["transitions"].as_array().unwrap();
+    let at = |from: &str, to: &str| -> f64 {
+        tr.iter()
+            .rev()
+            .find(|t| t["from"] == from && t["to"] == to)
+            .unwrap_or_else(|| panic!("no {from} → {to}: {tr:?}"))["t"]
+            .as_f64()
+            .unwrap()
+    };
+    let (hold, fail, back) = (
+        at("normal", "holding"),
+        at("holding", "fail_safe"),
+        at("fail_safe", "normal"),
+    );
+    assert!(hold < fail && fail < back);
+    assert!((0.0950..=0.0985).contains(&(fail - hold)), "{hold} {fail}");
+    assert_eq!(u(&j["watchdog"]["counts"]["failsafes"]), 1);
+
+    // The record shows when: the plant's sequence goes back to 0 exactly once, on a frame of a
+    // fresh plant (t_sim near 0), after the FailSafe and 50 ms (recover_after) before Normal.
+    let f = std::fs::File::open(dir.path().join("session.rec")).unwrap();
+    let reader = RecordReader::new(std::io::BufReader::new(f)).unwrap();
+    let start = reader.header().start_mono_ns as f64 * 1e-9;
+    let mut values = [0f64; 64];
+    let mut last: Option<(u32, f64)> = None;
+    let mut restarts = vec![];
+    let mut gap: f64 = 0.0;
+    for e in reader {
+        let e = e.unwrap();
+        let h = Format::OpalAsyncIp.decode(&e.bytes, &mut values).unwrap();
+        assert!(values[..h.count].iter().all(|v| v.is_finite()));
+        if e.direction != Direction::PlantToController {
+            continue;
+        }
+        let t = start + e.t_ns as f64 * 1e-9;
+        let seq = h.seq.unwrap();
+        if let Some((prev, prev_t)) = last {
+            gap = gap.max(t - prev_t);
+            if seq < prev {
+                restarts.push((t, seq, values[1], prev));
+            }
+        }
+        last = Some((seq, t));
+    }
+    assert_eq!(restarts.len(), 1, "{restarts:?}");
+    let (t_restart, seq, t_sim, prev) = restarts[0];
+    assert!(prev > 1000, "the first plant had run ({prev} frames)");
+    assert!(seq <= 2, "a fresh plant counts from 0 (got {seq})");
+    assert!(t_sim < 0.01, "fresh plant time {t_sim}");
+    assert!(gap >= 0.3, "the outage is in the record ({gap} s)");
+    assert!(
+        fail < t_restart && t_restart < back,
+        "{fail} {t_restart} {back}"
+    );
+    assert!(
+        back - t_restart >= 0.049,
+        "recovered {} s after the restart",
+        back - t_restart
+    );
+}
