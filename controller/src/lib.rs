@@ -11,6 +11,7 @@ pub mod hil_cmd;
 pub mod law;
 pub mod plot;
 pub mod record;
+pub mod replay;
 pub mod report;
 pub mod rtsys;
 pub mod scenario;

@@ -28,6 +28,8 @@ enum Command {
     Bench(controller::bench_cmd::BenchArgs),
     /// `resync sil` for a long time (default 1 h): deadline misses, watchdog, RSS, link counters
     Soak(controller::soak_cmd::SoakArgs),
+    /// Feed a session record's plant frames through the law offline; compare bit for bit
+    Replay(controller::replay::ReplayArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -40,5 +42,6 @@ fn main() -> anyhow::Result<()> {
         Command::Frame(a) => controller::frame_cmd::run(&a),
         Command::Bench(a) => controller::bench_cmd::run(&a),
         Command::Soak(a) => controller::soak_cmd::run(&a),
+        Command::Replay(a) => controller::replay::run(&a),
     }
 }
