@@ -407,6 +407,7 @@ struct EmptyRun {
     wake: Histogram<u64>,
     compute: Percentiles,
     jitter: Percentiles,
+    jitter_hist: Histogram<u64>,
     overruns: u64,
     max_skipped: u64,
     bursts: Bursts,
@@ -506,6 +507,7 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
         wake: s.wake_histogram().clone(),
         compute: Percentiles::of_hdr(s.compute_histogram()),
         jitter: Percentiles::of_hdr(s.jitter_histogram()),
+        jitter_hist: s.jitter_histogram().clone(),
         overruns: s.overruns(),
         max_skipped,
         bursts: Bursts::of(&starts, period),
@@ -937,39 +939,53 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     let path = a.out.join("jitter.json");
     std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
     let ct = cyclic.as_ref().and_then(|c| c.as_ref().ok());
-    let mut curves = vec![Curve {
+    let mut wake_curves = vec![Curve {
         label: format!("resync, empty cycle (p99 {:.2} µs)", wake.p99_us),
         bins: bin_hdr(&empty.wake),
     }];
+    if let Some(c) = ct {
+        wake_curves.push(Curve {
+            label: format!("cyclictest (p99 {:.0} µs)", c.stats.p99_us),
+            bins: bin_us_buckets(&c.buckets),
+        });
+    }
+    let mut jitter_curves = vec![Curve {
+        label: format!("resync, empty cycle (p99 {:.2} µs)", empty.jitter.p99_us),
+        bins: bin_hdr(&empty.jitter_hist),
+    }];
     if let Some(f) = &full {
         let h = hist_of(&interval_errors(&f.starts, a.period_us));
-        curves.push(Curve {
+        jitter_curves.push(Curve {
             label: format!(
-                "resync, full cycle: period jitter (p99 {:.2} µs)",
+                "resync, full paper cycle (p99 {:.2} µs)",
                 Percentiles::of_hdr(&h).p99_us
             ),
             bins: bin_hdr(&h),
         });
     }
-    if let Some(c) = ct {
-        curves.push(Curve {
-            label: format!("cyclictest (p99 {:.0} µs)", c.stats.p99_us),
-            bins: bin_us_buckets(&c.buckets),
-        });
-    }
     let png = a.out.join("jitter.png");
-    plot_curves(
+    let load_txt = load_cpus
+        .as_ref()
+        .map_or(", no added load".to_string(), |c| {
+            format!(", load on CPU {c:?}")
+        });
+    plot_panels(
         &png,
-        &format!(
-            "wake-up latency at {} µs, CPU {}{}",
-            a.period_us,
-            a.cpu,
-            load_cpus
-                .as_ref()
-                .map_or(String::new(), |c| format!(", load on CPU {c:?}"))
-        ),
-        "latency [µs]",
-        &curves,
+        &[
+            Panel {
+                title: format!(
+                    "wake-up latency (start − deadline), {} µs period, CPU {}, FIFO {}{load_txt}",
+                    a.period_us, a.cpu, a.priority
+                ),
+                x_label: "latency [µs]",
+                curves: wake_curves,
+            },
+            Panel {
+                title: "period jitter |start interval − n·period|".into(),
+                x_label: "jitter [µs]",
+                curves: jitter_curves,
+            },
+        ],
     )
     .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
     eprintln!("wrote {} and {}", path.display(), png.display());
@@ -1125,21 +1141,28 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     )?;
 
     eprintln!(
-        "SIL: firmware ⇄ op5650-emu lockstep at {} Hz, {} frames",
+        "SIL: firmware (on-frame) ⇄ op5650-emu (answering each frame) at {} Hz, {} frames",
         a.rate_hz,
         a.count + warm
     );
     let steps = a.count + warm;
     let s = paper_at(a.rate_hz, steps as f64 / a.rate_hz)?;
+    // The emulator answers each frame at once (lockstep pacing), the firmware runs as
+    // `resync run` does in on-frame mode against an OP5650 that is the time master: telemetry
+    // by `try_send` (never waiting for the logger, unlike lockstep SIL's lossless `send_wait`),
+    // and polling for the next frame over the whole period (spin = period), so the reply is
+    // seen when it lands rather than after a sleep.
+    let period_us = (1e6 / a.rate_hz).round() as u32;
     let exec = ExecutorConfig {
         priority: a.priority,
         cpu: Some(a.cpu),
+        spin_us: Some(period_us),
         ..ExecutorConfig::default()
     };
     let run = run_sil_probed(
         &s,
         plant_model::emu::EmuMode::Lockstep,
-        Clocking::OnFrame { resend: true },
+        Clocking::OnFrame { resend: false },
         exec,
         server_cpu,
         &a.out.join("rtt-sil"),
@@ -1196,6 +1219,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         "ratio_p99_from_send": w99,
         "sil_run": {
             "law_steps": run.summary.steps,
+            "telemetry_dropped": run.summary.link.as_ref().map(|l| l["telemetry_dropped"].clone()),
             "link": run.summary.link.as_ref().map(|l| l["cycles"].clone()),
             "emulator": run.emu,
         },
@@ -1203,23 +1227,29 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let path = a.out.join("rtt.json");
     std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
     let png = a.out.join("rtt.png");
-    plot_curves(
+    plot_panels(
         &png,
-        &format!(
-            "round trip on loopback, CPU {} ⇄ CPU {server_cpu}, {req_len}/{resp_len} B",
-            a.cpu
-        ),
-        "round trip [µs]",
-        &[
-            Curve {
-                label: format!("UDP ping-pong (p99 {:.1} µs)", b.p99_us),
-                bins: bin_hdr(&base),
-            },
-            Curve {
-                label: format!("controller ⇄ op5650-emu (p99 {:.1} µs)", c.p99_us),
-                bins: bin_hdr(&sil),
-            },
-        ],
+        &[Panel {
+            title: format!(
+                "round trip on loopback, CPU {} ⇄ CPU {server_cpu}, {req_len} B / {resp_len} B, {} Hz",
+                a.cpu, a.rate_hz
+            ),
+            x_label: "round trip [µs]",
+            curves: vec![
+                Curve {
+                    label: format!("UDP ping-pong (p99 {:.1} µs)", b.p99_us),
+                    bins: bin_hdr(&base),
+                },
+                Curve {
+                    label: format!("controller ⇄ op5650-emu, echo (p99 {:.1} µs)", c.p99_us),
+                    bins: bin_hdr(&sil),
+                },
+                Curve {
+                    label: format!("  from the actual send (p99 {:.1} µs)", w.p99_us),
+                    bins: bin_hdr(&wire),
+                },
+            ],
+        }],
     )
     .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
     eprintln!("wrote {} and {}", path.display(), png.display());
@@ -1318,18 +1348,34 @@ const COLOURS: [RGBColor; 3] = [
     RGBColor(214, 39, 40),
 ];
 
-fn plot_curves(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    curves: &[Curve],
-) -> Result<(), Box<dyn std::error::Error>> {
+struct Panel {
+    title: String,
+    x_label: &'static str,
+    curves: Vec<Curve>,
+}
+
+/// Histograms as lines over log-spaced bins, log-scale counts; one panel per row.
+fn plot_panels(path: &Path, panels: &[Panel]) -> Result<(), Box<dyn std::error::Error>> {
     register_font();
-    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    let root = BitMapBackend::new(path, (1100, 480 * panels.len() as u32)).into_drawing_area();
     root.fill(&WHITE)?;
-    let all = curves.iter().flat_map(|c| c.bins.iter());
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, p) in areas.iter().zip(panels) {
+        draw_panel(area, p)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    p: &Panel,
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
     let (mut lo, mut hi, mut cmax) = (f64::INFINITY, 0f64, 1u64);
-    for &(x, c) in all {
+    for &(x, c) in p.curves.iter().flat_map(|c| c.bins.iter()) {
         lo = lo.min(x);
         hi = hi.max(x);
         cmax = cmax.max(c);
@@ -1338,10 +1384,10 @@ fn plot_curves(
         (lo, hi) = (0.01, 10.0);
     }
     let (lo, hi) = (lo / 2.0, (hi * 2.0).max(lo * 10.0));
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 19))
+        .margin(12)
+        .x_label_area_size(42)
         .y_label_area_size(70)
         .build_cartesian_2d(
             (lo..hi).log_scale(),
@@ -1349,26 +1395,26 @@ fn plot_curves(
         )?;
     chart
         .configure_mesh()
-        .x_desc(x_label)
-        .y_desc("count per bin (20 bins per decade)")
+        .x_desc(p.x_label)
+        .y_desc("count (20 bins per decade)")
         .label_style(("sans-serif", 14))
         .draw()?;
-    for (i, c) in curves.iter().enumerate() {
+    for (i, c) in p.curves.iter().enumerate() {
         let col = COLOURS[i % COLOURS.len()];
         let pts: Vec<(f64, f64)> = c.bins.iter().map(|&(x, n)| (x, n as f64)).collect();
         chart
             .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?
             .label(c.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-        chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, col.filled())))?;
+        chart.draw_series(pts.into_iter().map(|pt| Circle::new(pt, 3, col.filled())))?;
     }
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font(("sans-serif", 15))
         .draw()?;
-    root.present()?;
     Ok(())
 }
 
