@@ -1,0 +1,246 @@
+//! The fault scenario of `fault_sil.rs`, but with the kernel making the faults: the emulator
+//! process runs in its own network namespace behind a veth pair, and `tc netem` on both ends
+//! loses 10 %, duplicates 1 %, reorders 2 % and delays uniformly 0–2 ms
+//! (`netem loss 10% duplicate 1% reorder 2% delay 1ms 1ms`, the kernel's counterpart of
+//! `loss=0.1,dup=0.01,reorder=0.02,jitter-us=2000`). Lockstep, paper scenario: the 1 kHz bands
+//! hold and the run equals the clean in-process lockstep run byte for byte.
+//!
+//! Needs root (network namespaces), iproute2 and the `sch_netem` qdisc; the test prints
+//! `SKIP: …` and passes where any is missing. `RESYNC_NETNS_WITHOUT_NETEM=1` runs it across
+//! the veth pair without netem (checks the plumbing where the kernel has no netem).
+
+use controller::executor::ExecutorConfig;
+use controller::firmware::Clocking;
+use controller::hil_cmd::{run_firmware, run_sil, RunSetup, SilMode};
+use controller::scenario::Scenario;
+use controller::watchdog::WatchdogConfig;
+use hil_bridge::link::LinkConfig;
+use hil_bridge::wire::Format;
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+
+fn sh(args: &[&str]) -> Result<(), String> {
+    let out = Command::new(args[0])
+        .args(&args[1..])
+        .output()
+        .map_err(|e| format!("{}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+/// The namespace and veth pair; removed on drop (also when the test fails).
+struct Net {
+    ns: String,
+    host_if: String,
+}
+
+impl Drop for Net {
+    fn drop(&mut self) {
+        let _ = sh(&["ip", "link", "del", &self.host_if]);
+        let _ = sh(&["ip", "netns", "del", &self.ns]);
+    }
+}
+
+fn setup_net(id: u32) -> Result<(Net, String, String), String> {
+    let ns = format!("resync-t{id}");
+    let host_if = format!("rsh{id}");
+    let ns_if = format!("rsn{id}");
+    let sub = id % 250;
+    let (host_ip, ns_ip) = (format!("10.213.{sub}.1"), format!("10.213.{sub}.2"));
+    sh(&["ip", "netns", "add", &ns])?;
+    let net = Net {
+        ns: ns.clone(),
+        host_if: host_if.clone(),
+    };
+    sh(&[
+        "ip", "link", "add", &host_if, "type", "veth", "peer", "name", &ns_if,
+    ])?;
+    sh(&["ip", "link", "set", &ns_if, "netns", &ns])?;
+    sh(&[
+        "ip",
+        "addr",
+        "add",
+        &format!("{host_ip}/30"),
+        "dev",
+        &host_if,
+    ])?;
+    sh(&["ip", "link", "set", &host_if, "up"])?;
+    sh(&[
+        "ip",
+        "-n",
+        &ns,
+        "addr",
+        "add",
+        &format!("{ns_ip}/30"),
+        "dev",
+        &ns_if,
+    ])?;
+    sh(&["ip", "-n", &ns, "link", "set", &ns_if, "up"])?;
+    sh(&["ip", "-n", &ns, "link", "set", "lo", "up"])?;
+    if std::env::var_os("RESYNC_NETNS_WITHOUT_NETEM").is_none() {
+        let netem = [
+            "netem",
+            "loss",
+            "10%",
+            "duplicate",
+            "1%",
+            "reorder",
+            "2%",
+            "delay",
+            "1ms",
+            "1ms",
+        ];
+        let mut a = vec!["tc", "qdisc", "add", "dev", &host_if, "root"];
+        a.extend(netem);
+        sh(&a)?;
+        let mut b = vec!["tc", "-n", &ns, "qdisc", "add", "dev", &ns_if, "root"];
+        b.extend(netem);
+        sh(&b)?;
+    }
+    Ok((net, host_ip, ns_ip))
+}
+
+/// `target/<profile>/op5650-emu`, built with `cargo build` (a no-op when up to date).
+fn emulator_binary() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
+    let profile = profile_dir
+        .file_name()
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_owned();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(workspace).args([
+        "build",
+        "-q",
+        "-p",
+        "plant-model",
+        "--features",
+        "emu",
+        "--bin",
+        "op5650-emu",
+    ]);
+    if profile != "debug" {
+        cmd.args(["--profile", &profile]);
+    }
+    cmd.env("CARGO_TARGET_DIR", profile_dir.parent().unwrap());
+    assert!(cmd.status().unwrap().success(), "building op5650-emu");
+    profile_dir.join("op5650-emu")
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a u64: {v}"))
+}
+
+#[test]
+fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
+    let id = std::process::id() % 10_000;
+    let (net, host_ip, ns_ip) = match setup_net(id) {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!(
+                "SKIP: network namespace + veth + tc netem not available here ({e}); \
+                 the same faults are injected in process by tests/fault_sil.rs"
+            );
+            return;
+        }
+    };
+    let with_netem = std::env::var_os("RESYNC_NETNS_WITHOUT_NETEM").is_none();
+    let bin = emulator_binary();
+    let s = Scenario::paper();
+    let emu: SocketAddr = format!("{ns_ip}:50000").parse().unwrap();
+    let ctrl: SocketAddr = format!("{host_ip}:50001").parse().unwrap();
+    let mut child = Command::new("ip")
+        .args(["netns", "exec", &net.ns])
+        .arg(&bin)
+        .args([
+            "--bind",
+            &emu.to_string(),
+            "--remote",
+            &ctrl.to_string(),
+            "--mode",
+            "lockstep",
+            "--attack",
+            "table1",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    loop {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "op5650-emu exited");
+        if line.contains("listening") {
+            break;
+        }
+    }
+    std::thread::spawn(move || {
+        let mut rest = String::new();
+        let _ = err.read_to_string(&mut rest);
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let setup = RunSetup {
+        link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
+        executor: ExecutorConfig {
+            cpu: Some(0),
+            ..ExecutorConfig::default()
+        },
+        watchdog: WatchdogConfig::default(),
+        clocking: Clocking::OnFrame { resend: true },
+        out: dir.path().to_path_buf(),
+        steps: s.steps(),
+    };
+    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let r = run_firmware(&s, setup, stop);
+    let _ = sh(&["kill", "-TERM", &child.id().to_string()]);
+    let mut report = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut report)
+        .unwrap();
+    child.wait().unwrap();
+    let r = r.unwrap();
+    let emu_report: Value = serde_json::from_str(report.trim()).unwrap_or(Value::Null);
+    eprintln!("emulator: {emu_report}");
+    let sm = &r.summary;
+    assert!(!sm.diverged, "{:?}", sm.diverged_reason);
+    assert_eq!(sm.steps, 20_000);
+    assert!(sm.freq_dev_max_hz <= 0.2, "{}", sm.freq_dev_max_hz);
+    assert!(sm.vod_min_v >= 327.0 && sm.vod_max_v <= 353.0);
+    let link = sm.link.as_ref().unwrap();
+    eprintln!("controller link: {}", link["stats"]);
+    eprintln!("controller cycles: {}", link["cycles"]);
+    if with_netem {
+        // The kernel lost frames both ways: the firmware resent, the emulator re-answered.
+        assert!(u(&link["cycles"]["resends"]) > 1000);
+        assert!(u(&emu_report["duplicates_replied"]) > 1000);
+    }
+    // The plant's timeline did not change: equal to the clean in-process lockstep run.
+    let clean = tempfile::tempdir().unwrap();
+    run_sil(&s, SilMode::Lockstep, clean.path(), false).unwrap();
+    let read = |d: &Path| std::fs::read(d.join("timeseries.csv")).unwrap();
+    assert!(
+        read(clean.path()) == read(dir.path()),
+        "the netem run differs from the clean run"
+    );
+    drop(net);
+}
