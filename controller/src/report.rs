@@ -231,14 +231,22 @@ impl Recorder {
             }
         }
         writeln!(csv, "{header}")?;
-        let empty = || vec![Vec::new(); n];
+        // The plot series is sized once: it then never grows during a run (a soak's RSS stays
+        // flat; `vec![v; n]` would not keep the capacity of the clones).
+        let decimate = (expected_steps / PLOT_POINTS).max(1);
+        let points = (expected_steps / decimate + 2) as usize;
+        let empty = || {
+            (0..n)
+                .map(|_| Vec::with_capacity(points))
+                .collect::<Vec<_>>()
+        };
         Ok(Recorder {
             csv,
             n,
             m_p: m_p.to_vec(),
             cfg: cfg.clone(),
             rms_from: duration_s - 5.0,
-            decimate: (expected_steps / PLOT_POINTS).max(1),
+            decimate,
             rows: 0,
             freq_dev_max: 0.0,
             rms_sum: 0.0,
@@ -254,7 +262,7 @@ impl Recorder {
                 mpp: empty(),
                 phi_f: empty(),
                 phi_v: empty(),
-                t: Vec::new(),
+                t: Vec::with_capacity(points),
             },
             line: String::with_capacity(4096),
         })
