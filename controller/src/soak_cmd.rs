@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct SoakArgs {
-    /// The scenario; its `--duration S` is the soak's length (default one hour).
+    /// The scenario; its `--duration S` is the soak's length (default one hour); `--attack`
+    /// defaults to `none` here (Table 1's exponential attack grows without bound).
     #[command(flatten)]
     pub scenario: ScenarioArgs,
     #[arg(long, value_enum, default_value = "realtime")]
@@ -82,6 +83,10 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
     let mut args = a.scenario.clone();
     let duration = args.duration.unwrap_or(DEFAULT_DURATION_S);
     args.duration = Some(duration);
+    // Table 1's exponential attack is defined for the paper's 20 s and grows without bound
+    // (μ_f ≈ 5e97 rad/s² after 900 s, the setpoints pinned at their bands): a soak runs
+    // without an attack unless one is asked for.
+    args.attack = Some(args.attack.unwrap_or(plant_model::attack::Preset::None));
     let s = args.load()?;
     let out = args.out.clone();
     std::fs::create_dir_all(&out)?;
