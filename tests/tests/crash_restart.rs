@@ -210,6 +210,14 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
         }
         last = Some((seq, t));
     }
+    eprintln!(
+        "kill → Holding {hold:.6}, FailSafe {fail:.6} (+{:.1} ms), restart seen {:.6}, Normal \
+         {back:.6} (+{:.1} ms after the restart); outage in the record {:.1} ms; {restarts:?}",
+        (fail - hold) * 1e3,
+        restarts.first().map(|r| r.0).unwrap_or(0.0),
+        (back - restarts.first().map(|r| r.0).unwrap_or(0.0)) * 1e3,
+        gap * 1e3
+    );
     assert_eq!(restarts.len(), 1, "{restarts:?}");
     let (t_restart, seq, t_sim, prev) = restarts[0];
     assert!(prev > 1000, "the first plant had run ({prev} frames)");
