@@ -38,6 +38,8 @@ pub mod mode {
 pub enum Telemetry {
     Step(StepRow),
     Datagram(Datagram),
+    /// A watchdog state change, drained from the watchdog's ring every cycle so none is lost.
+    Transition(watchdog::Transition),
 }
 
 /// How cycles are started and the law's time is kept.
@@ -394,6 +396,9 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             self.last_plant_seq = seq;
         }
         let reaction = self.watchdog.on_cycle(now, status, tick.overran());
+        while let Some(tr) = self.watchdog.pop_transition() {
+            self.emit(Telemetry::Transition(tr));
+        }
         let (t, dt) = match self.clocking {
             Clocking::Periodic => (
                 Nanos(now.0.saturating_sub(start.0)).as_secs_f64(),

@@ -95,6 +95,8 @@ struct RunSink {
     writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
     /// The first write error; the run reports it at the end.
     error: Option<std::io::Error>,
+    /// Every watchdog transition of the run, in order.
+    transitions: Vec<crate::watchdog::Transition>,
 }
 
 impl telemetry::Sink<Telemetry> for RunSink {
@@ -102,6 +104,10 @@ impl telemetry::Sink<Telemetry> for RunSink {
         let r = match item {
             Telemetry::Step(row) => self.recorder.record(&row).map(|_| ()),
             Telemetry::Datagram(d) => self.writer.write(&d),
+            Telemetry::Transition(t) => {
+                self.transitions.push(t);
+                Ok(())
+            }
         };
         if let Err(e) = r {
             self.error.get_or_insert(e);
@@ -188,6 +194,7 @@ where
         recorder,
         writer,
         error: None,
+        transitions: Vec::new(),
     };
     let logger = Logger::spawn("resync-log", rx, Duration::from_micros(200), sink)?;
 
@@ -265,11 +272,9 @@ where
     let counts = cycle.counts();
     let link_stats = cycle.link().stats();
     let cycle_faults = cycle.link().fault_stats();
-    let transitions: Vec<serde_json::Value> = cycle
-        .watchdog()
-        .transitions()
-        .map(|t| serde_json::to_value(t).unwrap_or_default())
-        .collect();
+    // Transitions after the last cycle are still in the watchdog's ring.
+    let late_transitions: Vec<crate::watchdog::Transition> =
+        cycle.watchdog().transitions().copied().collect();
     let diverged = cycle.diverged();
     let wd_counts = cycle.watchdog().counts();
     drop(cycle); // drops the telemetry sender: the logger drains and stops
@@ -280,7 +285,13 @@ where
         recorder,
         writer,
         error,
+        transitions: mut all_transitions,
     } = end.sink;
+    all_transitions.extend(late_transitions);
+    let transitions: Vec<serde_json::Value> = all_transitions
+        .iter()
+        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .collect();
     if let Some(e) = error {
         return Err(e).context("writing the run's files");
     }

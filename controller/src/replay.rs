@@ -351,6 +351,7 @@ impl telemetry::Sink<Telemetry> for Sink {
         let r = match item {
             Telemetry::Step(row) => self.recorder.record(&row).map(|_| ()),
             Telemetry::Datagram(d) => self.writer.write(&d),
+            Telemetry::Transition(_) => Ok(()),
         };
         if let Err(e) = r {
             self.error.get_or_insert(e);
