@@ -1,0 +1,83 @@
+//! `resync bench jitter` and `resync bench rtt` write well-formed results. Behaviour only: the
+//! keys are there and the numbers finite; no timing is asserted (benchmarks, not tests).
+use std::process::Command;
+use std::sync::Mutex;
+
+/// The two benches spin SCHED_FIFO threads on the same core at the same priority; run
+/// concurrently they would starve each other (FIFO does not preempt within a priority).
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn finite(v: &serde_json::Value, path: &str) -> f64 {
+    let mut x = v;
+    for k in path.split('.') {
+        x = &x[k];
+    }
+    let f = x
+        .as_f64()
+        .unwrap_or_else(|| panic!("{path} is not a number: {x}"));
+    assert!(f.is_finite(), "{path} = {f}");
+    f
+}
+
+#[test]
+fn bench_jitter_writes_jitter_json() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_resync"))
+        .args(["bench", "jitter", "--duration", "0.2", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.path().join("jitter.json")).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for k in ["p50_us", "p99_us", "p999_us", "max_us", "samples"] {
+        finite(&j, &format!("resync.{k}"));
+        finite(&j, &format!("resync_full.wake.{k}"));
+    }
+    assert!(finite(&j, "resync.samples") >= 150.0);
+    assert!(finite(&j, "resync.p50_us") <= finite(&j, "resync.p99_us"));
+    assert!(finite(&j, "resync.p99_us") <= finite(&j, "resync.max_us"));
+    for k in [
+        "compute.p99_us",
+        "jitter.p99_us",
+        "overruns",
+        "bursts.longest_run_of_short",
+    ] {
+        finite(&j, &format!("resync.{k}"));
+    }
+    // Not asked for: present and null.
+    assert!(j.get("cyclictest").is_some_and(|v| v.is_null()));
+    assert!(j.get("ratio_p99").is_some_and(|v| v.is_null()));
+    assert!(dir.path().join("jitter.png").exists());
+}
+
+#[test]
+fn bench_rtt_writes_rtt_json() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_resync"))
+        .args(["bench", "rtt", "--count", "300", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.path().join("rtt.json")).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for side in ["baseline", "sil"] {
+        for k in ["p50_us", "p99_us", "p999_us", "max_us"] {
+            assert!(finite(&j, &format!("{side}.{k}")) > 0.0);
+        }
+        assert!(finite(&j, &format!("{side}.samples")) >= 100.0, "{side}");
+    }
+    finite(&j, "ratio_p99");
+    assert!(dir.path().join("rtt.png").exists());
+}
