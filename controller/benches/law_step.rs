@@ -48,6 +48,8 @@ fn ring(n: usize) -> GraphConfig {
     }
 }
 
+// Symmetric writes a[i][j] and a[j][i]: index loops are clearer than iterators here.
+#[allow(clippy::needless_range_loop)]
 fn random_sparse(n: usize, chords: usize, seed: u64) -> GraphConfig {
     let mut x = seed;
     let mut next = || {
