@@ -165,10 +165,11 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     let f = &j["link"]["faults"];
     let t0 = u(&f["t0_ns"]) as f64 * 1e-9;
     let (cut0, cut1) = (t0 + 8.0, t0 + 8.5);
-    // About 500 periods were cut each way (fewer if cycles ran late: the window is link time).
+    // Both directions were cut (about 500 datagrams each; how many exactly depends on how
+    // often the cycle ran in the window), and no plant frame reached the cycle inside it.
     for dir in ["tx", "rx"] {
         let c = u(&f[dir]["cut"]);
-        assert!((450..=520).contains(&c), "{dir}.cut = {c}");
+        assert!((100..=700).contains(&c), "{dir}.cut = {c}");
     }
     let tr = j["watchdog"]["transitions"].as_array().unwrap();
     let find = |from: &str, to: &str, after: f64| {
@@ -192,7 +193,15 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     };
     // Holding within 3 periods of the cut (the first cycle after 3 periods of silence; one
     // period of slack for the wake-up).
-    assert!(t(hold) >= cut0 - period && t(hold) <= cut0 + 4.0 * period + 0.5e-3);
+    let rel: Vec<(f64, &Value, &Value)> = tr
+        .iter()
+        .map(|x| (t(x) - cut0, &x["to"], &x["reason"]))
+        .collect();
+    assert!(
+        t(hold) >= cut0 - period && t(hold) <= cut0 + 4.0 * period + 0.5e-3,
+        "Holding at {} s from the cut: {rel:?}",
+        t(hold) - cut0
+    );
     assert!((3.0..=4.5).contains(&silent(hold)), "{}", silent(hold));
     // FailSafe at failsafe_after = 100 ms, still inside the cut.
     assert!((100.0..=102.0).contains(&silent(fail)), "{}", silent(fail));
@@ -221,11 +230,15 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     let mut failsafe_frames = 0;
     for e in reader {
         let e = e.unwrap();
+        let h = Format::OpalAsyncIp.decode(&e.bytes, &mut values).unwrap();
+        let at = start + e.t_ns as f64 * 1e-9;
+        assert!(
+            e.direction == Direction::ControllerToPlant || at < cut0 || at >= cut1,
+            "a plant frame at {at} inside the cut"
+        );
         if e.direction != Direction::ControllerToPlant {
             continue;
         }
-        let h = Format::OpalAsyncIp.decode(&e.bytes, &mut values).unwrap();
-        let at = start + e.t_ns as f64 * 1e-9;
         if values[h.count - 1] == 2.0 && at > t(fail) && at < t(back) {
             failsafe_frames += 1;
             assert!(values[2..h.count - 1].iter().all(|v| *v == 0.0));
