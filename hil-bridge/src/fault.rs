@@ -389,21 +389,12 @@ pub struct FaultStats {
 }
 
 /// The spec as the summary shows it.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct FaultSpecSummary {
     /// Faults on what the wrapped end sends.
     pub tx: DirFaults,
     /// Faults on what it receives.
     pub rx: DirFaults,
-}
-
-impl Default for FaultSpecSummary {
-    fn default() -> Self {
-        FaultSpecSummary {
-            tx: DirFaults::default(),
-            rx: DirFaults::default(),
-        }
-    }
 }
 
 /// SplitMix64: tiny, seedable, good enough for fault draws.
@@ -640,15 +631,14 @@ impl<T: Transport> FaultyTransport<T> {
         // Exclusive, so each damaged datagram is counted under one kind.
         let truncate = !corrupt && d.truncate < faults.truncate;
         if corrupt || truncate {
-            let n = match format.encode(
-                header.seq.unwrap_or(0),
-                header.source,
-                &values[..header.count],
-                bytes,
-            ) {
-                Ok(n) => n,
-                Err(_) => 0,
-            };
+            let n = format
+                .encode(
+                    header.seq.unwrap_or(0),
+                    header.source,
+                    &values[..header.count],
+                    bytes,
+                )
+                .unwrap_or_default();
             let mut len = n;
             if corrupt && n > 0 {
                 st.corrupted += 1;
@@ -947,7 +937,9 @@ mod tests {
         assert!(s.rx.balanced() && s.tx.balanced());
     }
 
-    fn run(spec: &str, n: u32) -> (FaultStats, Vec<(u32, Vec<f64>)>, Vec<u32>) {
+    type Run = (FaultStats, Vec<(u32, Vec<f64>)>, Vec<u32>);
+
+    fn run(spec: &str, n: u32) -> Run {
         let mut f = FaultyTransport::new(Mock::new(), spec.parse().unwrap());
         let mut v = [0.0; 8];
         let mut got = vec![];
@@ -963,8 +955,9 @@ mod tests {
         }
         // Drain the queues.
         for k in n..n + 2000 {
-            f.recv_latest(u64::from(k) * 1_000_000, &mut v)
-                .map(|h| got.push(h.seq.unwrap()));
+            if let Some(h) = f.recv_latest(u64::from(k) * 1_000_000, &mut v) {
+                got.push(h.seq.unwrap());
+            }
         }
         (f.faults(), f.inner.sent, got)
     }
