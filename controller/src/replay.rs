@@ -101,6 +101,10 @@ pub struct ReplayReport {
     /// Every controller frame matched and none is missing or extra.
     pub identical: bool,
     pub telemetry_dropped: u64,
+    /// The replayed watchdog's transitions (`{t, from, to, reason}`, as summary.json's
+    /// `watchdog.transitions`; Degraded/OnTime need the ticks' overrun flags, which the record
+    /// does not hold, so only the link states are comparable).
+    pub transitions: Vec<serde_json::Value>,
 }
 
 /// The record's format name (`Debug` of [`Format`], or its kebab-case name).
@@ -344,6 +348,7 @@ struct Sink {
     writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
     error: Option<std::io::Error>,
     consumed: Arc<AtomicU64>,
+    transitions: Vec<crate::watchdog::Transition>,
 }
 
 impl telemetry::Sink<Telemetry> for Sink {
@@ -351,7 +356,10 @@ impl telemetry::Sink<Telemetry> for Sink {
         let r = match item {
             Telemetry::Step(row) => self.recorder.record(&row).map(|_| ()),
             Telemetry::Datagram(d) => self.writer.write(&d),
-            Telemetry::Transition(_) => Ok(()),
+            Telemetry::Transition(t) => {
+                self.transitions.push(t);
+                Ok(())
+            }
         };
         if let Err(e) = r {
             self.error.get_or_insert(e);
@@ -422,6 +430,7 @@ pub fn replay(
             writer,
             error: None,
             consumed: consumed.clone(),
+            transitions: Vec::new(),
         },
     )?;
     let mut cycle = FirmwareCycle::new(FirmwareParts {
@@ -512,6 +521,7 @@ pub fn replay(
         }
     }
     let counts = cycle.counts();
+    let late: Vec<crate::watchdog::Transition> = cycle.watchdog().transitions().copied().collect();
     let mut report = cycle.link().report();
     let read_error = cycle.link().read_error();
     drop(cycle);
@@ -522,8 +532,14 @@ pub fn replay(
         recorder,
         writer,
         error,
+        mut transitions,
         ..
     } = end.sink;
+    transitions.extend(late);
+    report.transitions = transitions
+        .iter()
+        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .collect();
     if let Some(e) = error {
         return Err(e).context("writing the replay's files");
     }

@@ -245,4 +245,27 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         }
     }
     assert!(failsafe_frames >= 400, "{failsafe_frames}");
+
+    // The record replays bit for bit through Holding, FailSafe and recovery, and the replayed
+    // watchdog makes the same link-state transitions at the same times.
+    let out = tempfile::tempdir().unwrap();
+    let rep = controller::replay::replay(
+        &s,
+        &dir.path().join("session.rec"),
+        out.path(),
+        controller::replay::ReplayClocking::Auto,
+    )
+    .unwrap();
+    assert!(rep.identical, "{rep:?}");
+    let link_states = |v: &[Value]| -> Vec<Value> {
+        v.iter()
+            .filter(|t| t["to"] != "degraded" && t["to"] != "on_time")
+            .cloned()
+            .collect()
+    };
+    assert_eq!(link_states(tr), link_states(&rep.transitions));
+    assert!(
+        std::fs::read(dir.path().join("session.rec")).unwrap()
+            == std::fs::read(out.path().join("session.rec")).unwrap()
+    );
 }
