@@ -9,8 +9,12 @@
 //! spinning turns the idle-wake tail into on-time starts. The default spin window is
 //! [`DEFAULT_SPIN_US`] = 300 µs for periods of 1 ms and more (it covers the measured idle p99 of
 //! 240 µs with margin at a cost of 30 % of one core at 1 kHz; spikes past 1 ms cannot be covered by
-//! any window shorter than the period), and the whole period for shorter periods (there the wake
-//! tail is longer than the period itself). `spin_us` overrides both; see `docs/timing-loop.md`.
+//! any window shorter than the period), and [`SHORT_PERIOD_SPIN_US`] = 50 µs (at most half the
+//! period) for shorter periods. Spinning the whole of a short period at SCHED_FIFO uses the whole
+//! core, and the kernel's RT throttling (`sched_rt_runtime_us` = 950 000) then takes it away
+//! for 50 ms every second: measured at 10 kHz, ~560 deadlines skipped at once and the paper
+//! scenario diverging in realtime SIL; with 50 µs, wake p99 4.4 µs and no burst
+//! (`docs/timing.md`). `spin_us` overrides both; see `docs/timing-loop.md`.
 //!
 //! The default spin for periods ≥ 1 ms assumes SCHED_FIFO: measured on this 2-vCPU VM under
 //! load, a SCHED_OTHER thread that spins is preempted by CFS and does far worse than one that
@@ -246,13 +250,17 @@ pub enum TimingMode {
 /// Spin window for periods of 1 ms and more, µs (see the module doc).
 pub const DEFAULT_SPIN_US: u32 = 300;
 
+/// Spin window for periods under 1 ms, µs (capped at half the period; see the module doc).
+pub const SHORT_PERIOD_SPIN_US: u32 = 50;
+
 /// `[executor]` configuration.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExecutorConfig {
     /// Loop period, µs.
     pub period_us: u32,
-    /// Spin before each deadline, µs. Default: 300 µs for periods ≥ 1 ms, else the whole period.
+    /// Spin before each deadline, µs. Default: 300 µs for periods ≥ 1 ms, else 50 µs (at most
+    /// half the period).
     pub spin_us: Option<u32>,
     /// SCHED_FIFO priority 1..=99; 0 = do not ask.
     pub priority: u8,
@@ -295,7 +303,7 @@ pub struct Timing {
 impl Timing {
     /// The timing to run with, given what the kernel granted: a *default* spin window of a
     /// period ≥ 1 ms becomes 0 without SCHED_FIFO (a spinning CFS thread is preempted; see the
-    /// module doc). A configured `spin_us`, and the whole-period spin of shorter periods, stay.
+    /// module doc). A configured `spin_us`, and the default window of shorter periods, stay.
     pub fn for_rt(mut self, rt: &RtReport) -> Timing {
         let fifo = rt.sched_fifo == crate::rtsys::Grant::Granted;
         if self.spin_default && !fifo && self.period >= Nanos::from_ms(1) {
@@ -315,7 +323,7 @@ impl ExecutorConfig {
         let spin_us = self.spin_us.unwrap_or(if self.period_us >= 1000 {
             DEFAULT_SPIN_US
         } else {
-            self.period_us
+            SHORT_PERIOD_SPIN_US.min(self.period_us / 2)
         });
         if spin_us > self.period_us {
             return Err(ConfigError::new(
@@ -718,7 +726,12 @@ mod tests {
             period_us: 100,
             ..Default::default()
         };
-        assert_eq!(short.validate().unwrap().spin, Nanos::from_us(100));
+        assert_eq!(short.validate().unwrap().spin, Nanos::from_us(50));
+        let tiny = ExecutorConfig {
+            period_us: 60,
+            ..Default::default()
+        };
+        assert_eq!(tiny.validate().unwrap().spin, Nanos::from_us(30));
         let bad = ExecutorConfig {
             spin_us: Some(2000),
             ..Default::default()
@@ -746,7 +759,7 @@ mod tests {
         let te = explicit.validate().unwrap();
         assert_eq!(te.for_rt(&rt(refused)).spin, Nanos::from_us(300));
         let ts = short.validate().unwrap();
-        assert_eq!(ts.for_rt(&rt(refused)).spin, Nanos::from_us(100));
+        assert_eq!(ts.for_rt(&rt(refused)).spin, Nanos::from_us(50));
         let bad = ExecutorConfig {
             period_us: 0,
             ..Default::default()
