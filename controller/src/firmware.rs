@@ -314,15 +314,7 @@ impl<L: Transport> FirmwareCycle<L> {
     fn row(&self, t: f64) -> StepRow {
         let mut row = StepRow::new(t, self.n);
         for i in 0..self.n {
-            let m = self.plant.dg[i].read(&self.rx);
-            let pv = PlantValues {
-                omega: m.omega,
-                v_od: m.v_od,
-                p: m.p,
-                q: m.q,
-                omega_n: m.omega_n,
-                v_n: m.v_n,
-            };
+            let pv = PlantValues::from(self.plant.dg[i].read(&self.rx));
             row.dg[i] = DgRow::new(&pv, self.law.output(i), self.mu[i]);
         }
         row

@@ -44,6 +44,32 @@ pub struct PlantValues {
     pub v_n: f64,
 }
 
+impl From<&plant_model::DgMeasurement> for PlantValues {
+    fn from(m: &plant_model::DgMeasurement) -> Self {
+        PlantValues {
+            omega: m.omega,
+            v_od: m.v_od,
+            p: m.p,
+            q: m.q,
+            omega_n: m.omega_n,
+            v_n: m.v_n,
+        }
+    }
+}
+
+impl From<hil_bridge::signals::DgMeasurement> for PlantValues {
+    fn from(m: hil_bridge::signals::DgMeasurement) -> Self {
+        PlantValues {
+            omega: m.omega,
+            v_od: m.v_od,
+            p: m.p,
+            q: m.q,
+            omega_n: m.omega_n,
+            v_n: m.v_n,
+        }
+    }
+}
+
 impl DgRow {
     /// The row of one DG: what the plant reported, what the law produced (`out`), and the
     /// attack μ applied at the actuator. f = ω/2π. O(1).

@@ -153,16 +153,7 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);
         for i in 0..n {
-            let m = &meas[i];
-            let pv = PlantValues {
-                omega: m.omega,
-                v_od: m.v_od,
-                p: m.p,
-                q: m.q,
-                omega_n: m.omega_n,
-                v_n: m.v_n,
-            };
-            row.dg[i] = DgRow::new(&pv, law.output(i), mu[i]);
+            row.dg[i] = DgRow::new(&PlantValues::from(&meas[i]), law.output(i), mu[i]);
             u_f[i] = rates[i].0 + mu[i].0;
             u_v[i] = rates[i].1 + mu[i].1;
         }
