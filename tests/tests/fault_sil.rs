@@ -257,10 +257,18 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     )
     .unwrap();
     assert!(rep.identical, "{rep:?}");
-    let link_states = |v: &[Value]| -> Vec<Value> {
+    // (`t` to the nanosecond: summary.json's text parses back within an ulp.)
+    let link_states = |v: &[Value]| -> Vec<(i64, Value, Value, Value)> {
         v.iter()
             .filter(|t| t["to"] != "degraded" && t["to"] != "on_time")
-            .cloned()
+            .map(|t| {
+                (
+                    (t["t"].as_f64().unwrap() * 1e9).round() as i64,
+                    t["from"].clone(),
+                    t["to"].clone(),
+                    t["reason"].clone(),
+                )
+            })
             .collect()
     };
     assert_eq!(link_states(tr), link_states(&rep.transitions));
