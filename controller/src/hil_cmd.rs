@@ -14,7 +14,7 @@ use crate::telemetry::{self, Logger};
 use crate::watchdog::{Heartbeat, SignalKind, Supervisor, Watchdog, WatchdogConfig};
 use anyhow::Context;
 use hil_bridge::link::{Link, LinkConfig, Transport};
-use hil_bridge::signals::{Quantity, SignalMap};
+use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::Format;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -75,18 +75,6 @@ pub struct OpalMapArgs {
     /// Scenario TOML (its `[link]` table gives the ports); `paper` prints the defaults.
     #[arg(long, default_value = "paper")]
     pub config: String,
-}
-
-fn kind(q: Quantity) -> SignalKind {
-    match q {
-        Quantity::Omega => SignalKind::Omega,
-        Quantity::VOd => SignalKind::VOd,
-        Quantity::P => SignalKind::P,
-        Quantity::Q => SignalKind::Q,
-        Quantity::OmegaN => SignalKind::OmegaN,
-        Quantity::VN => SignalKind::VN,
-        _ => SignalKind::Finite,
-    }
 }
 
 /// The logger thread's end of a run: the CSV/summary recorder and the session record.
@@ -161,7 +149,7 @@ where
     let kinds: Vec<SignalKind> = plant_map
         .signals()
         .iter()
-        .map(|sg| kind(sg.quantity))
+        .map(|sg| SignalKind::from(sg.quantity))
         .collect();
     let period = Nanos((s.period_s() * 1e9).round() as u64);
     let timeouts = setup

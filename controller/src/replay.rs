@@ -32,7 +32,7 @@ use crate::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use anyhow::Context;
 use hil_bridge::link::{LinkStats, SendOutcome, Transport};
 use hil_bridge::seq::DEFAULT_RESTART_AFTER;
-use hil_bridge::signals::{Quantity, SignalMap};
+use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::{ByteOrder, Format, Header, Width};
 use serde::Serialize;
 use std::cell::RefCell;
@@ -330,18 +330,6 @@ impl<R: Read> Transport for ReplayTransport<R> {
     }
 }
 
-fn kind(q: Quantity) -> SignalKind {
-    match q {
-        Quantity::Omega => SignalKind::Omega,
-        Quantity::VOd => SignalKind::VOd,
-        Quantity::P => SignalKind::P,
-        Quantity::Q => SignalKind::Q,
-        Quantity::OmegaN => SignalKind::OmegaN,
-        Quantity::VN => SignalKind::VN,
-        _ => SignalKind::Finite,
-    }
-}
-
 /// The replay's logger end: the CSV recorder and the replay's own session record.
 struct Sink {
     recorder: Recorder,
@@ -440,7 +428,7 @@ pub fn replay(
         kinds: plant_map
             .signals()
             .iter()
-            .map(|sg| kind(sg.quantity))
+            .map(|sg| SignalKind::from(sg.quantity))
             .collect(),
         ranges: wd_cfg.ranges,
         law: s.build_law(),

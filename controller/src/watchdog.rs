@@ -116,6 +116,22 @@ pub enum SignalKind {
     Finite,
 }
 
+impl From<hil_bridge::signals::Quantity> for SignalKind {
+    /// The range a plant-frame slot is checked against.
+    fn from(q: hil_bridge::signals::Quantity) -> SignalKind {
+        use hil_bridge::signals::Quantity;
+        match q {
+            Quantity::Omega => SignalKind::Omega,
+            Quantity::VOd => SignalKind::VOd,
+            Quantity::P => SignalKind::P,
+            Quantity::Q => SignalKind::Q,
+            Quantity::OmegaN => SignalKind::OmegaN,
+            Quantity::VN => SignalKind::VN,
+            _ => SignalKind::Finite,
+        }
+    }
+}
+
 impl InputRanges {
     /// The band of `kind`; `None` for [`SignalKind::Finite`]. O(1).
     #[inline]

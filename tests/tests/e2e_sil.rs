@@ -18,6 +18,14 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+/// SIL runs pin SCHED_FIFO threads to CPUs 0 and 1: two at once would starve each other, so
+/// the tests of this file run one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn free_port() -> SocketAddr {
     UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -100,6 +108,7 @@ fn bands(s: &Summary) {
 
 #[test]
 fn lockstep_sil_equals_sim_byte_for_byte() {
+    let _serial = serial();
     let s = Scenario::paper();
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     controller::sim::run(&s, a.path(), false).unwrap();
@@ -128,6 +137,7 @@ fn lockstep_sil_equals_sim_byte_for_byte() {
 
 #[test]
 fn realtime_sil_meets_the_1khz_bands() {
+    let _serial = serial();
     let s = Scenario::paper();
     let dir = tempfile::tempdir().unwrap();
     let r = run_sil(&s, SilMode::Realtime, dir.path(), false).unwrap();
@@ -147,6 +157,7 @@ fn silent_ms(reason: &str) -> f64 {
 
 #[test]
 fn emulator_killed_then_restarted_holding_failsafe_recovery() {
+    let _serial = serial();
     let s = Scenario::paper()
         .with(&Overrides {
             duration_s: Some(3.0),
@@ -224,6 +235,7 @@ fn emulator_killed_then_restarted_holding_failsafe_recovery() {
 
 #[test]
 fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
+    let _serial = serial();
     let s = Scenario::paper()
         .with(&Overrides {
             duration_s: Some(6.0),
