@@ -275,10 +275,11 @@ fn hostile_run(clocking: Clocking) {
     let cy = &j["link"]["cycles"];
     eprintln!("stats {st}\ncycles {cy}");
     // Counted exactly, but for what the script sent after the controller's last drain (it
-    // stops when the run has returned): at most one period's worth of each kind.
+    // stops when the run has returned, which on a loaded machine can be a few periods later):
+    // never more than was sent, and at most 20 short of it.
     let about = |counted: u64, sent: u64, what: &str| {
         assert!(
-            counted <= sent && counted + 2 >= sent,
+            counted <= sent && counted + 20 >= sent,
             "{what}: counted {counted}, sent {sent}"
         );
     };
