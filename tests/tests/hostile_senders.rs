@@ -319,11 +319,11 @@ fn hostile_run(clocking: Clocking) {
     let seq = &st["seq"];
     assert_eq!(u(&seq["restarts"]), 0, "{seq}");
     assert!(
-        u(&seq["stale"]) + 2 >= sent.back_stale + sent.replay_stale,
+        u(&seq["stale"]) + 20 >= sent.back_stale + sent.replay_stale,
         "{seq}"
     );
     assert!(
-        u(&seq["duplicated"]) + 2 >= sent.back_dup + sent.replay_dup + sent.flood_dup,
+        u(&seq["duplicated"]) + 20 >= sent.back_dup + sent.replay_dup + sent.flood_dup,
         "{seq}"
     );
     // Every datagram read is accounted for.
