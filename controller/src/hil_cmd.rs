@@ -77,14 +77,32 @@ pub struct OpalMapArgs {
     pub config: String,
 }
 
-/// The logger thread's end of a run: the CSV/summary recorder and the session record.
-struct RunSink {
-    recorder: Recorder,
-    writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
+/// The logger thread's end of a run (and of a replay): the CSV/summary recorder, the session
+/// record and the watchdog transitions.
+pub(crate) struct RunSink {
+    pub(crate) recorder: Recorder,
+    pub(crate) writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
     /// The first write error; the run reports it at the end.
-    error: Option<std::io::Error>,
+    pub(crate) error: Option<std::io::Error>,
     /// Every watchdog transition of the run, in order.
-    transitions: Vec<crate::watchdog::Transition>,
+    pub(crate) transitions: Vec<crate::watchdog::Transition>,
+    /// Records taken so far, for a caller that waits for the logger to catch up (replay).
+    pub(crate) consumed: Option<Arc<std::sync::atomic::AtomicU64>>,
+}
+
+impl RunSink {
+    pub(crate) fn new(
+        recorder: Recorder,
+        writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
+    ) -> RunSink {
+        RunSink {
+            recorder,
+            writer,
+            error: None,
+            transitions: Vec::new(),
+            consumed: None,
+        }
+    }
 }
 
 impl telemetry::Sink<Telemetry> for RunSink {
@@ -99,6 +117,9 @@ impl telemetry::Sink<Telemetry> for RunSink {
         };
         if let Err(e) = r {
             self.error.get_or_insert(e);
+        }
+        if let Some(c) = &self.consumed {
+            c.fetch_add(1, Ordering::Release);
         }
     }
 }
@@ -178,12 +199,7 @@ where
         start_mono_ns: crate::rtsys::monotonic_ns(),
     };
     let writer = RecordWriter::new(rec_file, &rec_header)?;
-    let sink = RunSink {
-        recorder,
-        writer,
-        error: None,
-        transitions: Vec::new(),
-    };
+    let sink = RunSink::new(recorder, writer);
     let logger = Logger::spawn("resync-log", rx, Duration::from_micros(200), sink)?;
 
     let heartbeat = Heartbeat::new();
@@ -274,6 +290,7 @@ where
         writer,
         error,
         transitions: mut all_transitions,
+        ..
     } = end.sink;
     all_transitions.extend(late_transitions);
     let transitions: Vec<serde_json::Value> = all_transitions

@@ -23,6 +23,7 @@
 //! the original byte for byte when the replay matches), `timeseries.csv` and `replay.json`.
 use crate::executor::{Cycle, CycleControl, FrameSource, Nanos, Tick, Trigger};
 use crate::firmware::{mode, Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use crate::hil_cmd::RunSink;
 use crate::record::{Direction, Entry, RecordReader, RecordWriter};
 use crate::report::{Recorder, Summary};
 use crate::scenario::Scenario;
@@ -330,32 +331,6 @@ impl<R: Read> Transport for ReplayTransport<R> {
     }
 }
 
-/// The replay's logger end: the CSV recorder and the replay's own session record.
-struct Sink {
-    recorder: Recorder,
-    writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
-    error: Option<std::io::Error>,
-    consumed: Arc<AtomicU64>,
-    transitions: Vec<crate::watchdog::Transition>,
-}
-
-impl telemetry::Sink<Telemetry> for Sink {
-    fn put(&mut self, item: Telemetry) {
-        let r = match item {
-            Telemetry::Step(row) => self.recorder.record(&row).map(|_| ()),
-            Telemetry::Datagram(d) => self.writer.write(&d),
-            Telemetry::Transition(t) => {
-                self.transitions.push(t);
-                Ok(())
-            }
-        };
-        if let Err(e) = r {
-            self.error.get_or_insert(e);
-        }
-        self.consumed.fetch_add(1, Ordering::Release);
-    }
-}
-
 /// Replays `record` through the firmware cycle of scenario `s` into `out`. Returns the
 /// comparison (also written to `out/replay.json`).
 pub fn replay(
@@ -413,12 +388,9 @@ pub fn replay(
         "resync-replay-log",
         rx,
         Duration::from_micros(100),
-        Sink {
-            recorder,
-            writer,
-            error: None,
-            consumed: consumed.clone(),
-            transitions: Vec::new(),
+        RunSink {
+            consumed: Some(consumed.clone()),
+            ..RunSink::new(recorder, writer)
         },
     )?;
     let mut cycle = FirmwareCycle::new(FirmwareParts {
@@ -516,7 +488,7 @@ pub fn replay(
     let end = logger
         .join()
         .map_err(|_| anyhow::anyhow!("the replay logger thread panicked"))?;
-    let Sink {
+    let RunSink {
         recorder,
         writer,
         error,
