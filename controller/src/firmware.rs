@@ -100,7 +100,6 @@ pub struct FirmwareCycle<L: Transport = Link> {
     last_mode: f64,
     last_plant_seq: u32,
     have_frame: bool,
-    restarts_seen: u64,
     steps_limit: u64,
     telemetry: TelemetryTx<Telemetry>,
     heartbeat: Heartbeat,
@@ -170,7 +169,6 @@ impl<L: Transport> FirmwareCycle<L> {
             last_mode: mode::SYNC,
             last_plant_seq: 0,
             have_frame: false,
-            restarts_seen: 0,
             steps_limit: p.steps_limit,
             telemetry: p.telemetry,
             heartbeat: p.heartbeat,
@@ -218,11 +216,9 @@ impl<L: Transport> FirmwareCycle<L> {
     }
 
     fn receive(&mut self, now: Nanos) -> bool {
-        let before = self.link.stats();
+        let before = self.link.peer_restarts();
         let got = self.link.recv_latest(now.0, &mut self.rx).is_some();
-        let after = self.link.stats();
-        if after.seq.restarts > before.seq.restarts {
-            self.restarts_seen += 1;
+        if self.link.peer_restarts() > before {
             self.counts.plant_restarts += 1;
             self.law.reset_prediction();
         }

@@ -648,6 +648,11 @@ pub trait Transport {
     fn stats(&self) -> LinkStats;
     /// See [`Link::format`].
     fn format(&self) -> Format;
+    /// Peer restarts seen so far (`stats().seq.restarts`), without copying the whole
+    /// statistics: the cycle asks on every poll. O(1).
+    fn peer_restarts(&self) -> u64 {
+        self.stats().seq.restarts
+    }
     /// The fault injector's counters, if this transport is one
     /// ([`crate::fault::FaultyTransport`]); `None` for a plain link.
     fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
@@ -667,5 +672,8 @@ impl Transport for Link {
     }
     fn format(&self) -> Format {
         Link::format(self)
+    }
+    fn peer_restarts(&self) -> u64 {
+        self.stats.seq.restarts
     }
 }
