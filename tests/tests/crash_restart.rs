@@ -167,19 +167,21 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     assert!(u(&link["cycles"]["cycles_without_frame"]) >= 250);
     // Watchdog: Holding → FailSafe → (restart) → Normal.
     let tr = j["watchdog"]["transitions"].as_array().unwrap();
-    let at = |from: &str, to: &str| -> f64 {
-        tr.iter()
-            .rev()
-            .find(|t| t["from"] == from && t["to"] == to)
-            .unwrap_or_else(|| panic!("no {from} → {to}: {tr:?}"))["t"]
-            .as_f64()
-            .unwrap()
-    };
-    let (hold, fail, back) = (
-        at("normal", "holding"),
-        at("holding", "fail_safe"),
-        at("fail_safe", "normal"),
-    );
+    let is = |i: usize, from: &str, to: &str| tr[i]["from"] == from && tr[i]["to"] == to;
+    let t = |i: usize| tr[i]["t"].as_f64().unwrap();
+    // The FailSafe, the Holding that led to it and the recovery after it (a brief Holding on a
+    // late frame elsewhere in the run is not this one).
+    let fail_i = (0..tr.len())
+        .find(|&i| is(i, "holding", "fail_safe"))
+        .unwrap_or_else(|| panic!("no holding → fail_safe: {tr:?}"));
+    let hold_i = (0..fail_i)
+        .rev()
+        .find(|&i| is(i, "normal", "holding"))
+        .unwrap_or_else(|| panic!("no normal → holding before the FailSafe: {tr:?}"));
+    let back_i = (fail_i..tr.len())
+        .find(|&i| is(i, "fail_safe", "normal"))
+        .unwrap_or_else(|| panic!("no fail_safe → normal after the FailSafe: {tr:?}"));
+    let (hold, fail, back) = (t(hold_i), t(fail_i), t(back_i));
     assert!(hold < fail && fail < back);
     assert!((0.0950..=0.0985).contains(&(fail - hold)), "{hold} {fail}");
     assert_eq!(u(&j["watchdog"]["counts"]["failsafes"]), 1);
