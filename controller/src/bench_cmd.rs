@@ -11,8 +11,13 @@
 //!   Wake-up latency is `cycle start − deadline` for resync and cyclictest's own latency
 //!   (`wake − programmed expiry`): the same quantity.
 //! - **rtt**: the controller ⇄ `op5650-emu` round trip measured by the firmware itself through
-//!   the plant's `echo_seq` slot (lockstep SIL: each controller frame is answered at once), and
-//!   a bare UDP ping-pong of the same datagram sizes on the same cores as its baseline.
+//!   the plant's `echo_seq` slot, one round trip per period as in a real run: the firmware
+//!   ([`crate::hil_cmd::run_firmware_with`], executor in periodic mode) against the emulator
+//!   in lockstep answering each frame on receipt and advancing the plant after the answer
+//!   ([`plant_model::emu::Reply::OnReceipt`], as an OP5650 answers from its own time step), and
+//!   again answering after the advance ([`plant_model::emu::Reply::AfterStep`], the plant's
+//!   compute inside the round trip); beside a bare UDP ping-pong of the same datagram sizes,
+//!   paced the same way on the same cores, as the baseline.
 //!
 //! Results go to `DIR/jitter.json` / `DIR/rtt.json` and PNG histograms (log-scale counts).
 //! This module is a measurement tool: it allocates and prints freely outside the timed loops;
@@ -20,7 +25,7 @@
 //! atomic store per cycle).
 
 use crate::executor::{self, Cycle, CycleControl, Executor, ExecutorConfig, MonotonicClock, Tick};
-use crate::firmware::Clocking;
+use crate::firmware::{Clocking, MAX_VALUES};
 use crate::hil_cmd::{run_firmware_with, RunSetup};
 use crate::rtsys::{self, RtReport, RtRequest};
 use crate::scenario::{Overrides, Scenario};
@@ -95,8 +100,9 @@ pub struct RttArgs {
     /// Round trips measured on each side (after a warm-up of 10 %).
     #[arg(long, default_value_t = 10_000)]
     pub count: u64,
-    /// Exchange rate of the SIL side, Hz: the emulator advances 1/rate of plant time per
-    /// frame before answering, and that compute is part of the round trip.
+    /// Exchange rate, Hz: every row makes one round trip per period of 1/rate, and the
+    /// emulator advances 1/rate of plant time per frame (after its answer, or before it in the
+    /// after-step row).
     #[arg(long, default_value_t = 1000.0)]
     pub rate_hz: f64,
     /// The controller's core (the emulator and the ping-pong server run on another one).
@@ -205,11 +211,17 @@ impl Samples {
 }
 
 /// A [`Transport`] around the firmware's link that records, per received frame, the round trip
-/// the link measured from `echo_seq` (from the cycle start the firmware hands it), the round
-/// trip from the moment of the actual send (a clock read just before the send), the delay
-/// between the cycle start and that send, and the time between successive receive calls (in
-/// periodic mode: between successive cycle starts). One clock read per send, a few relaxed
-/// stores per frame; no allocation, no lock.
+/// the link measured from `echo_seq` (from the cycle start the firmware hands it to the clock
+/// read that began the successful poll), the round trip from the moment of the actual send (a
+/// clock read just before the send, to one just after the receive that returned the reply),
+/// the delay between the cycle start and that send, and the time between successive receive
+/// calls (in periodic mode: between successive cycle starts).
+///
+/// With `await_reply_ns` (paced runs, the firmware in periodic mode) it also polls the link
+/// after each send, for at most that long, so the reply is seen when it lands rather than at
+/// the next cycle start; the frame so taken is held and handed to the firmware at its next
+/// receive, as if it had been read there. The firmware's own path is unchanged apart from
+/// that early read. A few clock reads and relaxed stores per frame; no allocation, no lock.
 struct Probe<L: Transport> {
     inner: L,
     rec: Arc<ProbeSamples>,
@@ -219,6 +231,15 @@ struct Probe<L: Transport> {
     sent_at: [(u32, u64); 64],
     rtt_seen: u64,
     prev: u64,
+    /// Poll for the reply after each send for at most this long [ns]; `None`: do not wait.
+    await_reply_ns: Option<u64>,
+    /// The reply taken while waiting, not yet handed to the firmware.
+    held: Option<Header>,
+    /// Its values (capacity [`MAX_VALUES`]; emptied only while the wait writes into it).
+    held_values: Box<[f64]>,
+    /// Peer restarts as of the firmware's last receive, so one seen while waiting shows in the
+    /// receive that hands the frame over (where the firmware compares before and after).
+    restarts: u64,
 }
 
 struct ProbeSamples {
@@ -230,6 +251,8 @@ struct ProbeSamples {
     pre_send: Arc<Samples>,
     /// Between successive receive calls.
     starts: Arc<Samples>,
+    /// Waits after a send that ended without a reply (`await_reply_ns` passed).
+    no_reply: AtomicU64,
 }
 
 impl ProbeSamples {
@@ -239,6 +262,7 @@ impl ProbeSamples {
             wire: Samples::new(cap),
             pre_send: Samples::new(cap),
             starts: Samples::new(if starts { cap } else { 0 }),
+            no_reply: AtomicU64::new(0),
         })
     }
 }
@@ -249,7 +273,9 @@ impl<L: Transport> Probe<L> {
         rec: Arc<ProbeSamples>,
         record_starts: bool,
         echo_slot: Option<usize>,
+        await_reply_ns: Option<u64>,
     ) -> Self {
+        let restarts = inner.peer_restarts();
         Probe {
             inner,
             rec,
@@ -258,7 +284,50 @@ impl<L: Transport> Probe<L> {
             sent_at: [(u32::MAX, 0); 64],
             rtt_seen: 0,
             prev: 0,
+            await_reply_ns,
+            held: None,
+            held_values: vec![0.0; MAX_VALUES].into_boxed_slice(),
+            restarts,
         }
+    }
+
+    /// One poll of the link; records the round trips of a reply it returns. O(datagrams
+    /// queued), no allocation.
+    fn take(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+        let h = self.inner.recv_latest(now_ns, values)?;
+        let seen = rtsys::monotonic_ns();
+        let r = self.inner.stats().rtt;
+        if r.samples != self.rtt_seen {
+            self.rtt_seen = r.samples;
+            self.rec.rtt.push(r.last_ns);
+            if let Some(e) = self.echo_slot.and_then(|i| values.get(i)) {
+                let e = *e as u32;
+                let (seq, t) = self.sent_at[e as usize % 64];
+                if seq == e {
+                    self.rec.wire.push(seen.saturating_sub(t));
+                }
+            }
+        }
+        Some(h)
+    }
+
+    /// Polls (spinning) until a reply is taken into `held` or `wait_ns` after `from` passed.
+    fn await_reply(&mut self, from: u64, wait_ns: u64) {
+        let mut buf = std::mem::take(&mut self.held_values);
+        let limit = from.saturating_add(wait_ns);
+        loop {
+            let now = rtsys::monotonic_ns();
+            if let Some(h) = self.take(now, &mut buf) {
+                self.held = Some(h);
+                break;
+            }
+            if now >= limit {
+                self.rec.no_reply.fetch_add(1, Ordering::Relaxed);
+                break;
+            }
+            std::hint::spin_loop();
+        }
+        self.held_values = buf;
     }
 }
 
@@ -270,31 +339,35 @@ impl<L: Transport> Transport for Probe<L> {
             }
             self.prev = now_ns;
         }
-        let h = self.inner.recv_latest(now_ns, values);
-        if h.is_some() {
-            let r = self.inner.stats().rtt;
-            if r.samples != self.rtt_seen {
-                self.rtt_seen = r.samples;
-                self.rec.rtt.push(r.last_ns);
-                if let Some(e) = self.echo_slot.and_then(|i| values.get(i)) {
-                    let e = *e as u32;
-                    let (seq, t) = self.sent_at[e as usize % 64];
-                    if seq == e {
-                        self.rec.wire.push(now_ns.saturating_sub(t));
-                    }
-                }
+        let h = match self.take(now_ns, values) {
+            // Newer than a held reply, which is then superseded.
+            Some(h) => {
+                self.held = None;
+                Some(h)
             }
-        }
+            None => self.held.take().inspect(|h| {
+                let n = h.count.min(values.len()).min(self.held_values.len());
+                values[..n].copy_from_slice(&self.held_values[..n]);
+            }),
+        };
+        self.restarts = self.inner.peer_restarts();
         h
     }
     fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
         let t = rtsys::monotonic_ns();
         self.sent_at[seq as usize % 64] = (seq, t);
         self.rec.pre_send.push(t.saturating_sub(now_ns));
-        self.inner.send_at(seq, values, now_ns)
+        let out = self.inner.send_at(seq, values, now_ns);
+        if let (Some(wait), SendOutcome::Sent(_)) = (self.await_reply_ns, &out) {
+            self.await_reply(t, wait);
+        }
+        out
     }
     fn stats(&self) -> LinkStats {
         self.inner.stats()
+    }
+    fn peer_restarts(&self) -> u64 {
+        self.restarts
     }
     fn format(&self) -> Format {
         self.inner.format()
@@ -543,26 +616,30 @@ fn paper_at(rate_hz: f64, duration_s: f64) -> anyhow::Result<Scenario> {
     })?)
 }
 
-/// One SIL run of the real firmware path against an in-process `op5650-emu` pinned to
-/// `emu_cpu` (SCHED_FIFO 70, as `resync sil`), through a [`Probe`].
+/// One SIL run of the real firmware path, the executor in periodic mode (as `resync run` runs
+/// by default), against an in-process `op5650-emu` pinned to `emu_cpu` (SCHED_FIFO 70, as
+/// `resync sil`), through a [`Probe`].
 struct SilRun {
     summary: crate::report::Summary,
     rtt: Vec<u64>,
     wire: Vec<u64>,
     pre_send: Vec<u64>,
     starts: Vec<u64>,
+    /// Waits for a reply that ended without one.
+    no_reply: u64,
     emu: serde_json::Value,
 }
 
-#[allow(clippy::too_many_arguments)]
+/// `emu` sets the emulator's pacing and reply on top of the scenario's plant, attack and
+/// period; `await_reply_ns` is the [`Probe`]'s wait for each reply (`None`: none).
 fn run_sil_probed(
     s: &Scenario,
-    emu_mode: plant_model::emu::EmuMode,
-    clocking: Clocking,
+    emu: impl FnOnce(&mut plant_model::emu::EmuConfig),
     executor: ExecutorConfig,
     emu_cpu: usize,
     out: &Path,
     record_starts: bool,
+    await_reply_ns: Option<u64>,
 ) -> anyhow::Result<SilRun> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = plant_model::emu::EmuConfig::new(
@@ -571,7 +648,7 @@ fn run_sil_probed(
     );
     emu_cfg.attack = s.attack.clone();
     emu_cfg.period_s = s.period_s();
-    emu_cfg.mode = emu_mode;
+    emu(&mut emu_cfg);
     let emulator = plant_model::emu::Emulator::open(&emu_cfg)?;
     let emu_stop = Arc::new(AtomicBool::new(false));
     let emu_stop2 = emu_stop.clone();
@@ -595,16 +672,16 @@ fn run_sil_probed(
         link: LinkConfig::new(ctrl_addr, emu_addr, Format::OpalAsyncIp),
         executor,
         watchdog: WatchdogConfig::default(),
-        clocking,
+        clocking: Clocking::Periodic,
         out: out.to_path_buf(),
         steps: s.steps(),
     };
-    if emu_mode == plant_model::emu::EmuMode::Realtime {
+    if emu_cfg.mode == plant_model::emu::EmuMode::Realtime {
         std::thread::sleep(Duration::from_millis(20));
     }
     let rec2 = rec.clone();
     let result = run_firmware_with(s, setup, rtsys::shutdown_flag(), move |link| {
-        Probe::new(link, rec2, record_starts, echo_slot)
+        Probe::new(link, rec2, record_starts, echo_slot, await_reply_ns)
     });
     emu_stop.store(true, Ordering::SeqCst);
     let emu_report = emu
@@ -617,11 +694,13 @@ fn run_sil_probed(
         wire: rec.wire.to_vec(),
         pre_send: rec.pre_send.to_vec(),
         starts: rec.starts.to_vec(),
+        no_reply: rec.no_reply.load(Ordering::Relaxed),
         emu: json!({
             "periods": emu_report.periods,
             "overruns": emu_report.overruns,
             "max_late_us": emu_report.max_late_ns as f64 / 1e3,
             "frames_received": emu_report.frames_received,
+            "duplicates_replied": emu_report.duplicates_replied,
         }),
     })
 }
@@ -807,12 +886,12 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
         let s = paper_at(rate, cycles as f64 / rate).context("the full cycle's scenario")?;
         let run = run_sil_probed(
             &s,
-            plant_model::emu::EmuMode::Realtime,
-            Clocking::Periodic,
+            |c| c.mode = plant_model::emu::EmuMode::Realtime,
             exec_config(a),
             other_cpu(a.cpu),
             &a.out.join("full-cycle"),
             true,
+            None,
         )?;
         Some(run)
     };
@@ -1037,26 +1116,52 @@ fn full_json(f: &SilRun, period_us: u32) -> serde_json::Value {
 // ---------------------------------------------------------------------------------------------
 // rtt
 
-/// Bare UDP ping-pong on loopback: the client (on `cpu`, SCHED_FIFO `prio`) sends a
-/// `req_len`-byte datagram and busy-polls for the `resp_len`-byte answer; the server (on
-/// `server_cpu`, SCHED_FIFO 70, busy-polling) answers each at once. Non-blocking sockets
-/// polled in a loop on both sides, as the firmware and the emulator poll theirs.
-fn ping_pong(
+/// The paced ping-pong baseline. See [`ping_pong`].
+struct PingPong {
     count: u64,
     warm: u64,
     req_len: usize,
     resp_len: usize,
-    cpu: usize,
     server_cpu: usize,
-    prio: u8,
-) -> anyhow::Result<(Histogram<u64>, RtReport)> {
+    /// The client's executor: the SIL run's, so the same period, spin, core, priority and
+    /// mlockall.
+    exec: ExecutorConfig,
+    /// The server polls this long before the next datagram is due (the emulator's `spin_s`).
+    spin: Duration,
+    /// The client's wait for each answer (the [`Probe`]'s `await_reply_ns`).
+    wait_ns: u64,
+}
+
+/// What the ping-pong measured.
+struct PingPongRun {
+    hist: Histogram<u64>,
+    rt: RtReport,
+    /// Exchanges whose answer did not come within the wait.
+    no_reply: u64,
+    /// The client executor's skipped deadlines.
+    overruns: u64,
+}
+
+/// Bare UDP ping-pong on loopback, paced as the SIL run is, one exchange per period: the
+/// client is the executor of `resync run` in periodic mode, whose cycle sends one
+/// `req_len`-byte datagram carrying its number and busy-polls a non-blocking socket for the
+/// `resp_len`-byte answer (at most `wait_ns`), as the [`Probe`] polls the firmware's link;
+/// the server (on `server_cpu`, SCHED_FIFO 70) polls its non-blocking socket, yielding, as
+/// the emulator does in lockstep, answers each datagram at once with the number copied back,
+/// then sleeps until `period − spin` after it took it (the emulator's `paced_controller`).
+/// Each answer is recorded once, when seen: from a clock read just before its send to one
+/// just after the receive. The first `warm` exchanges are not recorded.
+fn ping_pong(p: &PingPong) -> anyhow::Result<PingPongRun> {
+    let timing = p.exec.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let pace = Duration::from_nanos(timing.period.0).saturating_sub(p.spin);
     let server = UdpSocket::bind("127.0.0.1:0")?;
     let client = UdpSocket::bind("127.0.0.1:0")?;
     server.set_nonblocking(true)?;
     client.set_nonblocking(true)?;
-    let (saddr, caddr) = (server.local_addr()?, client.local_addr()?);
+    let saddr = server.local_addr()?;
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
+    let (server_cpu, resp_len) = (p.server_cpu, p.resp_len);
     let srv = std::thread::Builder::new()
         .name("bench-pong".into())
         .spawn(move || {
@@ -1066,50 +1171,97 @@ fn ping_pong(
                 cpu: Some(server_cpu),
             });
             let mut buf = vec![0u8; 65_536];
-            let resp = vec![0x5au8; resp_len];
+            let mut resp = vec![0x5au8; resp_len];
             while !stop2.load(Ordering::Relaxed) {
+                let now = std::time::Instant::now();
                 match server.recv_from(&mut buf) {
-                    Ok((_, from)) => {
+                    Ok((n, from)) => {
+                        let k = n.min(4).min(resp_len);
+                        resp[..k].copy_from_slice(&buf[..k]);
                         let _ = server.send_to(&resp, from);
+                        let until = now + pace;
+                        while !stop2.load(Ordering::Relaxed) {
+                            let left = until.saturating_duration_since(std::time::Instant::now());
+                            if left.is_zero() {
+                                break;
+                            }
+                            std::thread::sleep(left.min(Duration::from_millis(10)));
+                        }
                     }
                     Err(_) => std::thread::yield_now(),
                 }
             }
         })?;
+    let (total, warm, req_len, wait_ns) = (p.count + p.warm, p.warm, p.req_len, p.wait_ns);
     let h = executor::spawn_rt(
         "bench-ping",
-        RtRequest {
-            priority: prio,
-            mlockall: true,
-            cpu: Some(cpu),
-        },
-        move |rt| -> std::io::Result<(Histogram<u64>, RtReport)> {
-            let mut h = new_hist();
-            let req = vec![0xa5u8; req_len];
+        p.exec.rt_request(),
+        move |rt| -> std::io::Result<PingPongRun> {
+            let mut ex = Executor::with_timing(timing.for_rt(&rt), MonotonicClock);
+            let mut hist = new_hist();
+            let mut req = vec![0xa5u8; req_len];
             let mut buf = vec![0u8; 65_536];
-            for i in 0..(count + warm) {
+            // Clock just before the send, by number % 64 (u32::MAX: answered or never sent).
+            let mut sent_at = [(u32::MAX, 0u64); 64];
+            let (mut seq, mut no_reply, mut err) = (0u32, 0u64, None);
+            let mut cycle = |_: &Tick| {
                 let t0 = rtsys::monotonic_ns();
-                client.send_to(&req, saddr)?;
-                let deadline = t0 + 1_000_000_000;
+                req[..4].copy_from_slice(&seq.to_le_bytes());
+                sent_at[seq as usize % 64] = (seq, t0);
+                if let Err(e) = client.send_to(&req, saddr) {
+                    err = Some(e);
+                    return CycleControl::Stop;
+                }
+                let limit = t0.saturating_add(wait_ns);
                 loop {
                     match client.recv_from(&mut buf) {
-                        Ok(_) => break,
+                        Ok((n, _)) => {
+                            let t1 = rtsys::monotonic_ns();
+                            let Some(b) = buf.get(..4).filter(|_| n >= 4) else {
+                                continue;
+                            };
+                            let s = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                            let slot = &mut sent_at[s as usize % 64];
+                            if slot.0 == s {
+                                if u64::from(s) >= warm {
+                                    hist.saturating_record(t1.saturating_sub(slot.1).max(1));
+                                }
+                                slot.0 = u32::MAX;
+                            }
+                            if s == seq {
+                                break;
+                            }
+                        }
                         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                            if rtsys::monotonic_ns() > deadline {
-                                break; // lost: counted as a 1 s round trip is wrong; skip it
+                            if rtsys::monotonic_ns() >= limit {
+                                no_reply += 1;
+                                break;
                             }
                             std::hint::spin_loop();
                         }
-                        Err(e) => return Err(e),
+                        Err(e) => {
+                            err = Some(e);
+                            return CycleControl::Stop;
+                        }
                     }
                 }
-                let t1 = rtsys::monotonic_ns();
-                if i >= warm && t1 <= deadline {
-                    h.saturating_record((t1 - t0).max(1));
+                seq = seq.wrapping_add(1);
+                if u64::from(seq) >= total {
+                    CycleControl::Stop
+                } else {
+                    CycleControl::Continue
                 }
+            };
+            ex.run_periodic(&mut cycle, rtsys::shutdown_flag());
+            if let Some(e) = err {
+                return Err(e);
             }
-            let _ = caddr;
-            Ok((h, rt))
+            Ok(PingPongRun {
+                hist,
+                rt,
+                no_reply,
+                overruns: ex.stats().overruns(),
+            })
         },
     )?;
     let r = h
@@ -1120,9 +1272,75 @@ fn ping_pong(
     Ok(r??)
 }
 
+/// The round trips of one paced SIL run, warm-up dropped.
+struct SilRtt {
+    /// Through the echo slot, as the firmware's link measures it (from the cycle start).
+    echo: Histogram<u64>,
+    /// From just before the actual send to just after the receive (the baseline's span).
+    wire: Histogram<u64>,
+    /// Cycle start → actual send.
+    pre_send: Histogram<u64>,
+    run: SilRun,
+}
+
+/// One paced SIL run: the firmware in periodic mode (`exec`) against the emulator in lockstep
+/// with `reply` and `paced_controller`, polling `spin` before each frame is due, the [`Probe`]
+/// waiting `wait_ns` for each reply.
+#[allow(clippy::too_many_arguments)]
+fn sil_paced(
+    s: &Scenario,
+    reply: plant_model::emu::Reply,
+    exec: &ExecutorConfig,
+    emu_cpu: usize,
+    spin: Duration,
+    wait_ns: u64,
+    warm: u64,
+    out: &Path,
+) -> anyhow::Result<SilRtt> {
+    let run = run_sil_probed(
+        s,
+        |c| {
+            c.mode = plant_model::emu::EmuMode::Lockstep;
+            c.reply = reply;
+            c.paced_controller = true;
+            c.spin_s = spin.as_secs_f64();
+        },
+        exec.clone(),
+        emu_cpu,
+        out,
+        false,
+        Some(wait_ns),
+    )?;
+    let skip = |v: &[u64]| hist_of(v.get(warm as usize..).unwrap_or(&[]));
+    Ok(SilRtt {
+        echo: skip(&run.rtt),
+        wire: skip(&run.wire),
+        pre_send: skip(&run.pre_send),
+        run,
+    })
+}
+
+fn sil_run_json(r: &SilRun) -> serde_json::Value {
+    let t = r.summary.timing.clone().unwrap_or_default();
+    json!({
+        "law_steps": r.summary.steps,
+        "diverged": r.summary.diverged,
+        "overruns": t.get("overruns").cloned(),
+        "no_reply_within_wait": r.no_reply,
+        "telemetry_dropped": r.summary.link.as_ref().map(|l| l["telemetry_dropped"].clone()),
+        "link": r.summary.link.as_ref().map(|l| l["cycles"].clone()),
+        "emulator": r.emu,
+    })
+}
+
 /// `resync bench rtt`.
 pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
+    use plant_model::emu::Reply;
     anyhow::ensure!(a.count > 0, "--count must be positive");
+    anyhow::ensure!(
+        a.rate_hz.is_finite() && a.rate_hz > 0.0,
+        "--rate-hz must be positive"
+    );
     rtsys::install_shutdown_signals()?;
     std::fs::create_dir_all(&a.out)?;
     let load_before = loadavg();
@@ -1131,98 +1349,162 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let resp_len = 8 + 8 * SignalMap::plant_to_controller_default(n).len();
     let warm = (a.count / 10).max(10);
     let server_cpu = other_cpu(a.cpu);
-
-    eprintln!(
-        "ping-pong baseline: {} round trips, {req_len} B out, {resp_len} B back, CPU {} ⇄ CPU {server_cpu}",
-        a.count, a.cpu
-    );
-    let (base, rt_base) = ping_pong(
-        a.count, warm, req_len, resp_len, a.cpu, server_cpu, a.priority,
-    )?;
-
-    eprintln!(
-        "SIL: firmware (on-frame) ⇄ op5650-emu (answering each frame) at {} Hz, {} frames",
-        a.rate_hz,
-        a.count + warm
-    );
     let steps = a.count + warm;
     let s = paper_at(a.rate_hz, steps as f64 / a.rate_hz)?;
-    // The emulator answers each frame at once (lockstep pacing), the firmware runs as
-    // `resync run` does in on-frame mode against an OP5650 that is the time master: telemetry
-    // by `try_send` (never waiting for the logger, unlike lockstep SIL's lossless `send_wait`),
-    // and polling for the next frame over the whole period (spin = period), so the reply is
-    // seen when it lands rather than after a sleep.
-    let period_us = (1e6 / a.rate_hz).round() as u32;
+
+    // Every row: one round trip per period, the executor of `resync run` in periodic mode with
+    // its default spin rule on the controller side; the other side polls from `spin` before
+    // each frame is due. The wait for a reply is half a period.
     let exec = ExecutorConfig {
+        period_us: (s.period_s() * 1e6).round() as u32,
         priority: a.priority,
         cpu: Some(a.cpu),
-        spin_us: Some(period_us),
         ..ExecutorConfig::default()
     };
-    let run = run_sil_probed(
-        &s,
-        plant_model::emu::EmuMode::Lockstep,
-        Clocking::OnFrame { resend: false },
-        exec,
+    let timing = exec.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let spin = Duration::from_nanos(timing.spin.0);
+    let wait_ns = timing.period.0 / 2;
+    let paced = format!(
+        "one exchange per {} µs period, CPU {} (FIFO {}) ⇄ CPU {server_cpu} (FIFO 70), spin {} µs",
+        exec.period_us,
+        a.cpu,
+        a.priority,
+        spin.as_micros()
+    );
+
+    eprintln!("ping-pong baseline: {steps} exchanges, {req_len} B out, {resp_len} B back; {paced}");
+    let base = ping_pong(&PingPong {
+        count: a.count,
+        warm,
+        req_len,
+        resp_len,
         server_cpu,
+        exec: exec.clone(),
+        spin,
+        wait_ns,
+    })?;
+    eprintln!("real-time: {}", base.rt);
+    eprintln!("SIL: firmware (periodic) ⇄ op5650-emu (lockstep, reply on receipt); {paced}");
+    let on = sil_paced(
+        &s,
+        Reply::OnReceipt,
+        &exec,
+        server_cpu,
+        spin,
+        wait_ns,
+        warm,
         &a.out.join("rtt-sil"),
-        false,
     )?;
-    let skip = |v: &[u64]| hist_of(&v.iter().copied().skip(warm as usize).collect::<Vec<_>>());
-    let sil = skip(&run.rtt);
-    let wire = skip(&run.wire);
-    let pre = skip(&run.pre_send);
+    eprintln!("SIL: firmware (periodic) ⇄ op5650-emu (lockstep, reply after the step); {paced}");
+    let after = sil_paced(
+        &s,
+        Reply::AfterStep,
+        &exec,
+        server_cpu,
+        spin,
+        wait_ns,
+        warm,
+        &a.out.join("rtt-sil-after-step"),
+    )?;
+    let load_after = loadavg();
 
     // The emulator's compute per frame: one period of plant time, timed here on its core.
     let plant_cost = plant_period_cost(&s, server_cpu, 2000)?;
 
-    let b = Percentiles::of_hdr(&base);
-    let c = Percentiles::of_hdr(&sil);
-    println!("{}", header_row("round trip"));
+    let b = Percentiles::of_hdr(&base.hist);
+    let c = Percentiles::of_hdr(&on.echo);
+    let w = Percentiles::of_hdr(&on.wire);
+    let p = Percentiles::of_hdr(&on.pre_send);
+    let ca = Percentiles::of_hdr(&after.echo);
+    let wa = Percentiles::of_hdr(&after.wire);
+    println!("{}", header_row(&format!("round trip, {} Hz", a.rate_hz)));
     println!("{}", b.row("UDP ping-pong (baseline)"));
-    println!("{}", c.row("controller ⇄ op5650-emu (echo)"));
-    let w = Percentiles::of_hdr(&wire);
-    let p = Percentiles::of_hdr(&pre);
+    println!("{}", c.row("SIL, reply on receipt (echo)"));
     println!("{}", w.row("  from the actual send"));
     println!("{}", p.row("  cycle start → send"));
-    println!("{}", plant_cost.row("  emulator: plant, one period"));
-    let r99 = ratio(c.p99_us, b.p99_us);
-    let r50 = ratio(c.p50_us, b.p50_us);
-    let w99 = ratio(w.p99_us, b.p99_us);
+    println!("{}", ca.row("SIL, reply after the step (echo)"));
+    println!("{}", wa.row("  from the actual send"));
+    println!("{}", plant_cost.row("emulator: plant, one period"));
     let fmt = |r: Option<f64>| r.map_or("-".into(), |r| format!("{r:.3}"));
+    let (r50, r99, r999) = (
+        ratio(c.p50_us, b.p50_us),
+        ratio(c.p99_us, b.p99_us),
+        ratio(c.p999_us, b.p999_us),
+    );
+    let w99 = ratio(w.p99_us, b.p99_us);
+    let (ra50, ra99, wa99) = (
+        ratio(ca.p50_us, b.p50_us),
+        ratio(ca.p99_us, b.p99_us),
+        ratio(wa.p99_us, b.p99_us),
+    );
     println!(
-        "ratio SIL/baseline: p50 {}, p99 {} (from the actual send: p99 {})",
+        "ratio SIL (on receipt) / baseline: p50 {}, p99 {}, p99.9 {} (from the actual send: p99 {})",
         fmt(r50),
         fmt(r99),
+        fmt(r999),
         fmt(w99)
     );
+    println!(
+        "ratio SIL (after the step) / baseline: p50 {}, p99 {} (from the actual send: p99 {})",
+        fmt(ra50),
+        fmt(ra99),
+        fmt(wa99)
+    );
+    println!(
+        "no reply within {} µs: baseline {}, on receipt {}, after the step {}; \
+         overruns: baseline {}, on receipt {}, after the step {}",
+        wait_ns / 1000,
+        base.no_reply,
+        on.run.no_reply,
+        after.run.no_reply,
+        base.overruns,
+        sil_run_json(&on.run)["overruns"],
+        sil_run_json(&after.run)["overruns"],
+    );
     let doc = json!({
+        "method": "one round trip per period on every row (the controller side is the executor \
+                   of `resync run` in periodic mode); baseline = bare UDP ping-pong; sil = the \
+                   firmware ⇄ op5650-emu (lockstep, reply on receipt: answered at once, the \
+                   plant advanced after the answer) measured by the firmware's link through \
+                   the echo slot; sil_after_step = the same with the emulator answering after \
+                   advancing one period (the plant's compute inside the round trip)",
         "count": a.count,
         "warmup": warm,
         "rate_hz": a.rate_hz,
+        "period_us": exec.period_us,
+        "spin_us": spin.as_secs_f64() * 1e6,
+        "reply_wait_us": wait_ns as f64 / 1e3,
         "cpu": a.cpu,
         "server_cpu": server_cpu,
         "priority": a.priority,
         "request_bytes": req_len,
         "response_bytes": resp_len,
         "loadavg_before": load_before,
-        "loadavg_after": loadavg(),
+        "loadavg_after": load_after,
         "machine": machine(),
-        "rt": rt_base,
+        "rt": base.rt,
         "baseline": b,
+        "baseline_no_reply_within_wait": base.no_reply,
+        "baseline_overruns": base.overruns,
+        "sil_reply": "on-receipt",
         "sil": c,
         "sil_from_send": w,
         "sil_cycle_start_to_send": p,
-        "plant_period": plant_cost,
         "ratio_p50": r50,
         "ratio_p99": r99,
+        "ratio_p999": r999,
         "ratio_p99_from_send": w99,
-        "sil_run": {
-            "law_steps": run.summary.steps,
-            "telemetry_dropped": run.summary.link.as_ref().map(|l| l["telemetry_dropped"].clone()),
-            "link": run.summary.link.as_ref().map(|l| l["cycles"].clone()),
-            "emulator": run.emu,
+        "sil_run": sil_run_json(&on.run),
+        "sil_after_step": {
+            "echo": ca,
+            "from_send": wa,
+            "cycle_start_to_send": Percentiles::of_hdr(&after.pre_send),
+            "ratio_p50": ra50,
+            "ratio_p99": ra99,
+            "ratio_p99_from_send": wa99,
+            "run": sil_run_json(&after.run),
         },
+        "plant_period": plant_cost,
     });
     let path = a.out.join("rtt.json");
     std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
@@ -1231,22 +1513,26 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         &png,
         &[Panel {
             title: format!(
-                "round trip on loopback, CPU {} ⇄ CPU {server_cpu}, {req_len} B / {resp_len} B, {} Hz",
-                a.cpu, a.rate_hz
+                "round trip on loopback, one per period at {} Hz, CPU {} ⇄ CPU {server_cpu}, {req_len} B / {resp_len} B",
+                a.rate_hz, a.cpu
             ),
             x_label: "round trip [µs]",
             curves: vec![
                 Curve {
                     label: format!("UDP ping-pong (p99 {:.1} µs)", b.p99_us),
-                    bins: bin_hdr(&base),
+                    bins: bin_hdr(&base.hist),
                 },
                 Curve {
-                    label: format!("controller ⇄ op5650-emu, echo (p99 {:.1} µs)", c.p99_us),
-                    bins: bin_hdr(&sil),
+                    label: format!("SIL, reply on receipt, echo (p99 {:.1} µs)", c.p99_us),
+                    bins: bin_hdr(&on.echo),
                 },
                 Curve {
                     label: format!("  from the actual send (p99 {:.1} µs)", w.p99_us),
-                    bins: bin_hdr(&wire),
+                    bins: bin_hdr(&on.wire),
+                },
+                Curve {
+                    label: format!("SIL, reply after the step, echo (p99 {:.1} µs)", ca.p99_us),
+                    bins: bin_hdr(&after.echo),
                 },
             ],
         }],
@@ -1342,10 +1628,11 @@ fn bin_us_buckets(b: &[(u64, u64)]) -> Vec<(f64, u64)> {
     collect_bins(b.iter().map(|&(v, c)| (v as f64 + 0.5, c)))
 }
 
-const COLOURS: [RGBColor; 3] = [
+const COLOURS: [RGBColor; 4] = [
     RGBColor(31, 119, 180),
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
+    RGBColor(255, 127, 14),
 ];
 
 struct Panel {

@@ -14,7 +14,12 @@
 //!   period and answers with the measurement at t + period, `echo_seq = k`; a `mode = 2`
 //!   (fail-safe) frame does the same with u = 0. This is the order of `resync sim`
 //!   (measure → law → `set_rates(u + μ(t))` → `advance(h)`, t = k·h), so a lockstep SIL run
-//!   reproduces it bit for bit over the `f64` formats.
+//!   reproduces it bit for bit over the `f64` formats. That is [`Reply::AfterStep`], the
+//!   default; with [`Reply::OnReceipt`] a run or fail-safe frame is answered at once with the
+//!   measurement at t and the period is advanced after the answer left (a paced controller,
+//!   one frame per period: the plant's compute is then not inside the round trip, and the
+//!   loop has one period more delay). [`EmuConfig::paced_controller`] makes the emulator
+//!   sleep between such frames instead of polling all the time.
 //!
 //! Plant time is `k as f64 * period_s` with k the number of periods advanced (the expression
 //! `resync sim` uses), never a running sum.
@@ -87,6 +92,36 @@ impl FromStr for EmuMode {
     }
 }
 
+/// Lockstep: when the answer to a run or fail-safe frame is sent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reply {
+    /// Apply the frame's rates, advance one period, then answer with the measurement at
+    /// t + period: `resync sim`'s order, so a lockstep SIL run equals it bit for bit. The
+    /// round trip includes one period of plant integration.
+    #[default]
+    AfterStep,
+    /// Answer at once with the measurement at t, as it stands before this frame's rates act
+    /// (`echo_seq` = the frame's seq), then apply the rates and advance one period. This is
+    /// an OP5650 whose model loops the echo slot straight back within its time step: the
+    /// plant's compute is not inside the round trip, and the closed loop has **one period
+    /// more delay** (frame k's rates show in the answer to frame k + 1). Meant for a
+    /// controller that sends one frame per period, so the advance ends before its next frame
+    /// arrives; a controller that sends on each reply finds the emulator still integrating.
+    OnReceipt,
+}
+
+impl FromStr for Reply {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "after-step" => Ok(Reply::AfterStep),
+            "on-receipt" => Ok(Reply::OnReceipt),
+            other => Err(format!("unknown reply `{other}` (after-step, on-receipt)")),
+        }
+    }
+}
+
 /// Everything the emulator needs. [`EmuConfig::new`] fills the defaults.
 #[derive(Clone, Debug)]
 pub struct EmuConfig {
@@ -116,12 +151,23 @@ pub struct EmuConfig {
     /// `dev_id` (villas `source_index`) of sent frames; overrides `link.dev_id`.
     pub dev_id: i16,
     /// Realtime: spin (yielding) this long before each deadline instead of sleeping [s].
+    /// Lockstep with `paced_controller`: poll (yielding) this long before the next frame is
+    /// due.
     pub spin_s: f64,
+    /// Lockstep: when a run or fail-safe frame is answered (default [`Reply::AfterStep`]).
+    pub reply: Reply,
+    /// Lockstep: the controller sends one frame per `period_s` (e.g. `resync run` in periodic
+    /// mode). After answering a valid frame the emulator then sleeps until one period after
+    /// it took that frame, less `spin_s`, before it polls again, instead of polling (yielding)
+    /// all the time: a SCHED_FIFO thread that keeps a core busy is stopped by the kernel for
+    /// ≈ 50 ms of every second, and a frame arriving then waits that long. Default false.
+    pub paced_controller: bool,
 }
 
 impl EmuConfig {
     /// A configuration with the defaults: 1 kHz, realtime, no attack, default maps, 50 ms
-    /// watchdog, no duration, 5 s idle exit, `dev_id` 0, 50 µs spin.
+    /// watchdog, no duration, 5 s idle exit, `dev_id` 0, 50 µs spin, answer after the step,
+    /// polling all the time.
     pub fn new(plant: PlantParams, link: LinkConfig) -> EmuConfig {
         EmuConfig {
             plant,
@@ -136,6 +182,8 @@ impl EmuConfig {
             idle_exit_s: DEFAULT_IDLE_EXIT_S,
             dev_id: 0,
             spin_s: DEFAULT_SPIN_S,
+            reply: Reply::AfterStep,
+            paced_controller: false,
         }
     }
 }
@@ -250,6 +298,12 @@ pub enum EmuError {
         period_s: f64,
         /// The plant's fixed step.
         step_s: f64,
+    },
+    /// A lockstep-only option (`reply = on-receipt`, `paced_controller`) with realtime pacing.
+    #[error("{key} applies to lockstep pacing only")]
+    LockstepOnly {
+        /// Field name (`reply`).
+        key: &'static str,
     },
     /// A numeric option out of range.
     #[error("{key} = {value}: {reason}")]
@@ -374,6 +428,16 @@ impl Emulator {
                     key: "duration_s",
                     value: d,
                     reason: "must be a non-negative finite number",
+                });
+            }
+        }
+        if cfg.mode == EmuMode::Realtime {
+            if cfg.reply != Reply::AfterStep {
+                return Err(EmuError::LockstepOnly { key: "reply" });
+            }
+            if cfg.paced_controller {
+                return Err(EmuError::LockstepOnly {
+                    key: "paced_controller",
                 });
             }
         }
@@ -752,6 +816,12 @@ impl Emulator {
     fn run_lockstep(&mut self, stop: &AtomicBool, start: Instant) -> ExitReason {
         let watchdog = Duration::from_secs_f64(self.cfg.watchdog_after_s);
         let idle = Duration::from_secs_f64(self.cfg.idle_exit_s);
+        let on_receipt = self.cfg.reply == Reply::OnReceipt;
+        // Paced controller: from taking a frame, sleep this long before polling again.
+        let pace = self.cfg.paced_controller.then(|| {
+            Duration::from_secs_f64(self.cfg.period_s)
+                .saturating_sub(Duration::from_secs_f64(self.cfg.spin_s))
+        });
         let mut last_frame = Instant::now();
         let mut tripped = false;
         let mut dup_seen = self.link.stats().seq.duplicated;
@@ -786,21 +856,32 @@ impl Emulator {
                     match cmd {
                         // A sync starts a new exchange: the next run frame advances whatever
                         // its seq (a restarted controller counts from 0 again).
-                        Cmd::Sync => self.last_advanced = None,
+                        Cmd::Sync => {
+                            self.last_advanced = None;
+                            self.send_measurement(ns_since(start, Instant::now()));
+                        }
                         Cmd::Run | Cmd::FailSafe => {
                             let zero = cmd == Cmd::FailSafe;
                             if !zero {
                                 self.hold_rates();
                                 self.report.frames_applied += 1;
                             }
+                            if on_receipt {
+                                self.send_measurement(ns_since(start, Instant::now()));
+                            }
                             if !self.step(zero) {
                                 return ExitReason::PlantDiverged;
                             }
                             self.last_advanced = Some(seq);
+                            if !on_receipt {
+                                self.send_measurement(ns_since(start, Instant::now()));
+                            }
                         }
                     }
-                    self.send_measurement(ns_since(start, Instant::now()));
                     dup_seen = self.link.stats().seq.duplicated;
+                    if let Some(p) = pace {
+                        sleep_until(now + p, Duration::ZERO, stop);
+                    }
                     continue;
                 }
                 Taken::Rejected => {

@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! op5650-emu --bind ADDR --remote ADDR [--format opal-asyncip] [--rate-hz 1000]
-//!            [--mode realtime|lockstep] [--attack none|table1|exp-only] [--plant FILE]
+//!            [--mode realtime|lockstep] [--reply after-step|on-receipt] [--paced-controller]
+//!            [--spin-us 50] [--attack none|table1|exp-only] [--plant FILE]
 //!            [--duration S] [--watchdog-ms 50] [--idle-exit-s 5] [--dev-id 0]
 //! ```
 //!
@@ -19,7 +20,7 @@ use clap::Parser;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use plant_model::attack::{AttackConfig, Preset};
-use plant_model::emu::{EmuConfig, EmuMode, Emulator, ExitReason};
+use plant_model::emu::{EmuConfig, EmuMode, Emulator, ExitReason, Reply};
 use plant_model::PlantParams;
 
 /// Set by the signal handler; polled by the emulator loop.
@@ -70,6 +71,19 @@ struct Args {
     /// realtime (own fixed-period loop) or lockstep (one period per controller frame).
     #[arg(long, default_value = "realtime")]
     mode: EmuMode,
+    /// Lockstep: answer a run frame after advancing the period (after-step, `resync sim`'s
+    /// order) or at once with the state before its rates act, then advance (on-receipt: the
+    /// plant's compute leaves the round trip, the loop gains one period of delay).
+    #[arg(long, default_value = "after-step")]
+    reply: Reply,
+    /// Lockstep: the controller sends one frame per period; sleep between frames (until one
+    /// period after the last, less --spin-us) instead of polling all the time.
+    #[arg(long)]
+    paced_controller: bool,
+    /// Spin (yielding) this long before each realtime deadline, or before the next frame is
+    /// due with --paced-controller [µs]; default 50.
+    #[arg(long)]
+    spin_us: Option<f64>,
     /// Actuator-side attack preset: none, table1, exp-only.
     #[arg(long, default_value = "none")]
     attack: Preset,
@@ -132,6 +146,11 @@ fn config(a: &Args) -> Result<EmuConfig, String> {
     cfg.attack = attack;
     cfg.period_s = 1.0 / a.rate_hz;
     cfg.mode = a.mode;
+    cfg.reply = a.reply;
+    cfg.paced_controller = a.paced_controller;
+    if let Some(us) = a.spin_us {
+        cfg.spin_s = us * 1e-6;
+    }
     cfg.duration_s = a.duration;
     cfg.watchdog_after_s = a.watchdog_ms * 1e-3;
     cfg.idle_exit_s = a.idle_exit_s;
