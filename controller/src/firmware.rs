@@ -14,7 +14,7 @@ use crate::scenario::ReportConfig;
 use crate::telemetry::TelemetryTx;
 use crate::watchdog::{self, FrameStatus, Heartbeat, InputRanges, Reaction, SignalKind, Watchdog};
 use hil_bridge::link::{Link, SendOutcome, Transport};
-use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout};
+use hil_bridge::signals::{echoed_seq, ControllerFrameLayout, PlantFrameLayout, NO_ECHO};
 use plant_model::attack::Attack;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
@@ -72,7 +72,15 @@ pub struct CycleCounts {
     pub repeated_frames: u64,
     /// Plant frames whose echo_seq was not our last frame (it arrived late or was lost).
     pub echo_mismatches: u64,
+    /// Plant frames refused because their echo_seq names none of our last [`ECHO_WINDOW`]
+    /// frames: they answer someone else, or are replays of old traffic (also counted in
+    /// `frames_rejected`).
+    pub foreign_echoes: u64,
 }
+
+/// How far back a plant frame's `echo_seq` may name one of our frames and still answer us
+/// (a realtime plant lags by one or two; 64 covers any queue the link tolerates).
+pub const ECHO_WINDOW: u32 = 64;
 
 /// The firmware's per-period state, built once at start-up.
 pub struct FirmwareCycle<L: Transport = Link> {
@@ -96,6 +104,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     mu: [(f64, f64); MAX_DG],
     n: usize,
     seq: u32,
+    /// Whether any frame was sent yet (before that no echo can name ours).
+    sent_any: bool,
     /// The mode of the last frame sent (a resend repeats it).
     last_mode: f64,
     last_plant_seq: u32,
@@ -166,6 +176,7 @@ impl<L: Transport> FirmwareCycle<L> {
             mu: [(0.0, 0.0); MAX_DG],
             n,
             seq: 0,
+            sent_any: false,
             last_mode: mode::SYNC,
             last_plant_seq: 0,
             have_frame: false,
@@ -292,7 +303,24 @@ impl<L: Transport> FirmwareCycle<L> {
             self.capture(now, Direction::ControllerToPlant);
         }
         self.seq = self.seq.wrapping_add(1);
+        self.sent_any = true;
         self.seq_mirror.store(self.seq, Ordering::Relaxed);
+    }
+
+    /// Whether the received plant frame answers us: its `echo_seq` is −1 (it has taken no
+    /// frame yet), unmapped, or names one of our last [`ECHO_WINDOW`] frames. O(1).
+    fn answers_us(&self) -> bool {
+        let Some(slot) = self.plant.echo_seq else {
+            return true;
+        };
+        let raw = self.rx[slot];
+        if raw == NO_ECHO {
+            return true;
+        }
+        match echoed_seq(raw) {
+            Some(e) => self.sent_any && self.seq.wrapping_sub(1).wrapping_sub(e) < ECHO_WINDOW,
+            None => false,
+        }
     }
 
     fn read_measurements(&mut self) {
@@ -360,6 +388,10 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         let status = if !got {
             self.counts.cycles_without_frame += 1;
             FrameStatus::Missing
+        } else if !self.answers_us() {
+            self.counts.foreign_echoes += 1;
+            self.counts.frames_rejected += 1;
+            FrameStatus::Rejected
         } else if watchdog::validate_frame(
             &self.rx[..self.plant.len],
             &self.kinds[..self.plant.len],

@@ -31,7 +31,7 @@ use crate::sim_cmd::ScenarioArgs;
 use crate::telemetry;
 use crate::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use anyhow::Context;
-use hil_bridge::link::{LinkStats, SendOutcome, Transport};
+use hil_bridge::link::{LinkStats, SendOutcome, Transport, DEFAULT_CONFIRM_RESTART};
 use hil_bridge::seq::DEFAULT_RESTART_AFTER;
 use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::{ByteOrder, Format, Header, Width};
@@ -219,7 +219,7 @@ impl<R: Read> State<R> {
             read_error: None,
             format,
             start_ns: h.start_mono_ns,
-            stats: LinkStats::new(DEFAULT_RESTART_AFTER),
+            stats: LinkStats::new(DEFAULT_RESTART_AFTER, DEFAULT_CONFIRM_RESTART),
             index: 0,
             report: ReplayReport::default(),
             bytes: vec![0u8; 64 * 1024],

@@ -88,16 +88,19 @@ pub struct InputRanges {
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 
 impl Default for InputRanges {
-    /// Frequencies 45–75 Hz, voltages 0–1000 V, powers ±10 MW/Mvar: wide enough for every
-    /// transient of the case studies, narrow enough to catch unit and slot mistakes.
+    /// Frequencies 45–75 Hz, voltages 1–1000 V, powers ±10 MW/Mvar: wide enough for every
+    /// transient of the case studies, narrow enough to catch unit and slot mistakes. The 1 V
+    /// floor keeps −0, subnormal and dead-bus voltages away from the law (a secondary control
+    /// has nothing to do on a collapsed bus); P and Q are not law inputs, and −0 W is what a
+    /// product with zero gives, so their band is symmetric.
     fn default() -> Self {
         InputRanges {
             omega: Band::new(TWO_PI * 45.0, TWO_PI * 75.0),
-            v_od: Band::new(0.0, 1000.0),
+            v_od: Band::new(1.0, 1000.0),
             p: Band::new(-1e7, 1e7),
             q: Band::new(-1e7, 1e7),
             omega_n: Band::new(TWO_PI * 45.0, TWO_PI * 75.0),
-            v_n: Band::new(0.0, 1000.0),
+            v_n: Band::new(1.0, 1000.0),
         }
     }
 }

@@ -130,7 +130,7 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
     let n = 4;
     let plant_map = SignalMap::plant_to_controller_default(n);
     let ctrl_map = SignalMap::controller_to_plant_default(n);
-    let mut plant = Plant::new(&s.plant).unwrap();
+    let plant = Plant::new(&s.plant).unwrap();
     let mut meas = [DgMeasurement::default(); 4];
     plant.measure(&mut meas);
     let transport = PlantTransport {

@@ -861,7 +861,7 @@ mod tests {
             Mock {
                 sent: vec![],
                 inbox: Default::default(),
-                stats: LinkStats::new(1024),
+                stats: LinkStats::new(1024, true),
             }
         }
     }

@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use socket2::{Domain, Protocol, Socket, Type};
 
 use crate::seq::{SeqCounts, SeqEvent, SeqTracker, DEFAULT_RESTART_AFTER};
+use crate::signals::echoed_seq;
 use crate::wire::{Format, Header, WireError};
 
 /// Largest datagram the link reads (bigger ones cannot exist over UDP/IPv4).
@@ -31,6 +32,13 @@ pub const RTT_RING: usize = 64;
 
 const fn default_restart_after() -> u32 {
     DEFAULT_RESTART_AFTER
+}
+
+/// Default of [`LinkConfig::confirm_restart`].
+pub const DEFAULT_CONFIRM_RESTART: bool = true;
+
+const fn default_confirm_restart() -> bool {
+    DEFAULT_CONFIRM_RESTART
 }
 
 /// Configuration of a link, as found in a `[link]` table.
@@ -73,6 +81,11 @@ pub struct LinkConfig {
     /// Backward sequence jump taken as a peer restart (see [`crate::seq`]).
     #[serde(default = "default_restart_after")]
     pub restart_after: u32,
+    /// A jump back beyond `restart_after` is a restart only once three consecutive numbers
+    /// confirm it, so one replayed old frame is stale, not the newest (default true; see
+    /// [`crate::seq`]).
+    #[serde(default = "default_confirm_restart")]
+    pub confirm_restart: bool,
 }
 
 impl LinkConfig {
@@ -91,6 +104,7 @@ impl LinkConfig {
             seq_slot: None,
             echo_slot: None,
             restart_after: DEFAULT_RESTART_AFTER,
+            confirm_restart: default_confirm_restart(),
         }
     }
 }
@@ -246,10 +260,11 @@ impl Default for SendRing {
 }
 
 impl LinkStats {
-    /// Counters at zero, restart threshold `restart_after` for the sequence tracker.
-    pub fn new(restart_after: u32) -> LinkStats {
+    /// Counters at zero; the sequence tracker with threshold `restart_after`, confirming far
+    /// restarts if `confirm_restart`.
+    pub fn new(restart_after: u32, confirm_restart: bool) -> LinkStats {
         LinkStats {
-            tracker: SeqTracker::new(restart_after),
+            tracker: SeqTracker::new(restart_after).confirm_restarts(confirm_restart),
             ..LinkStats::default()
         }
     }
@@ -421,7 +436,7 @@ impl Link {
             rx: vec![0u8; MAX_DATAGRAM].into_boxed_slice(),
             tx: vec![0u8; MAX_DATAGRAM].into_boxed_slice(),
             scratch: vec![0f64; MAX_LINK_VALUES].into_boxed_slice(),
-            stats: LinkStats::new(cfg.restart_after),
+            stats: LinkStats::new(cfg.restart_after, cfg.confirm_restart),
             buffers,
         })
     }
@@ -518,8 +533,11 @@ impl Link {
             if let (Some(dst), Some(src)) = (values.get_mut(..h.count), scratch.get(..h.count)) {
                 dst.copy_from_slice(src);
             }
-            if let Some(echo) = self.echo_slot.and_then(|s| scratch.get(s)) {
-                let echo = *echo as u32;
+            if let Some(echo) = self
+                .echo_slot
+                .and_then(|s| scratch.get(s))
+                .and_then(|v| echoed_seq(*v))
+            {
                 self.stats.observe_echo(echo, now_ns);
             }
             best = Some(h);
@@ -598,7 +616,7 @@ mod tests {
 
     #[test]
     fn rtt_ring() {
-        let mut s = LinkStats::new(1024);
+        let mut s = LinkStats::new(1024, true);
         s.note_sent(10, 1_000);
         s.note_sent(11, 2_000);
         assert_eq!(s.observe_echo(10, 1_500), Some(500));
@@ -628,7 +646,7 @@ mod tests {
 
     #[test]
     fn stats_serialise() {
-        let s = LinkStats::new(100);
+        let s = LinkStats::new(100, true);
         let j = serde_json::to_value(s).unwrap();
         assert_eq!(j["seq"]["lost"], 0);
         assert_eq!(j["malformed"]["truncated"], 0);

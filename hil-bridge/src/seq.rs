@@ -11,7 +11,7 @@
 //! | `d ≤ 0`, within the 64-deep window, already seen | [`SeqEvent::Duplicate`]       |
 //! | `d < 0`, within the window, not seen  | [`SeqEvent::Reordered`] (takes back one loss) |
 //! | `−restart_after ≤ d < −64`            | [`SeqEvent::Stale`]                      |
-//! | `d < −restart_after`                  | [`SeqEvent::Restart`] (tracking restarts here) |
+//! | `d < −restart_after`                  | [`SeqEvent::Restart`] (tracking restarts here), or, when restarts must be confirmed, [`SeqEvent::Stale`] opening a run (below) |
 //!
 //! A peer that restarts after sending only a few frames lands *inside* the window, where its
 //! new numbers look like duplicates. So a run of [`RESTART_RUN`] consecutive numbers
@@ -19,6 +19,13 @@
 //! earlier members of the run are reported back in [`SeqEvent::Restart::reclassified`] so
 //! counters can move them from duplicate/stale to ok. (A replay of old traffic in order looks
 //! the same and is reported the same way.)
+//!
+//! [`SeqTracker::confirm_restarts`] makes a far backward jump need the same run: a single
+//! frame replayed from long ago is then [`SeqEvent::Stale`] and never the newest, at the cost
+//! of dropping the first `RESTART_RUN − 1` frames of a genuinely restarted peer. The
+//! controller's link confirms (a replayed plant frame must not reach the law); the emulator's
+//! does not (a restarted controller in lockstep repeats one number until it is answered, so
+//! it could never form a run).
 //!
 //! Everything here is `Copy`, O(1) per call and allocation-free; a fault-injection layer can
 //! embed its own tracker.
@@ -88,6 +95,8 @@ pub struct SeqTracker {
     run_last: u32,
     run_len: u32,
     run: ReclassifiedRun,
+    /// A jump back of more than `restart_after` needs a run of [`RESTART_RUN`] too.
+    confirm_far: bool,
 }
 
 impl Default for SeqTracker {
@@ -114,12 +123,20 @@ impl SeqTracker {
                 duplicate: 0,
                 stale: 0,
             },
+            confirm_far: false,
         }
+    }
+
+    /// The same tracker, but a jump back of more than `restart_after` is a restart only once
+    /// [`RESTART_RUN`] consecutive numbers confirm it (see the module doc).
+    pub const fn confirm_restarts(mut self, confirm: bool) -> SeqTracker {
+        self.confirm_far = confirm;
+        self
     }
 
     /// Forget everything; the next number is [`SeqEvent::First`].
     pub fn reset(&mut self) {
-        *self = SeqTracker::new(self.restart_after);
+        *self = SeqTracker::new(self.restart_after).confirm_restarts(self.confirm_far);
     }
 
     /// Newest number seen, if any.
@@ -142,7 +159,7 @@ impl SeqTracker {
             return SeqEvent::InOrder { lost: d - 1 };
         }
         let back = d.unsigned_abs();
-        if back > self.restart_after {
+        if back > self.restart_after && !self.confirm_far {
             self.start(seq);
             return SeqEvent::Restart {
                 reclassified: ReclassifiedRun::default(),
@@ -296,6 +313,32 @@ mod tests {
         );
         assert_eq!(t.newest(), Some(0));
         assert_eq!(t.observe(1), SeqEvent::InOrder { lost: 0 });
+    }
+
+    #[test]
+    fn confirmed_far_restart_needs_a_run() {
+        let mut t = SeqTracker::new(1000).confirm_restarts(true);
+        t.observe(5000);
+        // One frame replayed from far back: stale, and the stream goes on undisturbed.
+        assert_eq!(t.observe(100), SeqEvent::Stale);
+        assert_eq!(t.observe(5001), SeqEvent::InOrder { lost: 0 });
+        // A restarted peer: 0 and 1 are held back, 2 confirms and takes them back.
+        assert_eq!(t.observe(0), SeqEvent::Stale);
+        assert_eq!(t.observe(1), SeqEvent::Stale);
+        assert_eq!(
+            t.observe(2),
+            SeqEvent::Restart {
+                reclassified: ReclassifiedRun {
+                    duplicate: 0,
+                    stale: 2
+                }
+            }
+        );
+        assert_eq!(t.newest(), Some(2));
+        assert_eq!(t.observe(3), SeqEvent::InOrder { lost: 0 });
+        t.reset();
+        t.observe(5000);
+        assert_eq!(t.observe(0), SeqEvent::Stale, "reset keeps the confirmation");
     }
 
     #[test]

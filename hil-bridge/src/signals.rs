@@ -606,6 +606,16 @@ impl DgSlots {
     }
 }
 
+/// `echo_seq` of a plant frame sent before the plant took any controller frame.
+pub const NO_ECHO: f64 = -1.0;
+
+/// The sequence number an `echo_seq` slot value names: `None` for a negative value (−1 is
+/// "no frame taken yet"), a fraction, or a value beyond `u32`. O(1).
+#[inline]
+pub fn echoed_seq(v: f64) -> Option<u32> {
+    (v >= 0.0 && v <= f64::from(u32::MAX) && v.fract() == 0.0).then_some(v as u32)
+}
+
 /// A plant → controller map resolved to slot indices.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct PlantFrameLayout {
@@ -628,10 +638,11 @@ impl PlantFrameLayout {
         get(values, self.seq) as u32
     }
 
-    /// `echo_seq`, if mapped. O(1).
+    /// `echo_seq`, if mapped and it names a frame ([`echoed_seq`]: not −1, "none taken
+    /// yet"). O(1).
     #[inline]
     pub fn echo_seq(&self, values: &[f64]) -> Option<u32> {
-        self.echo_seq.map(|s| get(values, s) as u32)
+        self.echo_seq.and_then(|s| echoed_seq(get(values, s)))
     }
 
     /// `t_sim`, if mapped. O(1).

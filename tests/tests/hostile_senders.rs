@@ -18,7 +18,7 @@ use controller::firmware::Clocking;
 use controller::hil_cmd::{run_firmware, RunSetup};
 use controller::record::{Direction, RecordReader};
 use controller::scenario::{Overrides, Scenario};
-use controller::watchdog::{Band, WatchdogConfig};
+use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use serde_json::Value;
@@ -239,12 +239,11 @@ fn hostile_run(clocking: Clocking) {
         .local_addr()
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    // −0 and subnormals are zeros: where a band contains 0 they pass like a 0 would. A DG at
-    // 0 V is no state to run secondary control from, so this lab configuration starts the
-    // voltage bands at 1 V (docs/reliability.md); P and Q keep the defaults.
-    let mut watchdog = WatchdogConfig::default();
-    watchdog.ranges.v_od = Band::new(1.0, 1000.0);
-    watchdog.ranges.v_n = Band::new(1.0, 1000.0);
+    // −0 and subnormals are zeros; the default voltage bands start at 1 V, so they are
+    // refused there (a DG at 0 V is no state to run secondary control from); P and Q, which
+    // the law does not read, keep symmetric bands.
+    let watchdog = WatchdogConfig::default();
+    assert!(watchdog.ranges.v_od.min > 0.0 && watchdog.ranges.v_n.min > 0.0);
     let setup = RunSetup {
         link: LinkConfig::new(ctrl, peer, Format::OpalAsyncIp),
         executor: ExecutorConfig {
@@ -422,13 +421,10 @@ fn hostile_senders_on_frame() {
     hostile_run(Clocking::OnFrame { resend: false });
 }
 
-/// A single frame replayed from more than `restart_after` (1024) frames back is taken today as
-/// a plant restart (`SeqEvent::Restart`) and its values reach the law for one step. Kept as
-/// a known limitation (docs/reliability.md, "replayed old frames"); un-ignore once a restart
-/// must be confirmed (by the frame's echo_seq, or by the next number following it).
-#[test]
-#[ignore = "known limitation: a far-back replayed frame is taken as a plant restart"]
-fn a_far_back_replayed_frame_does_not_reach_the_law() {
+/// Runs the paper scenario (periodic, 2.5 s) against a peer sending well-formed in-order
+/// frames each millisecond (echo −1) and, right after its frame 1500, one odd frame
+/// `(odd_seq, odd_echo)` carrying v_od = 345 V. Returns the CSV and the summary.
+fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scenario::paper()
         .with(&Overrides {
@@ -461,7 +457,7 @@ fn a_far_back_replayed_frame_does_not_reach_the_law() {
             let n = enc(seq, &frame(seq, -1.0, V), &mut buf);
             let _ = peer_sock.send_to(&buf[..n], ctrl);
             if seq == 1500 {
-                let n = enc(seq - 1400, &frame(seq - 1400, -1.0, MARK_V), &mut buf);
+                let n = enc(odd_seq, &frame(odd_seq, odd_echo, MARK_V), &mut buf);
                 let _ = peer_sock.send_to(&buf[..n], ctrl);
             }
             seq += 1;
@@ -477,8 +473,40 @@ fn a_far_back_replayed_frame_does_not_reach_the_law() {
     t.join().unwrap();
     r.unwrap();
     let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
+    let j: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    (csv, j)
+}
+
+/// A single frame replayed from more than `restart_after` (1024) frames back: the link's
+/// tracker needs three consecutive numbers to confirm a restart (`LinkConfig::
+/// confirm_restart`), so the replayed frame is stale and its values never reach the law.
+#[test]
+fn a_far_back_replayed_frame_does_not_reach_the_law() {
+    let (csv, j) = run_with_one_odd_frame(100, -1.0);
     assert!(
         !csv.contains(",345,"),
         "the replayed frame's values reached the law"
     );
+    let seq = &j["link"]["stats"]["seq"];
+    assert_eq!(u(&seq["restarts"]), 0, "{seq}");
+    assert_eq!(u(&seq["stale"]), 1, "the replayed frame is counted stale: {seq}");
+    assert_eq!(u(&j["link"]["cycles"]["plant_restarts"]), 0);
+    assert_eq!(u(&j["link"]["cycles"]["foreign_echoes"]), 0);
+}
+
+/// A frame in sequence whose echo_seq names none of the controller's last 64 frames answers
+/// someone else (or replays old traffic): refused and counted in `foreign_echoes`.
+#[test]
+fn a_frame_echoing_a_frame_we_never_sent_does_not_reach_the_law() {
+    let (csv, j) = run_with_one_odd_frame(1501, 900_000.0);
+    assert!(
+        !csv.contains(",345,"),
+        "the foreign-echo frame's values reached the law"
+    );
+    let cy = &j["link"]["cycles"];
+    assert_eq!(u(&cy["foreign_echoes"]), 1, "{cy}");
+    assert_eq!(u(&cy["frames_rejected"]), 1, "{cy}");
+    assert_eq!(u(&cy["plant_restarts"]), 0);
 }
