@@ -338,7 +338,11 @@ mod tests {
         assert_eq!(t.observe(3), SeqEvent::InOrder { lost: 0 });
         t.reset();
         t.observe(5000);
-        assert_eq!(t.observe(0), SeqEvent::Stale, "reset keeps the confirmation");
+        assert_eq!(
+            t.observe(0),
+            SeqEvent::Stale,
+            "reset keeps the confirmation"
+        );
     }
 
     #[test]

@@ -491,7 +491,11 @@ fn a_far_back_replayed_frame_does_not_reach_the_law() {
     );
     let seq = &j["link"]["stats"]["seq"];
     assert_eq!(u(&seq["restarts"]), 0, "{seq}");
-    assert_eq!(u(&seq["stale"]), 1, "the replayed frame is counted stale: {seq}");
+    assert_eq!(
+        u(&seq["stale"]),
+        1,
+        "the replayed frame is counted stale: {seq}"
+    );
     assert_eq!(u(&j["link"]["cycles"]["plant_restarts"]), 0);
     assert_eq!(u(&j["link"]["cycles"]["foreign_echoes"]), 0);
 }
