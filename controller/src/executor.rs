@@ -34,7 +34,10 @@
 //! cycle; the executor polls a [`FrameSource`] from `expected − spin` until `expected + budget`,
 //! and if no frame came the cycle runs anyway (trigger [`Trigger::Timeout`], counted as an
 //! overrun) so the watchdogs see the silence. After a frame, the next expected arrival is
-//! `woke + period` (the plant's clock leads); after a timeout it is `expected + period`.
+//! `woke + period` (the plant's clock leads); after a timeout it is `expected + period`, unless
+//! the timed-out cycle ended past that (the thread itself was stalled): then it is
+//! `end + period` and the expectations the stall swallowed count as overruns, so a stall never
+//! turns into a burst of back-to-back timeouts (each of which, in lockstep, resends a frame).
 //!
 //! Time is passed into the cycle in the [`Tick`]; the executor is generic over a [`Clock`] so its
 //! arithmetic is tested with [`MockClock`]. Real-time scheduling is not requested here: the binary
@@ -649,12 +652,17 @@ impl<C: Clock> Executor<C> {
             if ctl == CycleControl::Stop {
                 return RunEnd::CycleStopped;
             }
-            expected = if got {
-                woke + period
+            if got {
+                expected = woke + period;
+                late = u64::from(end > expected);
+            } else if expected + period > end {
+                expected = expected + period;
+                late = 0;
             } else {
-                expected + period
-            };
-            late = u64::from(end > expected);
+                // Stalled past the next expectation: skip the ones the stall swallowed.
+                late = end.since(expected + period).0 / period.0 + 1;
+                expected = end + period;
+            }
             k += 1;
         }
     }

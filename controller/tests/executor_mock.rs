@@ -295,3 +295,61 @@ fn on_frame_compute_overrun_is_counted_and_the_queued_frame_starts_at_once() {
     );
     assert_eq!(t[2].overruns, 2);
 }
+
+#[test]
+fn on_frame_stall_after_a_timeout_is_skipped_not_worked_off_in_a_burst() {
+    let clock = MockClock::new(T0);
+    let cfg = ExecutorConfig {
+        period_us: 1000,
+        mode: TimingMode::OnFrame,
+        frame_budget_us: Some(500),
+        priority: 0,
+        mlockall: false,
+        ..Default::default()
+    };
+    let mut ex = Executor::new(&cfg, clock.clone()).unwrap();
+    // The plant is silent; the first timed-out cycle is stalled for 50 periods.
+    let mut plant = StallingCycle {
+        clock: clock.clone(),
+        ticks: Vec::new(),
+        stall: 50 * P,
+    };
+    ex.run(&mut plant, &AtomicBool::new(false));
+    let t = &plant.ticks;
+    assert!(t.iter().all(|t| t.trigger == Trigger::Timeout));
+    // After the stall, the next timeout comes a period and a budget after the stalled cycle
+    // ended, not at once: timeouts stay a period apart.
+    for w in t.windows(2) {
+        assert!(w[1].woke.0 - w[0].woke.0 >= P, "{:?}", w);
+    }
+    assert_eq!(t[1].deadline, Nanos(t[0].woke.0 + 50 * P + P));
+    // The 50 swallowed expectations (and the timeout itself) are overruns.
+    assert_eq!(t[1].skipped, 50 + 1);
+}
+
+/// A cycle that never gets a frame; its first cycle takes `stall`, the others nothing.
+struct StallingCycle {
+    clock: MockClock,
+    ticks: Vec<Tick>,
+    stall: u64,
+}
+
+impl FrameSource for StallingCycle {
+    fn poll(&mut self, _now: Nanos) -> bool {
+        false
+    }
+}
+
+impl controller::executor::Cycle for StallingCycle {
+    fn run_cycle(&mut self, tick: &Tick) -> CycleControl {
+        self.ticks.push(*tick);
+        if self.ticks.len() == 1 {
+            self.clock.advance(Nanos(self.stall));
+        }
+        if self.ticks.len() == 5 {
+            CycleControl::Stop
+        } else {
+            CycleControl::Continue
+        }
+    }
+}
