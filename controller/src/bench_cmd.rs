@@ -97,9 +97,15 @@ pub struct JitterArgs {
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct RttArgs {
-    /// Round trips measured on each side (after a warm-up of 10 %).
+    /// Round trips measured on each row (each block after a warm-up of 10 %).
     #[arg(long, default_value_t = 10_000)]
     pub count: u64,
+    /// Length of a block, s: the three rows (ping-pong, reply on receipt, reply after the
+    /// step) run interleaved, a block of each in turn, so a change of load on a shared machine
+    /// hits all three alike. Each SIL block is a fresh firmware run whose first tenth (the
+    /// start-up) is dropped; much shorter blocks than 2 s leave start-up effects in.
+    #[arg(long, default_value_t = 2.0)]
+    pub block_s: f64,
     /// Exchange rate, Hz: every row makes one round trip per period of 1/rate, and the
     /// emulator advances 1/rate of plant time per frame (after its answer, or before it in the
     /// after-step row).
@@ -1148,7 +1154,8 @@ struct PingPongRun {
 /// `resp_len`-byte answer (at most `wait_ns`), as the [`Probe`] polls the firmware's link;
 /// the server (on `server_cpu`, SCHED_FIFO 70) polls its non-blocking socket, yielding, as
 /// the emulator does in lockstep, answers each datagram at once with the number copied back,
-/// then sleeps until `period − spin` after it took it (the emulator's `paced_controller`).
+/// and once its queue is empty sleeps until `period − spin` after it took the last one (the
+/// emulator's `paced_controller`).
 /// Each answer is recorded once, when seen: from a clock read just before its send to one
 /// just after the receive. The first `warm` exchanges are not recorded.
 fn ping_pong(p: &PingPong) -> anyhow::Result<PingPongRun> {
@@ -1172,6 +1179,10 @@ fn ping_pong(p: &PingPong) -> anyhow::Result<PingPongRun> {
             });
             let mut buf = vec![0u8; 65_536];
             let mut resp = vec![0x5au8; resp_len];
+            // When the last datagram answered was taken; the sleep starts once the queue is
+            // empty (a backlog after a stall is answered at once, as the emulator's drain
+            // clears it).
+            let mut answered: Option<std::time::Instant> = None;
             while !stop2.load(Ordering::Relaxed) {
                 let now = std::time::Instant::now();
                 match server.recv_from(&mut buf) {
@@ -1179,16 +1190,22 @@ fn ping_pong(p: &PingPong) -> anyhow::Result<PingPongRun> {
                         let k = n.min(4).min(resp_len);
                         resp[..k].copy_from_slice(&buf[..k]);
                         let _ = server.send_to(&resp, from);
-                        let until = now + pace;
-                        while !stop2.load(Ordering::Relaxed) {
-                            let left = until.saturating_duration_since(std::time::Instant::now());
-                            if left.is_zero() {
-                                break;
-                            }
-                            std::thread::sleep(left.min(Duration::from_millis(10)));
-                        }
+                        answered = Some(now);
                     }
-                    Err(_) => std::thread::yield_now(),
+                    Err(_) => match answered.take() {
+                        Some(t) => {
+                            let until = t + pace;
+                            while !stop2.load(Ordering::Relaxed) {
+                                let left =
+                                    until.saturating_duration_since(std::time::Instant::now());
+                                if left.is_zero() {
+                                    break;
+                                }
+                                std::thread::sleep(left.min(Duration::from_millis(10)));
+                            }
+                        }
+                        None => std::thread::yield_now(),
+                    },
                 }
             }
         })?;
@@ -1272,7 +1289,7 @@ fn ping_pong(p: &PingPong) -> anyhow::Result<PingPongRun> {
     Ok(r??)
 }
 
-/// The round trips of one paced SIL run, warm-up dropped.
+/// The round trips of paced SIL runs (one per block), warm-up dropped, and their counters.
 struct SilRtt {
     /// Through the echo slot, as the firmware's link measures it (from the cycle start).
     echo: Histogram<u64>,
@@ -1280,13 +1297,67 @@ struct SilRtt {
     wire: Histogram<u64>,
     /// Cycle start → actual send.
     pre_send: Histogram<u64>,
-    run: SilRun,
+    law_steps: u64,
+    diverged: bool,
+    overruns: u64,
+    no_reply: u64,
+    telemetry_dropped: u64,
+    /// The last run's link cycle counters and emulator report.
+    last_link: serde_json::Value,
+    last_emu: serde_json::Value,
+}
+
+impl SilRtt {
+    fn new() -> SilRtt {
+        SilRtt {
+            echo: new_hist(),
+            wire: new_hist(),
+            pre_send: new_hist(),
+            law_steps: 0,
+            diverged: false,
+            overruns: 0,
+            no_reply: 0,
+            telemetry_dropped: 0,
+            last_link: serde_json::Value::Null,
+            last_emu: serde_json::Value::Null,
+        }
+    }
+
+    /// Adds one run; returns the p99 of its echo round trips [µs].
+    fn add(&mut self, run: SilRun, warm: u64) -> anyhow::Result<f64> {
+        let skip = |v: &[u64]| hist_of(v.get(warm as usize..).unwrap_or(&[]));
+        let echo = skip(&run.rtt);
+        self.echo.add(&echo)?;
+        self.wire.add(skip(&run.wire))?;
+        self.pre_send.add(skip(&run.pre_send))?;
+        let t = run.summary.timing.clone().unwrap_or_default();
+        let link = run.summary.link.clone().unwrap_or_default();
+        self.law_steps += run.summary.steps;
+        self.diverged |= run.summary.diverged;
+        self.overruns += t.get("overruns").and_then(|v| v.as_u64()).unwrap_or(0);
+        self.no_reply += run.no_reply;
+        self.telemetry_dropped += link["telemetry_dropped"].as_u64().unwrap_or(0);
+        self.last_link = link["cycles"].clone();
+        self.last_emu = run.emu;
+        Ok(Percentiles::of_hdr(&echo).p99_us)
+    }
+
+    fn run_json(&self) -> serde_json::Value {
+        json!({
+            "law_steps": self.law_steps,
+            "diverged": self.diverged,
+            "overruns": self.overruns,
+            "no_reply_within_wait": self.no_reply,
+            "telemetry_dropped": self.telemetry_dropped,
+            "last_block_link": self.last_link,
+            "last_block_emulator": self.last_emu,
+        })
+    }
 }
 
 /// One paced SIL run: the firmware in periodic mode (`exec`) against the emulator in lockstep
 /// with `reply` and `paced_controller`, polling `spin` before each frame is due, the [`Probe`]
 /// waiting `wait_ns` for each reply.
-#[allow(clippy::too_many_arguments)]
 fn sil_paced(
     s: &Scenario,
     reply: plant_model::emu::Reply,
@@ -1294,10 +1365,9 @@ fn sil_paced(
     emu_cpu: usize,
     spin: Duration,
     wait_ns: u64,
-    warm: u64,
     out: &Path,
-) -> anyhow::Result<SilRtt> {
-    let run = run_sil_probed(
+) -> anyhow::Result<SilRun> {
+    run_sil_probed(
         s,
         |c| {
             c.mode = plant_model::emu::EmuMode::Lockstep;
@@ -1310,33 +1380,17 @@ fn sil_paced(
         out,
         false,
         Some(wait_ns),
-    )?;
-    let skip = |v: &[u64]| hist_of(v.get(warm as usize..).unwrap_or(&[]));
-    Ok(SilRtt {
-        echo: skip(&run.rtt),
-        wire: skip(&run.wire),
-        pre_send: skip(&run.pre_send),
-        run,
-    })
-}
-
-fn sil_run_json(r: &SilRun) -> serde_json::Value {
-    let t = r.summary.timing.clone().unwrap_or_default();
-    json!({
-        "law_steps": r.summary.steps,
-        "diverged": r.summary.diverged,
-        "overruns": t.get("overruns").cloned(),
-        "no_reply_within_wait": r.no_reply,
-        "telemetry_dropped": r.summary.link.as_ref().map(|l| l["telemetry_dropped"].clone()),
-        "link": r.summary.link.as_ref().map(|l| l["cycles"].clone()),
-        "emulator": r.emu,
-    })
+    )
 }
 
 /// `resync bench rtt`.
 pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     use plant_model::emu::Reply;
     anyhow::ensure!(a.count > 0, "--count must be positive");
+    anyhow::ensure!(
+        a.block_s.is_finite() && a.block_s > 0.0,
+        "--block-s must be positive"
+    );
     anyhow::ensure!(
         a.rate_hz.is_finite() && a.rate_hz > 0.0,
         "--rate-hz must be positive"
@@ -1347,10 +1401,13 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let n = Scenario::paper().graph.followers.len();
     let req_len = 8 + 8 * SignalMap::controller_to_plant_default(n).len();
     let resp_len = 8 + 8 * SignalMap::plant_to_controller_default(n).len();
-    let warm = (a.count / 10).max(10);
     let server_cpu = other_cpu(a.cpu);
-    let steps = a.count + warm;
-    let s = paper_at(a.rate_hz, steps as f64 / a.rate_hz)?;
+    let blocks = a
+        .count
+        .div_ceil(((a.block_s * a.rate_hz).round() as u64).max(1));
+    let per_block = a.count.div_ceil(blocks);
+    let warm = (per_block / 10).max(10);
+    let s = paper_at(a.rate_hz, (per_block + warm) as f64 / a.rate_hz)?;
 
     // Every row: one round trip per period, the executor of `resync run` in periodic mode with
     // its default spin rule on the controller side; the other side polls from `spin` before
@@ -1364,54 +1421,80 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let timing = exec.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     let spin = Duration::from_nanos(timing.spin.0);
     let wait_ns = timing.period.0 / 2;
-    let paced = format!(
-        "one exchange per {} µs period, CPU {} (FIFO {}) ⇄ CPU {server_cpu} (FIFO 70), spin {} µs",
+    eprintln!(
+        "{blocks} blocks × 3 rows × {} exchanges ({warm} of warm-up), one per {} µs period; \
+         {req_len} B out, {resp_len} B back; CPU {} (FIFO {}) ⇄ CPU {server_cpu} (FIFO 70), \
+         spin {} µs",
+        per_block + warm,
         exec.period_us,
         a.cpu,
         a.priority,
         spin.as_micros()
     );
 
-    eprintln!("ping-pong baseline: {steps} exchanges, {req_len} B out, {resp_len} B back; {paced}");
-    let base = ping_pong(&PingPong {
-        count: a.count,
-        warm,
-        req_len,
-        resp_len,
-        server_cpu,
-        exec: exec.clone(),
-        spin,
-        wait_ns,
-    })?;
-    eprintln!("real-time: {}", base.rt);
-    eprintln!("SIL: firmware (periodic) ⇄ op5650-emu (lockstep, reply on receipt); {paced}");
-    let on = sil_paced(
-        &s,
-        Reply::OnReceipt,
-        &exec,
-        server_cpu,
-        spin,
-        wait_ns,
-        warm,
-        &a.out.join("rtt-sil"),
-    )?;
-    eprintln!("SIL: firmware (periodic) ⇄ op5650-emu (lockstep, reply after the step); {paced}");
-    let after = sil_paced(
-        &s,
-        Reply::AfterStep,
-        &exec,
-        server_cpu,
-        spin,
-        wait_ns,
-        warm,
-        &a.out.join("rtt-sil-after-step"),
-    )?;
+    let mut base = new_hist();
+    let (mut base_no_reply, mut base_overruns, mut rt_base) = (0u64, 0u64, None);
+    let mut on = SilRtt::new();
+    let mut after = SilRtt::new();
+    let mut per_block_p99 = Vec::new();
+    for i in 0..blocks {
+        let mut p99 = [0.0f64; 3];
+        // The rows rotate within each block, so none always follows the same one.
+        for j in 0..3 {
+            let row = (i + j) % 3;
+            p99[row as usize] = match row {
+                0 => {
+                    let r = ping_pong(&PingPong {
+                        count: per_block,
+                        warm,
+                        req_len,
+                        resp_len,
+                        server_cpu,
+                        exec: exec.clone(),
+                        spin,
+                        wait_ns,
+                    })?;
+                    base.add(&r.hist)?;
+                    base_no_reply += r.no_reply;
+                    base_overruns += r.overruns;
+                    if rt_base.is_none() {
+                        eprintln!("real-time: {}", r.rt);
+                    }
+                    rt_base = Some(r.rt);
+                    Percentiles::of_hdr(&r.hist).p99_us
+                }
+                1 => {
+                    let out = a.out.join("rtt-sil");
+                    let r =
+                        sil_paced(&s, Reply::OnReceipt, &exec, server_cpu, spin, wait_ns, &out)?;
+                    on.add(r, warm)?
+                }
+                _ => {
+                    let out = a.out.join("rtt-sil-after-step");
+                    let r =
+                        sil_paced(&s, Reply::AfterStep, &exec, server_cpu, spin, wait_ns, &out)?;
+                    after.add(r, warm)?
+                }
+            };
+        }
+        eprintln!(
+            "block {}/{blocks}: p99 ping-pong {:.2} µs, on receipt {:.2} µs, after the step {:.2} µs",
+            i + 1,
+            p99[0],
+            p99[1],
+            p99[2]
+        );
+        per_block_p99.push(json!({
+            "baseline": p99[0], "sil": p99[1], "sil_after_step": p99[2],
+            "ratio": ratio(p99[1], p99[0]),
+        }));
+    }
     let load_after = loadavg();
 
     // The emulator's compute per frame: one period of plant time, timed here on its core.
     let plant_cost = plant_period_cost(&s, server_cpu, 2000)?;
 
-    let b = Percentiles::of_hdr(&base.hist);
+    let b = Percentiles::of_hdr(&base);
     let c = Percentiles::of_hdr(&on.echo);
     let w = Percentiles::of_hdr(&on.wire);
     let p = Percentiles::of_hdr(&on.pre_send);
@@ -1451,25 +1534,26 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         fmt(wa99)
     );
     println!(
-        "no reply within {} µs: baseline {}, on receipt {}, after the step {}; \
-         overruns: baseline {}, on receipt {}, after the step {}",
+        "no reply within {} µs: baseline {base_no_reply}, on receipt {}, after the step {}; \
+         overruns: baseline {base_overruns}, on receipt {}, after the step {}",
         wait_ns / 1000,
-        base.no_reply,
-        on.run.no_reply,
-        after.run.no_reply,
-        base.overruns,
-        sil_run_json(&on.run)["overruns"],
-        sil_run_json(&after.run)["overruns"],
+        on.no_reply,
+        after.no_reply,
+        on.overruns,
+        after.overruns,
     );
     let doc = json!({
         "method": "one round trip per period on every row (the controller side is the executor \
-                   of `resync run` in periodic mode); baseline = bare UDP ping-pong; sil = the \
-                   firmware ⇄ op5650-emu (lockstep, reply on receipt: answered at once, the \
-                   plant advanced after the answer) measured by the firmware's link through \
-                   the echo slot; sil_after_step = the same with the emulator answering after \
-                   advancing one period (the plant's compute inside the round trip)",
+                   of `resync run` in periodic mode), the three rows interleaved in blocks; \
+                   baseline = bare UDP ping-pong; sil = the firmware ⇄ op5650-emu (lockstep, \
+                   reply on receipt: answered at once, the plant advanced after the answer) \
+                   measured by the firmware's link through the echo slot, from the cycle start; \
+                   sil_after_step = the same with the emulator answering after advancing one \
+                   period (the plant's compute inside the round trip)",
         "count": a.count,
-        "warmup": warm,
+        "blocks": blocks,
+        "per_block": per_block,
+        "warmup_per_block": warm,
         "rate_hz": a.rate_hz,
         "period_us": exec.period_us,
         "spin_us": spin.as_secs_f64() * 1e6,
@@ -1482,10 +1566,10 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         "loadavg_before": load_before,
         "loadavg_after": load_after,
         "machine": machine(),
-        "rt": base.rt,
+        "rt": rt_base,
         "baseline": b,
-        "baseline_no_reply_within_wait": base.no_reply,
-        "baseline_overruns": base.overruns,
+        "baseline_no_reply_within_wait": base_no_reply,
+        "baseline_overruns": base_overruns,
         "sil_reply": "on-receipt",
         "sil": c,
         "sil_from_send": w,
@@ -1494,7 +1578,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         "ratio_p99": r99,
         "ratio_p999": r999,
         "ratio_p99_from_send": w99,
-        "sil_run": sil_run_json(&on.run),
+        "sil_run": on.run_json(),
         "sil_after_step": {
             "echo": ca,
             "from_send": wa,
@@ -1502,8 +1586,9 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
             "ratio_p50": ra50,
             "ratio_p99": ra99,
             "ratio_p99_from_send": wa99,
-            "run": sil_run_json(&after.run),
+            "run": after.run_json(),
         },
+        "per_block_p99_us": per_block_p99,
         "plant_period": plant_cost,
     });
     let path = a.out.join("rtt.json");
@@ -1520,7 +1605,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
             curves: vec![
                 Curve {
                     label: format!("UDP ping-pong (p99 {:.1} µs)", b.p99_us),
-                    bins: bin_hdr(&base.hist),
+                    bins: bin_hdr(&base),
                 },
                 Curve {
                     label: format!("SIL, reply on receipt, echo (p99 {:.1} µs)", c.p99_us),
