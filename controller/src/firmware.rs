@@ -47,11 +47,15 @@ pub enum Telemetry {
 pub enum Clocking {
     /// The executor's own clock: t = (tick − start), dt = tick.dt().
     Periodic,
-    /// Each plant frame starts a cycle (executor on-frame mode): one law step per frame,
-    /// t = k·period, dt = period, as the plant advances one period per frame. `resend`
-    /// (lockstep, where the plant waits for us): when no frame comes within the budget, send
-    /// our last frame again instead of counting the link silent. Lockstep SIL then equals
-    /// `resync sim` step for step.
+    /// Each plant frame starts a cycle (executor on-frame mode): at most one law step per
+    /// frame, dt = period. `resend` (lockstep, where the plant waits for us and advances one
+    /// period per frame we send): t = k·period for the k-th law step, and when no frame comes
+    /// within the budget our last frame is sent again instead of counting the link silent;
+    /// lockstep SIL then equals `resync sim` step for step. Without `resend` (a plant on its
+    /// own clock) t is the plant's time in whole periods, from the frames' `t_sim` when the
+    /// map has it (see [`FirmwareCycle::advance_plant_time`]): a lost frame or a Holding
+    /// spell moves the law's time on as the plant's moved, and the run ends when the plant
+    /// time covers the duration, not after a number of law steps.
     OnFrame { resend: bool },
 }
 
@@ -77,6 +81,11 @@ pub struct CycleCounts {
     /// `frames_rejected`).
     pub foreign_echoes: u64,
 }
+
+/// The largest jump of plant time, in periods, [`FirmwareCycle::advance_plant_time`] takes as
+/// time that passed (10 min at 1 kHz); a longer one, or one backwards (a restarted plant),
+/// counts as one period.
+pub const MAX_PLANT_GAP_PERIODS: f64 = 600_000.0;
 
 /// How far back a plant frame's `echo_seq` may name one of our frames and still answer us
 /// (a realtime plant lags by one or two; 64 covers any queue the link tolerates).
@@ -109,6 +118,9 @@ pub struct FirmwareCycle<L: Transport = Link> {
     /// The mode of the last frame sent (a resend repeats it).
     last_mode: f64,
     last_plant_seq: u32,
+    /// Realtime on-frame: plant time in whole periods, and the last `t_sim` it was taken from.
+    plant_periods: u64,
+    last_t_sim: Option<f64>,
     have_frame: bool,
     steps_limit: u64,
     telemetry: TelemetryTx<Telemetry>,
@@ -179,6 +191,8 @@ impl<L: Transport> FirmwareCycle<L> {
             sent_any: false,
             last_mode: mode::SYNC,
             last_plant_seq: 0,
+            plant_periods: 0,
+            last_t_sim: None,
             have_frame: false,
             steps_limit: p.steps_limit,
             telemetry: p.telemetry,
@@ -307,6 +321,36 @@ impl<L: Transport> FirmwareCycle<L> {
         self.seq_mirror.store(self.seq, Ordering::Relaxed);
     }
 
+    /// [`Self::plant_timed`]: moves the law's time on by the whole periods between this
+    /// frame's `t_sim` and the last one's (1 period if it went back, as after a plant restart,
+    /// or jumped more than [`MAX_PLANT_GAP_PERIODS`]). The law's time starts at 0 with the
+    /// first frame, as the paper's t starts when the controller is engaged (the plant may have
+    /// run before). Called for every valid frame, so frames the law did not step on (Holding)
+    /// and frames that were lost still count. O(1).
+    fn advance_plant_time(&mut self) {
+        if !self.plant_timed() {
+            return;
+        }
+        let Some(ts) = self.plant.t_sim(&self.rx) else {
+            return;
+        };
+        if let Some(prev) = self.last_t_sim {
+            let gap = ((ts - prev) / self.period_s).round();
+            self.plant_periods += if (1.0..=MAX_PLANT_GAP_PERIODS).contains(&gap) {
+                gap as u64
+            } else {
+                1
+            };
+        }
+        self.last_t_sim = Some(ts);
+    }
+
+    /// Realtime on-frame with `t_sim` in the map: the law's time and the run's end follow the
+    /// plant's time. O(1).
+    fn plant_timed(&self) -> bool {
+        self.clocking == (Clocking::OnFrame { resend: false }) && self.plant.t_sim.is_some()
+    }
+
     /// Whether the received plant frame answers us: its `echo_seq` is −1 (it has taken no
     /// frame yet), unmapped, or names one of our last [`ECHO_WINDOW`] frames. O(1).
     fn answers_us(&self) -> bool {
@@ -414,6 +458,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 self.law.distrust_last_step();
             }
             self.last_plant_seq = seq;
+            self.advance_plant_time();
         }
         let reaction = self.watchdog.on_cycle(now, status, tick.overran());
         while let Some(tr) = self.watchdog.pop_transition() {
@@ -425,7 +470,12 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 tick.dt().as_secs_f64(),
             ),
             Clocking::OnFrame { .. } => {
-                (self.counts.law_steps as f64 * self.period_s, self.period_s)
+                let k = if self.plant_timed() {
+                    self.plant_periods
+                } else {
+                    self.counts.law_steps
+                };
+                (k as f64 * self.period_s, self.period_s)
             }
         };
         let mut frame_mode = mode::RUN;
@@ -471,7 +521,13 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             }
         }
         self.send(now, frame_mode);
-        if self.counts.law_steps >= self.steps_limit {
+        let done = if self.plant_timed() {
+            // The step on plant period `steps_limit − 1` (or the cycle that saw it) was the last.
+            self.counts.law_steps > 0 && self.plant_periods + 1 >= self.steps_limit
+        } else {
+            self.counts.law_steps >= self.steps_limit
+        };
+        if done {
             self.stopped_reason = Some("duration");
             return CycleControl::Stop;
         }

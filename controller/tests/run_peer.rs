@@ -83,7 +83,10 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         "the NaN frame: {}",
         s["link"]["cycles"]
     );
-    assert_eq!(s["steps"], 500);
+    // On-frame, the law's time is the peer's t_sim (= seq · h): the run ends when 500 periods
+    // of it have passed; the law does not step while FailSafe recovers (50 ms of frames).
+    let steps = s["steps"].as_u64().unwrap();
+    assert!((440..500).contains(&steps), "{steps} law steps");
     // The peer starts 300 ms after the controller: the watchdog goes to FailSafe at 100 ms of
     // silence, and back to Normal once frames have been healthy for 50 ms.
     let tr = s["watchdog"]["transitions"].as_array().unwrap();

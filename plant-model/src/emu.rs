@@ -65,8 +65,8 @@ pub const MODE_RUN: f64 = 1.0;
 /// Controller `mode` word: fail-safe (the controller asks for zero rates).
 pub const MODE_FAILSAFE: f64 = 2.0;
 
-/// `echo_seq` sent before any controller frame was taken.
-pub const NO_ECHO: f64 = -1.0;
+/// `echo_seq` sent before any controller frame was taken (the protocol's constant).
+pub use hil_bridge::signals::NO_ECHO;
 
 /// How the emulator is paced.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -483,6 +483,9 @@ impl Emulator {
         if link_cfg.seq_slot.is_none() {
             link_cfg.seq_slot = Some(ctrl_layout.seq);
         }
+        // A restarted controller is answered at once: in lockstep it repeats its first number
+        // until answered, so a confirming run could never form (hil_bridge::seq).
+        link_cfg.confirm_restart = false;
         let link = Link::open(&link_cfg)?;
         let local_addr = link.local_addr().ok();
 

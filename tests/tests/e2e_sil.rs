@@ -142,7 +142,14 @@ fn realtime_sil_meets_the_1khz_bands() {
     let dir = tempfile::tempdir().unwrap();
     let r = run_sil(&s, SilMode::Realtime, dir.path(), false).unwrap();
     bands(&r.summary);
-    assert_eq!(r.summary.steps, 20_000);
+    // The law's time is the plant's: the run covers 20 s of it, and a frame that came too late
+    // for its period (rare on loopback) is a period without a law step.
+    assert_plant_time_covered(dir.path(), 20.0);
+    assert!(
+        (19_900..=20_000).contains(&r.summary.steps),
+        "{}",
+        r.summary.steps
+    );
     assert_no_nonfinite(dir.path());
 }
 
@@ -226,9 +233,14 @@ fn emulator_killed_then_restarted_holding_failsafe_recovery() {
         "restart not detected"
     );
     assert!(j["link"]["stats"]["seq"]["restarts"].as_u64().unwrap() >= 1);
-    assert_eq!(
-        result.summary.steps, 3000,
-        "the run finished its 3 s of law steps after recovery"
+    // The run covered 3 s of plant frames (the outage has none, and the restarted plant's
+    // time counts on from where the law's was); the law did not step while it was Holding,
+    // FailSafe or recovering.
+    assert_plant_time_covered(dir.path(), 3.0);
+    assert!(
+        (2_850..3_000).contains(&result.summary.steps),
+        "{} law steps",
+        result.summary.steps
     );
     assert_no_nonfinite(dir.path());
 }
@@ -283,5 +295,16 @@ fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
     assert!(
         read(a.path()) == read(b.path()),
         "foreign traffic changed the run"
+    );
+}
+
+/// The last CSV row is in the last period of `duration` s of law time.
+fn assert_plant_time_covered(dir: &Path, duration: f64) {
+    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+    let last = csv.lines().last().unwrap();
+    let t: f64 = last.split(',').next().unwrap().parse().unwrap();
+    assert!(
+        t > duration - 0.01 && t < duration,
+        "the run ended at t = {t} s, not in the last period of {duration} s"
     );
 }

@@ -159,7 +159,27 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     let spec: FaultSpec = "cut=8..8.5".parse().unwrap();
     let r = run_sil_with_faults(&s, SilMode::Realtime, dir.path(), false, Some(spec)).unwrap();
     assert!(!r.summary.diverged, "{:?}", r.summary.diverged_reason);
-    assert_eq!(r.summary.steps, 9_500, "the run finished after the cut");
+    // The run ends at 9.5 s of plant time; the law did not step during the cut (500 periods)
+    // nor while recovering (50 ms of healthy frames).
+    let last_t: f64 = std::fs::read_to_string(dir.path().join("timeseries.csv"))
+        .unwrap()
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        last_t > 9.49 && last_t < 9.5,
+        "the run ended at t = {last_t} s"
+    );
+    assert!(
+        (8_850..=8_960).contains(&r.summary.steps),
+        "{} law steps",
+        r.summary.steps
+    );
     assert_eq!(r.summary.nonfinite_events, 0);
     let j = summary_json(dir.path());
     let f = &j["link"]["faults"];

@@ -264,7 +264,26 @@ fn hostile_run(clocking: Clocking) {
     let sent = peer_thread.join().unwrap();
     let result = result.unwrap();
     eprintln!("{sent:?}");
-    assert_eq!(result.summary.steps, 3000, "the run completed");
+    match clocking {
+        Clocking::Periodic => assert_eq!(result.summary.steps, 3000, "the run completed"),
+        // On-frame, the law's time is the plant's t_sim, which the script moves on with every
+        // number it uses (absurd and forward frames too): the run covers 3 s of it in fewer
+        // law steps.
+        Clocking::OnFrame { .. } => {
+            let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
+            let t: f64 = csv
+                .lines()
+                .last()
+                .unwrap()
+                .split(',')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert!(t >= 2.99, "the run ended at t = {t} s");
+            assert!((2000..3000).contains(&result.summary.steps));
+        }
+    }
     assert!(!result.summary.diverged);
 
     let j: Value =
@@ -377,7 +396,7 @@ fn hostile_run(clocking: Clocking) {
             }
         }
     }
-    assert!(rows >= 3000);
+    assert_eq!(rows as u64, result.summary.steps, "one row per law step");
     // What went out: every controller frame finite, rates within their bands.
     let f = std::fs::File::open(dir.path().join("session.rec")).unwrap();
     let mut vals = [0f64; 64];
@@ -399,7 +418,8 @@ fn hostile_run(clocking: Clocking) {
             }
         }
     }
-    assert!(out >= 3000);
+    // One controller frame per cycle and the fail-safe frame at shutdown, all recorded.
+    assert_eq!(out, u(&cy["cycles"]) + 1);
     // The record shows the refused frames too (it holds what arrived).
     assert!(absurd_in > 0);
     assert_outputs_written(dir.path());

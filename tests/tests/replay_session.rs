@@ -72,7 +72,7 @@ fn realtime_run_replays_bit_for_bit() {
     .unwrap();
     assert_eq!(r.clocking, "onframe");
     assert!(r.identical, "{r:?}");
-    assert_eq!(r.law_steps, 3000);
+    assert_eq!(r.law_steps, res.summary.steps);
     assert!(read(run.path(), "session.rec") == read(out.path(), "session.rec"));
     assert!(read(run.path(), "timeseries.csv") == read(out.path(), "timeseries.csv"));
 }
