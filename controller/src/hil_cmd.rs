@@ -259,7 +259,7 @@ where
         if lockstep {
             cycle.send_sync(Nanos(crate::rtsys::monotonic_ns()));
         }
-        let end = ex.run(&mut cycle, &stop_rt);
+        let end = ex.run(&mut cycle, stop_rt);
         cycle.send_failsafe(Nanos(crate::rtsys::monotonic_ns()));
         let summary: TimingSummary = ex.summary();
         (cycle, summary, rt, Some(end))

@@ -610,6 +610,48 @@ fn set_tclass(_sock: &Socket, _tos: u32) -> Result<(), LinkError> {
     })
 }
 
+/// What the firmware cycle needs of a link: the UDP [`Link`], or a stand-in (recorded frames
+/// for `resync replay`, a fault-injecting wrapper in tests). Same contract as [`Link`]:
+/// non-blocking, no allocation, time passed in.
+pub trait Transport {
+    /// See [`Link::recv_latest`].
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header>;
+    /// See [`Link::send_at`].
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome;
+    /// See [`Link::stats`].
+    fn stats(&self) -> LinkStats;
+    /// See [`Link::format`].
+    fn format(&self) -> Format;
+    /// Peer restarts seen so far (`stats().seq.restarts`), without copying the whole
+    /// statistics: the cycle asks on every poll. O(1).
+    fn peer_restarts(&self) -> u64 {
+        self.stats().seq.restarts
+    }
+    /// The fault injector's counters, if this transport is one
+    /// ([`crate::fault::FaultyTransport`]); `None` for a plain link.
+    fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
+        None
+    }
+}
+
+impl Transport for Link {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+        Link::recv_latest(self, now_ns, values)
+    }
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
+        Link::send_at(self, seq, values, now_ns)
+    }
+    fn stats(&self) -> LinkStats {
+        Link::stats(self)
+    }
+    fn format(&self) -> Format {
+        Link::format(self)
+    }
+    fn peer_restarts(&self) -> u64 {
+        self.stats.seq.restarts
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -651,47 +693,5 @@ mod tests {
         assert_eq!(j["seq"]["lost"], 0);
         assert_eq!(j["malformed"]["truncated"], 0);
         assert!(j.get("tracker").is_none());
-    }
-}
-
-/// What the firmware cycle needs of a link: the UDP [`Link`], or a stand-in (recorded frames
-/// for `resync replay`, a fault-injecting wrapper in tests). Same contract as [`Link`]:
-/// non-blocking, no allocation, time passed in.
-pub trait Transport {
-    /// See [`Link::recv_latest`].
-    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header>;
-    /// See [`Link::send_at`].
-    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome;
-    /// See [`Link::stats`].
-    fn stats(&self) -> LinkStats;
-    /// See [`Link::format`].
-    fn format(&self) -> Format;
-    /// Peer restarts seen so far (`stats().seq.restarts`), without copying the whole
-    /// statistics: the cycle asks on every poll. O(1).
-    fn peer_restarts(&self) -> u64 {
-        self.stats().seq.restarts
-    }
-    /// The fault injector's counters, if this transport is one
-    /// ([`crate::fault::FaultyTransport`]); `None` for a plain link.
-    fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
-        None
-    }
-}
-
-impl Transport for Link {
-    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
-        Link::recv_latest(self, now_ns, values)
-    }
-    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
-        Link::send_at(self, seq, values, now_ns)
-    }
-    fn stats(&self) -> LinkStats {
-        Link::stats(self)
-    }
-    fn format(&self) -> Format {
-        Link::format(self)
-    }
-    fn peer_restarts(&self) -> u64 {
-        self.stats.seq.restarts
     }
 }
