@@ -76,8 +76,8 @@ pub struct CycleCounts {
     pub repeated_frames: u64,
     /// Plant frames whose echo_seq was not our last frame (it arrived late or was lost).
     pub echo_mismatches: u64,
-    /// Plant frames refused because their echo_seq names none of our last [`ECHO_WINDOW`]
-    /// frames: they answer someone else, or are replays of old traffic (also counted in
+    /// Plant frames refused because their echo_seq names no frame we sent in this run: they
+    /// answer another controller (or an earlier run of this one) (also counted in
     /// `frames_rejected`).
     pub foreign_echoes: u64,
 }
@@ -86,10 +86,6 @@ pub struct CycleCounts {
 /// time that passed (10 min at 1 kHz); a longer one, or one backwards (a restarted plant),
 /// counts as one period.
 pub const MAX_PLANT_GAP_PERIODS: f64 = 600_000.0;
-
-/// How far back a plant frame's `echo_seq` may name one of our frames and still answer us
-/// (a realtime plant lags by one or two; 64 covers any queue the link tolerates).
-pub const ECHO_WINDOW: u32 = 64;
 
 /// The firmware's per-period state, built once at start-up.
 pub struct FirmwareCycle<L: Transport = Link> {
@@ -113,8 +109,9 @@ pub struct FirmwareCycle<L: Transport = Link> {
     mu: [(f64, f64); MAX_DG],
     n: usize,
     seq: u32,
-    /// Whether any frame was sent yet (before that no echo can name ours).
-    sent_any: bool,
+    /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
+    /// the last `sent` numbers.
+    sent: u32,
     /// The mode of the last frame sent (a resend repeats it).
     last_mode: f64,
     last_plant_seq: u32,
@@ -188,7 +185,7 @@ impl<L: Transport> FirmwareCycle<L> {
             mu: [(0.0, 0.0); MAX_DG],
             n,
             seq: 0,
-            sent_any: false,
+            sent: 0,
             last_mode: mode::SYNC,
             last_plant_seq: 0,
             plant_periods: 0,
@@ -317,7 +314,7 @@ impl<L: Transport> FirmwareCycle<L> {
             self.capture(now, Direction::ControllerToPlant);
         }
         self.seq = self.seq.wrapping_add(1);
-        self.sent_any = true;
+        self.sent = self.sent.saturating_add(1);
         self.seq_mirror.store(self.seq, Ordering::Relaxed);
     }
 
@@ -352,7 +349,8 @@ impl<L: Transport> FirmwareCycle<L> {
     }
 
     /// Whether the received plant frame answers us: its `echo_seq` is −1 (it has taken no
-    /// frame yet), unmapped, or names one of our last [`ECHO_WINDOW`] frames. O(1).
+    /// frame yet), unmapped, or names a frame we sent in this run — however long ago: after
+    /// an outage the plant's first frame echoes the last one it took before. O(1).
     fn answers_us(&self) -> bool {
         let Some(slot) = self.plant.echo_seq else {
             return true;
@@ -362,7 +360,7 @@ impl<L: Transport> FirmwareCycle<L> {
             return true;
         }
         match echoed_seq(raw) {
-            Some(e) => self.sent_any && self.seq.wrapping_sub(1).wrapping_sub(e) < ECHO_WINDOW,
+            Some(e) => self.seq.wrapping_sub(1).wrapping_sub(e) < self.sent,
             None => false,
         }
     }
@@ -479,6 +477,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             }
         };
         let mut frame_mode = mode::RUN;
+        let mut stepped = false;
         match (reaction, status) {
             (Reaction::Run, FrameStatus::Ok) => {
                 self.read_measurements();
@@ -502,9 +501,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 self.counts.clamp_events += r.clamps as u64;
                 self.counts.nonfinite_events += r.nonfinite as u64;
                 self.counts.law_steps += 1;
-                self.attack.eval(t, &mut self.mu[..self.n]);
-                let row = self.row(t);
-                self.emit(Telemetry::Step(row));
+                stepped = true;
             }
             (Reaction::Run, _) => {
                 // Normal link, but nothing usable this cycle: hold the last rates one period.
@@ -521,6 +518,12 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             }
         }
         self.send(now, frame_mode);
+        // The row for the logger after the frame left: it is not on the output's path.
+        if stepped {
+            self.attack.eval(t, &mut self.mu[..self.n]);
+            let row = self.row(t);
+            self.emit(Telemetry::Step(row));
+        }
         let done = if self.plant_timed() {
             // The step on plant period `steps_limit − 1` (or the cycle that saw it) was the last.
             self.counts.law_steps > 0 && self.plant_periods + 1 >= self.steps_limit

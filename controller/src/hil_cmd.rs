@@ -308,7 +308,9 @@ where
         rate_hz: s.rate_hz,
         duration_s: s.duration_s,
         clamp_events: counts.clamp_events,
-        nonfinite_events: counts.nonfinite_events + counts.frames_rejected,
+        // Frames refused for a non-finite or out-of-range value; not those refused for a
+        // foreign echo (a finite frame that answers someone else).
+        nonfinite_events: counts.nonfinite_events + counts.frames_rejected - counts.foreign_echoes,
         ..Summary::default()
     };
     if let Some(d) = diverged {

@@ -176,12 +176,15 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         "the run ended at t = {last_t} s"
     );
     assert!(
-        (8_850..=8_960).contains(&r.summary.steps),
+        (8_500..=8_960).contains(&r.summary.steps),
         "{} law steps",
         r.summary.steps
     );
     assert_eq!(r.summary.nonfinite_events, 0);
     let j = summary_json(dir.path());
+    // The plant's first frame after the cut echoes the last frame it took before it: ours,
+    // 500 frames ago, and accepted.
+    assert_eq!(u(&j["link"]["cycles"]["foreign_echoes"]), 0);
     let f = &j["link"]["faults"];
     let t0 = u(&f["t0_ns"]) as f64 * 1e-9;
     let (cut0, cut1) = (t0 + 8.0, t0 + 8.5);

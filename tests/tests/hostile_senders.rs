@@ -520,8 +520,8 @@ fn a_far_back_replayed_frame_does_not_reach_the_law() {
     assert_eq!(u(&j["link"]["cycles"]["foreign_echoes"]), 0);
 }
 
-/// A frame in sequence whose echo_seq names none of the controller's last 64 frames answers
-/// someone else (or replays old traffic): refused and counted in `foreign_echoes`.
+/// A frame in sequence whose echo_seq names no frame the controller sent (it has sent about
+/// 1500) answers someone else: refused and counted in `foreign_echoes`.
 #[test]
 fn a_frame_echoing_a_frame_we_never_sent_does_not_reach_the_law() {
     let (csv, j) = run_with_one_odd_frame(1501, 900_000.0);
