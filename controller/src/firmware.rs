@@ -355,7 +355,7 @@ impl<L: Transport> FirmwareCycle<L> {
         let Some(slot) = self.plant.echo_seq else {
             return true;
         };
-        let raw = self.rx[slot];
+        let raw = self.rx.get(slot).copied().unwrap_or(NO_ECHO);
         if raw == NO_ECHO {
             return true;
         }
