@@ -33,7 +33,7 @@ use crate::watchdog::WatchdogConfig;
 use anyhow::Context;
 use hdrhistogram::Histogram;
 use hil_bridge::link::{LinkConfig, LinkStats, SendOutcome, Transport};
-use hil_bridge::signals::SignalMap;
+use hil_bridge::signals::{echoed_seq, SignalMap};
 use hil_bridge::wire::{Format, Header};
 use plotters::prelude::*;
 use serde::Serialize;
@@ -306,8 +306,11 @@ impl<L: Transport> Probe<L> {
         if r.samples != self.rtt_seen {
             self.rtt_seen = r.samples;
             self.rec.rtt.push(r.last_ns);
-            if let Some(e) = self.echo_slot.and_then(|i| values.get(i)) {
-                let e = *e as u32;
+            if let Some(e) = self
+                .echo_slot
+                .and_then(|i| values.get(i))
+                .and_then(|v| echoed_seq(*v))
+            {
                 let (seq, t) = self.sent_at[e as usize % 64];
                 if seq == e {
                     self.rec.wire.push(seen.saturating_sub(t));
