@@ -298,11 +298,9 @@ fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
     );
 }
 
-/// The last CSV row is in the last period of `duration` s of law time.
+/// The last CSV row is within the last 10 ms of `duration` s of law time.
 fn assert_plant_time_covered(dir: &Path, duration: f64) {
-    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
-    let last = csv.lines().last().unwrap();
-    let t: f64 = last.split(',').next().unwrap().parse().unwrap();
+    let t = resync_tests::last_row_t(dir);
     assert!(
         t > duration - 0.01 && t < duration,
         "the run ended at t = {t} s, not in the last period of {duration} s"

@@ -161,16 +161,7 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     assert!(!r.summary.diverged, "{:?}", r.summary.diverged_reason);
     // The run ends at 9.5 s of plant time; the law did not step during the cut (500 periods)
     // nor while recovering (50 ms of healthy frames).
-    let last_t: f64 = std::fs::read_to_string(dir.path().join("timeseries.csv"))
-        .unwrap()
-        .lines()
-        .last()
-        .unwrap()
-        .split(',')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let last_t = resync_tests::last_row_t(dir.path());
     assert!(
         last_t > 9.49 && last_t < 9.5,
         "the run ended at t = {last_t} s"

@@ -270,16 +270,7 @@ fn hostile_run(clocking: Clocking) {
         // number it uses (absurd and forward frames too): the run covers 3 s of it in fewer
         // law steps.
         Clocking::OnFrame { .. } => {
-            let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
-            let t: f64 = csv
-                .lines()
-                .last()
-                .unwrap()
-                .split(',')
-                .next()
-                .unwrap()
-                .parse()
-                .unwrap();
+            let t = resync_tests::last_row_t(dir.path());
             assert!(t >= 2.99, "the run ended at t = {t} s");
             assert!((2000..3000).contains(&result.summary.steps));
         }
