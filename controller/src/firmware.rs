@@ -6,16 +6,17 @@
 //! The cycle allocates nothing, takes no lock, reads no clock (the executor's [`Tick`] carries
 //! the time) and logs nothing itself. Bound: O(N + edges + slots) per cycle.
 
-use crate::executor::{CycleControl, FrameSource, Nanos, Tick, Trigger};
+use crate::divergence::{Diverged, Envelope};
+use crate::executor::{CycleControl, FrameSource};
 use crate::law::{Law, Measurement};
 use crate::record::{Datagram, Direction};
-use crate::report::{DgRow, PlantValues, StepRow, MAX_DG};
-use crate::scenario::ReportConfig;
-use crate::telemetry::TelemetryTx;
+use crate::telemetry::{DgSample, StepRow, TelemetryTx};
+use crate::time::{Nanos, Tick, Trigger};
 use crate::watchdog::{self, FrameStatus, Heartbeat, InputRanges, Reaction, SignalKind, Watchdog};
 use hil_bridge::link::{Link, SendOutcome, Transport};
-use hil_bridge::signals::{echoed_seq, ControllerFrameLayout, PlantFrameLayout, NO_ECHO};
-use plant_model::attack::Attack;
+use hil_bridge::signals::{
+    echoed_seq, ControllerFrameLayout, PlantFrameLayout, MAX_DG, NO_ECHO,
+};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
@@ -95,7 +96,6 @@ pub struct FirmwareCycle<L: Transport = Link> {
     kinds: [SignalKind; MAX_VALUES],
     ranges: InputRanges,
     law: Law,
-    attack: Attack,
     watchdog: Watchdog,
     clocking: Clocking,
     period_s: f64,
@@ -106,7 +106,6 @@ pub struct FirmwareCycle<L: Transport = Link> {
     tx_bytes: [u8; 8 + 8 * MAX_VALUES],
     meas: [Measurement; MAX_DG],
     rates: [(f64, f64); MAX_DG],
-    mu: [(f64, f64); MAX_DG],
     n: usize,
     seq: u32,
     /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
@@ -126,8 +125,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     seq_mirror: Arc<AtomicU32>,
     counts: CycleCounts,
     stopped_reason: Option<&'static str>,
-    report: ReportConfig,
-    diverged: Option<crate::sim::Diverged>,
+    envelope: Envelope,
+    diverged: Option<Diverged>,
 }
 
 /// Everything the cycle is built from.
@@ -138,7 +137,6 @@ pub struct FirmwareParts<L: Transport = Link> {
     pub kinds: Vec<SignalKind>,
     pub ranges: InputRanges,
     pub law: Law,
-    pub attack: Attack,
     pub watchdog: Watchdog,
     pub clocking: Clocking,
     pub period_s: f64,
@@ -148,7 +146,7 @@ pub struct FirmwareParts<L: Transport = Link> {
     pub heartbeat: Heartbeat,
     pub seq_mirror: Arc<AtomicU32>,
     /// The divergence envelope (the same as `resync sim`'s).
-    pub report: ReportConfig,
+    pub envelope: Envelope,
 }
 
 impl<L: Transport> FirmwareCycle<L> {
@@ -171,7 +169,6 @@ impl<L: Transport> FirmwareCycle<L> {
             kinds,
             ranges: p.ranges,
             law: p.law,
-            attack: p.attack,
             watchdog: p.watchdog,
             clocking: p.clocking,
             period_s: p.period_s,
@@ -182,7 +179,6 @@ impl<L: Transport> FirmwareCycle<L> {
             tx_bytes: [0; 8 + 8 * MAX_VALUES],
             meas: [Measurement::default(); MAX_DG],
             rates: [(0.0, 0.0); MAX_DG],
-            mu: [(0.0, 0.0); MAX_DG],
             n,
             seq: 0,
             sent: 0,
@@ -197,7 +193,7 @@ impl<L: Transport> FirmwareCycle<L> {
             seq_mirror: p.seq_mirror,
             counts: CycleCounts::default(),
             stopped_reason: None,
-            report: p.report,
+            envelope: p.envelope,
             diverged: None,
         }
     }
@@ -215,7 +211,7 @@ impl<L: Transport> FirmwareCycle<L> {
     }
 
     /// The divergence that stopped the run, if any.
-    pub fn diverged(&self) -> Option<crate::sim::Diverged> {
+    pub fn diverged(&self) -> Option<Diverged> {
         self.diverged
     }
 
@@ -380,8 +376,10 @@ impl<L: Transport> FirmwareCycle<L> {
     fn row(&self, t: f64) -> StepRow {
         let mut row = StepRow::new(t, self.n);
         for i in 0..self.n {
-            let pv = PlantValues::from(self.plant.dg[i].read(&self.rx));
-            row.dg[i] = DgRow::new(&pv, self.law.output(i), self.mu[i]);
+            row.dg[i] = DgSample {
+                plant: self.plant.dg[i].read(&self.rx),
+                law: *self.law.output(i),
+            };
         }
         row
     }
@@ -482,10 +480,10 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             (Reaction::Run, FrameStatus::Ok) => {
                 self.read_measurements();
                 let m = &self.meas[..self.n];
-                if let Some(d) = crate::sim::divergence(
-                    &self.report,
-                    m.iter().map(|m| (m.omega / TWO_PI, m.v_od)),
-                ) {
+                if let Some(d) = self
+                    .envelope
+                    .check(m.iter().map(|m| (m.omega / TWO_PI, m.v_od)))
+                {
                     self.diverged = Some(d);
                     self.stopped_reason = Some("diverged");
                     self.send_failsafe(now);
@@ -520,7 +518,6 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         self.send(now, frame_mode);
         // The row for the logger after the frame left: it is not on the output's path.
         if stepped {
-            self.attack.eval(t, &mut self.mu[..self.n]);
             let row = self.row(t);
             self.emit(Telemetry::Step(row));
         }

@@ -21,7 +21,7 @@ use crate::graph::Graph;
 use serde::{Deserialize, Serialize};
 
 /// Which law runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LawKind {
     /// Eqs 9 and 11.
@@ -31,7 +31,7 @@ pub enum LawKind {
 }
 
 /// How the continuous law is turned into a step.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Discretisation {
     /// Own-agent implicit step (closed form) plus exact φ/φ̂ update. Default.

@@ -1,22 +1,21 @@
-//! resync controller: the resilient secondary control law of the paper
-//! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the
-//! fixed-period loop and watchdogs, and the pieces of the `resync` binary.
+//! resync's firmware library: the resilient secondary control law of the paper
+//! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the fixed-period
+//! executor, the watchdogs, the firmware cycle and the threads that run it. It knows nothing of
+//! argument parsing, plotting, report files or the plant model: those are the `resync` CLI's.
+//!
+//! Time is [`time::Nanos`] throughout; only the executor reads a clock. `unsafe` lives in
+//! [`rtsys`] alone (the OS requests: scheduling, memory locking, signals).
 
-pub mod bench_cmd;
+#![deny(unsafe_code)]
+
+pub mod divergence;
 pub mod executor;
 pub mod firmware;
-pub mod frame_cmd;
 pub mod graph;
-pub mod hil_cmd;
 pub mod law;
-pub mod plot;
 pub mod record;
-pub mod replay;
-pub mod report;
 pub mod rtsys;
-pub mod scenario;
-pub mod sim;
-pub mod sim_cmd;
-pub mod soak_cmd;
+pub mod runtime;
 pub mod telemetry;
+pub mod time;
 pub mod watchdog;

@@ -10,7 +10,7 @@
 //! `t_ns` counts from `start_mono_ns` (CLOCK_MONOTONIC at session start). The RT thread copies
 //! each datagram into a fixed-size [`Datagram`] (no allocation) and sends it through the
 //! telemetry channel; the logger thread writes it with [`RecordWriter`].
-use crate::executor::Nanos;
+use crate::time::Nanos;
 use std::io::{self, Read, Write};
 
 pub const MAGIC: [u8; 8] = *b"RSYNREC1";

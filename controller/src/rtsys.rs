@@ -5,6 +5,8 @@
 //! caller's decision (`--require-rt`), and printing the report is the binary's job. SCHED_FIFO is
 //! asked for on any kernel: a PREEMPT_RT kernel is reported ([`RtReport::preempt_rt`]), never
 //! required, because on a stock `PREEMPT_DYNAMIC` kernel a FIFO thread still beats CFS threads.
+#![allow(unsafe_code)] // the one module that talks to the OS (see the crate doc)
+
 use serde::Serialize;
 use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -242,6 +244,12 @@ fn kernel_is_preempt_rt() -> bool {
 }
 
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);
+
+/// Whether the process runs as root (the effective user id is 0). O(1).
+pub fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() == 0 }
+}
 
 /// The process-wide shutdown flag, set by SIGINT/SIGTERM once [`install_shutdown_signals`] ran.
 /// Pass it to [`crate::executor::Executor::run`] as the stop flag.

@@ -11,13 +11,47 @@
 //!
 //! Shutdown: drop every [`TelemetryTx`], then [`Logger::join`] — the logger drains what is left,
 //! returns the sink (so the caller flushes and closes its files) and the record count.
+use crate::law::AgentOutput;
 use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
+use hil_bridge::signals::{DgMeasurement, MAX_DG};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 /// Records the channel holds.
 pub const DEFAULT_CAPACITY: usize = 8192;
+
+/// One DG at one law step: what the plant reported and what the law produced.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DgSample {
+    /// The DG's measurement slots of the plant frame the law stepped on.
+    pub plant: DgMeasurement,
+    /// The law's output for this DG (eqs 9/11 or 20–21).
+    pub law: AgentOutput,
+}
+
+/// One law step of the firmware, for the logger: `Copy`, fixed size (the telemetry channel
+/// carries it by value), [`MAX_DG`] DGs at most. What a run reports from it is the caller's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepRow {
+    /// The law's time, s.
+    pub t: f64,
+    /// DGs in use in `dg`.
+    pub n: usize,
+    /// Per DG, the first `n` in use.
+    pub dg: [DgSample; MAX_DG],
+}
+
+impl StepRow {
+    /// An empty row for `n` DGs at time `t`. O(MAX_DG).
+    pub fn new(t: f64, n: usize) -> Self {
+        StepRow {
+            t,
+            n,
+            dg: [DgSample::default(); MAX_DG],
+        }
+    }
+}
 
 /// The RT side of the channel. Clones share the drop counter.
 #[derive(Debug)]

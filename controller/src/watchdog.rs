@@ -19,7 +19,7 @@
 //! ([`TRANSITION_LOG`] entries, oldest overwritten and counted) that the cycle drains into
 //! telemetry. Nothing non-finite leaves the controller: [`sanitize_rates`] is the last guard
 //! before the encoder, in every state.
-use crate::executor::Nanos;
+use crate::time::Nanos;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

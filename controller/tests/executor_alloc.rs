@@ -2,7 +2,8 @@
 //! watchdog, the output guard, the timing statistics and a telemetry `try_send` of a row and a
 //! datagram copy, allocate zero bytes on the RT thread after warm-up. A counting global
 //! allocator counts per thread, so the logger thread (which may allocate) is not counted.
-use controller::executor::{CycleControl, Executor, ExecutorConfig, MonotonicClock, Nanos, Tick};
+use controller::executor::{CycleControl, Executor, ExecutorConfig};
+use controller::time::{MonotonicClock, Nanos, Tick};
 use controller::record::{Datagram, Direction};
 use controller::telemetry::{self, Logger};
 use controller::watchdog::{

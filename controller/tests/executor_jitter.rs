@@ -9,9 +9,8 @@
 //! Environment: `RESYNC_JITTER_SECS` (default 2 per run), `RESYNC_JITTER_PERIOD_US` (1000),
 //! `RESYNC_JITTER_SPIN_US` (300), `RESYNC_JITTER_PRIO` (0 = no SCHED_FIFO),
 //! `RESYNC_JITTER_CPU` (pin). The JSON lines are also written to `target/executor_jitter.jsonl`.
-use controller::executor::{
-    spawn_rt, CycleControl, Executor, ExecutorConfig, MonotonicClock, Tick,
-};
+use controller::executor::{spawn_rt, CycleControl, Executor, ExecutorConfig};
+use controller::time::{MonotonicClock, Tick};
 use std::io::Write;
 use std::sync::atomic::AtomicBool;
 

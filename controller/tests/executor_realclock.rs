@@ -1,7 +1,8 @@
 //! The executor on CLOCK_MONOTONIC: 200 cycles at 1 kHz. Asserts behaviour only (deadline
 //! arithmetic, one cycle per deadline, skips accounted), never wall-clock bounds: this machine is
 //! shared, an overrun is allowed, a burst is not.
-use controller::executor::{CycleControl, Executor, ExecutorConfig, MonotonicClock, Tick};
+use controller::executor::{CycleControl, Executor, ExecutorConfig};
+use controller::time::{MonotonicClock, Tick};
 use std::sync::atomic::AtomicBool;
 
 #[test]

@@ -1,7 +1,8 @@
 //! SIGTERM while the loop runs: the handler sets the shutdown flag, the executor returns
 //! `StopFlag` before its next cycle, and the caller's last act is one fail-safe reaction.
 //! Its own test binary: the flag and the signal handlers are process-wide.
-use controller::executor::{CycleControl, Executor, ExecutorConfig, MonotonicClock, RunEnd, Tick};
+use controller::executor::{CycleControl, Executor, ExecutorConfig, RunEnd};
+use controller::time::{MonotonicClock, Tick};
 use controller::rtsys;
 use controller::watchdog::{FailSafeAction, FrameStatus, Reaction, Watchdog, WatchdogConfig};
 use std::time::{Duration, Instant};

@@ -1,7 +1,8 @@
 //! The capture path end to end: a real-clock executor cycle copies datagrams in both directions
 //! into `Datagram`s and `try_send`s them; the logger thread writes `session.rec` in a temp dir
 //! with `RecordWriter`; reading it back gives every queued datagram, in order, with its time.
-use controller::executor::{CycleControl, Executor, ExecutorConfig, MonotonicClock, Nanos, Tick};
+use controller::executor::{CycleControl, Executor, ExecutorConfig};
+use controller::time::{MonotonicClock, Nanos, Tick};
 use controller::record::{Datagram, Direction, Header, RecordReader, RecordWriter};
 use controller::telemetry::{self, Logger, Sink};
 use std::fs::File;

@@ -1,5 +1,5 @@
 //! session.rec: write → read round trip, and clear errors for truncated and foreign files.
-use controller::executor::Nanos;
+use controller::time::Nanos;
 use controller::record::{
     Datagram, Direction, Header, RecordError, RecordReader, RecordWriter, HEADER_FIXED, MAGIC,
     RECORD_FIXED,

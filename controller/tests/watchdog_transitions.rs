@@ -1,7 +1,7 @@
 //! Watchdog state machine with explicit times: Holding after hold_after, FailSafe after
 //! failsafe_after, recovery only after recover_after of healthy frames, rejected frames counted,
 //! the transition log; and the supervisor thread firing once per stall.
-use controller::executor::Nanos;
+use controller::time::Nanos;
 use controller::watchdog::{
     FailSafeAction, FrameStatus, Heartbeat, LinkState, Reaction, Reason, State, Supervisor,
     Transition, Watchdog, WatchdogConfig,

@@ -24,8 +24,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::wire::Format;
 
-/// Most DGs a map may address.
-pub const MAX_DG: usize = 16;
+/// Most DGs one map — and so one firmware instance — may serve: the default plant frame carries
+/// `seq, t_sim, echo_seq` and six values per DG, and must fit the 64 values of an opal-asyncip
+/// frame (3 + 6·10 = 63 ≤ 64). The firmware sizes its per-cycle arrays and its telemetry row by
+/// it, so the whole crate stack has this one limit.
+pub const MAX_DG: usize = 10;
 
 /// Which way a frame travels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

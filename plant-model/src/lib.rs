@@ -12,8 +12,6 @@
 
 pub mod attack;
 pub mod dg;
-#[cfg(feature = "emu")]
-pub mod emu;
 mod error;
 pub mod network;
 pub mod params;

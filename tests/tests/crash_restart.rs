@@ -5,9 +5,9 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use controller::hil_cmd::{run_firmware, RunSetup};
+use resync::cmd::hil::{run_firmware, RunSetup};
 use controller::record::{Direction, RecordReader};
-use controller::scenario::{Overrides, Scenario};
+use resync::scenario::{Overrides, Scenario};
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;

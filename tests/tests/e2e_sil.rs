@@ -3,13 +3,13 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use controller::hil_cmd::{run_firmware, run_sil, RunSetup, SilMode};
-use controller::report::Summary;
-use controller::scenario::{Overrides, Scenario};
+use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
+use resync::report::Summary;
+use resync::scenario::{Overrides, Scenario};
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
-use plant_model::emu::{EmuConfig, EmuMode, EmuReport, Emulator};
+use op5650_emu::{EmuConfig, EmuMode, EmuReport, Emulator};
 use serde_json::Value;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
@@ -111,7 +111,7 @@ fn lockstep_sil_equals_sim_byte_for_byte() {
     let _serial = serial();
     let s = Scenario::paper();
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    controller::sim::run(&s, a.path(), false).unwrap();
+    resync::sim::run(&s, a.path(), false).unwrap();
     let r = run_sil(&s, SilMode::Lockstep, b.path(), false).unwrap();
     let read = |d: &Path| std::fs::read(d.join("timeseries.csv")).unwrap();
     assert_eq!(r.summary.steps, 20_000);
@@ -255,7 +255,7 @@ fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
         })
         .unwrap();
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    controller::sim::run(&s, a.path(), false).unwrap();
+    resync::sim::run(&s, a.path(), false).unwrap();
     let (ctrl, emu) = (free_port(), free_port());
     let (stop_e, e) = emulator(&s, EmuMode::Lockstep, emu, ctrl);
     // A foreign sender: valid-looking frames from another port, and garbage.

@@ -11,8 +11,8 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use controller::hil_cmd::{run_firmware, run_sil, RunSetup, SilMode};
-use controller::scenario::Scenario;
+use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
+use resync::scenario::Scenario;
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;

@@ -10,9 +10,9 @@
 //!   recovery after the cut, nothing non-finite anywhere. (In lockstep a cut only stops the
 //!   plant's time: the controller resends until the link is back; see docs/reliability.md.)
 
-use controller::hil_cmd::{run_sil, run_sil_with_faults, SilMode};
+use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use controller::record::{Direction, RecordReader};
-use controller::scenario::{Overrides, Scenario};
+use resync::scenario::{Overrides, Scenario};
 use hil_bridge::fault::FaultSpec;
 use hil_bridge::wire::Format;
 use serde_json::Value;
@@ -263,11 +263,11 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     // The record replays bit for bit through Holding, FailSafe and recovery, and the replayed
     // watchdog makes the same link-state transitions at the same times.
     let out = tempfile::tempdir().unwrap();
-    let rep = controller::replay::replay(
+    let rep = resync::cmd::replay::replay(
         &s,
         &dir.path().join("session.rec"),
         out.path(),
-        controller::replay::ReplayClocking::Auto,
+        resync::cmd::replay::ReplayClocking::Auto,
     )
     .unwrap();
     assert!(rep.identical, "{rep:?}");

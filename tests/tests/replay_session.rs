@@ -1,10 +1,10 @@
 //! `resync replay`: record a SIL run, replay its session.rec through the firmware cycle
 //! offline, compare (copper-rs's determinism test: record, replay, compare byte for byte).
 
-use controller::hil_cmd::{run_sil, run_sil_with_faults, SilMode};
+use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use controller::record::{Direction, RecordReader, RecordWriter};
-use controller::replay::{replay, ReplayClocking};
-use controller::scenario::{Overrides, Scenario};
+use resync::cmd::replay::{replay, ReplayClocking};
+use resync::scenario::{Overrides, Scenario};
 use hil_bridge::wire::Format;
 use std::path::Path;
 use std::sync::Mutex;

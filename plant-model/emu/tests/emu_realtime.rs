@@ -8,7 +8,7 @@ mod emu_common;
 use std::time::{Duration, Instant};
 
 use emu_common::{start, Frame, TestCtrl};
-use plant_model::emu::{EmuMode, ExitReason, MODE_RUN};
+use op5650_emu::{EmuMode, ExitReason, MODE_RUN};
 
 const H: f64 = 1e-3;
 

@@ -4,14 +4,13 @@
 //! byte. Runs on the non-real-time side (it allocates and does file I/O).
 
 use crate::scenario::ReportConfig;
+use controller::law::AgentOutput;
+use controller::telemetry;
+use hil_bridge::signals::{DgMeasurement, MAX_DG};
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
-
-/// Largest number of DGs a [`StepRow`] carries (the row is `Copy` and crosses the telemetry
-/// channel by value).
-pub const MAX_DG: usize = 8;
 
 /// One DG's values at one controller step: what the law saw and what it produced.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -32,48 +31,10 @@ pub struct DgRow {
     pub phi_v: f64,
 }
 
-/// What the plant reported of one DG (its measurement slots), in SI units.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PlantValues {
-    /// ω_i, rad/s.
-    pub omega: f64,
-    pub v_od: f64,
-    pub p: f64,
-    pub q: f64,
-    pub omega_n: f64,
-    pub v_n: f64,
-}
-
-impl From<&plant_model::DgMeasurement> for PlantValues {
-    fn from(m: &plant_model::DgMeasurement) -> Self {
-        PlantValues {
-            omega: m.omega,
-            v_od: m.v_od,
-            p: m.p,
-            q: m.q,
-            omega_n: m.omega_n,
-            v_n: m.v_n,
-        }
-    }
-}
-
-impl From<hil_bridge::signals::DgMeasurement> for PlantValues {
-    fn from(m: hil_bridge::signals::DgMeasurement) -> Self {
-        PlantValues {
-            omega: m.omega,
-            v_od: m.v_od,
-            p: m.p,
-            q: m.q,
-            omega_n: m.omega_n,
-            v_n: m.v_n,
-        }
-    }
-}
-
 impl DgRow {
     /// The row of one DG: what the plant reported, what the law produced (`out`), and the
     /// attack μ applied at the actuator. f = ω/2π. O(1).
-    pub fn new(m: &PlantValues, out: &crate::law::AgentOutput, mu: (f64, f64)) -> DgRow {
+    pub fn new(m: &DgMeasurement, out: &AgentOutput, mu: (f64, f64)) -> DgRow {
         DgRow {
             f_hz: m.omega / (2.0 * std::f64::consts::PI),
             vod: m.v_od,
@@ -136,6 +97,15 @@ impl StepRow {
             n,
             dg: [DgRow::default(); MAX_DG],
         }
+    }
+
+    /// The row of one firmware step, with the attack's μ at its time. O(N).
+    pub fn from_firmware(step: &telemetry::StepRow, mu: &[(f64, f64)]) -> Self {
+        let mut row = StepRow::new(step.t, step.n);
+        for ((dg, s), mu) in row.dg.iter_mut().zip(&step.dg[..step.n]).zip(mu) {
+            *dg = DgRow::new(&s.plant, &s.law, *mu);
+        }
+        row
     }
 
     /// True when every value is finite.

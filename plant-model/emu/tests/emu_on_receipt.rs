@@ -11,7 +11,7 @@ use std::time::Duration;
 use emu_common::{assert_bits, start};
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
-use plant_model::emu::{EmuConfig, EmuError, EmuMode, Emulator, Reply, MODE_RUN, MODE_SYNC};
+use op5650_emu::{EmuConfig, EmuError, EmuMode, Emulator, Reply, MODE_RUN, MODE_SYNC};
 use plant_model::{DgMeasurement, Plant, PlantParams};
 
 const H: f64 = 1e-3;

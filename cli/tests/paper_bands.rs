@@ -2,12 +2,12 @@
 //! paper scenario, its bands, the conventional failure and the explicit discretisation's.
 
 use controller::law::{Discretisation, LawKind};
-use controller::scenario::{Overrides, Scenario};
-use controller::sim;
+use resync::scenario::{Overrides, Scenario};
+use resync::sim;
 use plant_model::attack::Preset;
 use std::path::Path;
 
-fn run(o: Overrides, dir: &Path) -> controller::report::Summary {
+fn run(o: Overrides, dir: &Path) -> resync::report::Summary {
     let s = Scenario::paper().with(&o).unwrap();
     sim::run(&s, dir, false).unwrap().summary
 }

@@ -15,33 +15,33 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a scenario against the averaged plant, faster than real time (no sockets)
-    Sim(controller::sim_cmd::SimArgs),
+    Sim(resync::cmd::sim::SimArgs),
     /// The controller against the bundled OP5650 twin over UDP on loopback (the main job)
-    Sil(controller::hil_cmd::SilArgs),
+    Sil(resync::cmd::hil::SilArgs),
     /// The firmware against a real OP5650 (or any peer speaking the configured format)
-    Run(controller::hil_cmd::RunArgs),
+    Run(resync::cmd::hil::RunArgs),
     /// Print the signal table and ports for the OPAL-RT model's UDP blocks
-    OpalMap(controller::hil_cmd::OpalMapArgs),
+    OpalMap(resync::cmd::hil::OpalMapArgs),
     /// Decode, encode and listen to resync datagrams
-    Frame(controller::frame_cmd::FrameArgs),
+    Frame(resync::cmd::frame::FrameArgs),
     /// Timing benchmarks: wake-up jitter and round trip, beside their baselines
-    Bench(controller::bench_cmd::BenchArgs),
+    Bench(resync::bench::BenchArgs),
     /// `resync sil` for a long time (default 1 h): deadline misses, watchdog, RSS, link counters
-    Soak(controller::soak_cmd::SoakArgs),
+    Soak(resync::cmd::soak::SoakArgs),
     /// Feed a session record's plant frames through the law offline; compare bit for bit
-    Replay(controller::replay::ReplayArgs),
+    Replay(resync::cmd::replay::ReplayArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Sim(a) => controller::sim_cmd::run(&a),
-        Command::Sil(a) => controller::hil_cmd::sil(&a),
-        Command::Run(a) => controller::hil_cmd::run(&a),
-        Command::OpalMap(a) => controller::hil_cmd::opal_map(&a),
-        Command::Frame(a) => controller::frame_cmd::run(&a),
-        Command::Bench(a) => controller::bench_cmd::run(&a),
-        Command::Soak(a) => controller::soak_cmd::run(&a),
-        Command::Replay(a) => controller::replay::run(&a),
+        Command::Sim(a) => resync::cmd::sim::run(&a),
+        Command::Sil(a) => resync::cmd::hil::sil(&a),
+        Command::Run(a) => resync::cmd::hil::run(&a),
+        Command::OpalMap(a) => resync::cmd::hil::opal_map(&a),
+        Command::Frame(a) => resync::cmd::frame::run(&a),
+        Command::Bench(a) => resync::bench::run(&a),
+        Command::Soak(a) => resync::cmd::soak::run(&a),
+        Command::Replay(a) => resync::cmd::replay::run(&a),
     }
 }

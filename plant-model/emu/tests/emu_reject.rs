@@ -5,7 +5,7 @@
 mod emu_common;
 
 use emu_common::{assert_bits, start};
-use plant_model::emu::{EmuMode, MODE_RUN, MODE_SYNC};
+use op5650_emu::{EmuMode, MODE_RUN, MODE_SYNC};
 use plant_model::{DgMeasurement, Plant, PlantParams};
 
 #[test]

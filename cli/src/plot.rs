@@ -19,7 +19,8 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
-fn register_font() {
+/// Registers the embedded DejaVu Sans as plotters' `sans-serif`, once per process.
+pub(crate) fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The embedded file is a valid TrueType font; a failure here would only lose the labels.

@@ -3,8 +3,9 @@
 //! runs. The paper's case study is embedded (`scenarios/paper.toml`); `--scenario FILE` reads
 //! another one.
 
-use crate::graph::{Graph, GraphConfig};
-use crate::law::{Discretisation, Law, LawConfig, LawKind};
+use controller::divergence::{DivergenceConfig, Envelope};
+use controller::graph::{Graph, GraphConfig};
+use controller::law::{Discretisation, Law, LawConfig, LawKind};
 use plant_model::attack::{Attack, AttackConfig, Preset};
 use plant_model::PlantParams;
 use serde::{Deserialize, Serialize};
@@ -12,18 +13,6 @@ use std::path::Path;
 
 /// The paper scenario, as shipped.
 pub const PAPER_SCENARIO_TOML: &str = include_str!("../../scenarios/paper.toml");
-
-/// When a run counts as diverged (it then stops and says so).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DivergenceConfig {
-    /// |f_i − f_nominal| above this, in Hz.
-    pub f_dev_hz: f64,
-    /// v_od below this, in V.
-    pub vod_min_v: f64,
-    /// v_od above this, in V.
-    pub vod_max_v: f64,
-}
 
 /// What a run reports and how.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -36,6 +25,16 @@ pub struct ReportConfig {
     /// Nominal frequency the summary measures deviation from, Hz.
     pub f_nominal_hz: f64,
     pub divergence: DivergenceConfig,
+}
+
+impl ReportConfig {
+    /// The divergence envelope the run is checked against.
+    pub fn envelope(&self) -> Envelope {
+        Envelope {
+            f_nominal_hz: self.f_nominal_hz,
+            limits: self.divergence.clone(),
+        }
+    }
 }
 
 /// The scenario file's own keys (the plant is read separately, see [`Scenario::from_toml`]).
@@ -54,9 +53,9 @@ struct ScenarioFile {
     #[serde(default)]
     link: Option<hil_bridge::link::LinkConfig>,
     #[serde(default)]
-    executor: Option<crate::executor::ExecutorConfig>,
+    executor: Option<controller::executor::ExecutorConfig>,
     #[serde(default)]
-    watchdog: Option<crate::watchdog::WatchdogConfig>,
+    watchdog: Option<controller::watchdog::WatchdogConfig>,
 }
 
 /// A validated scenario.
@@ -73,9 +72,9 @@ pub struct Scenario {
     /// `[link]`: the UDP link to the plant (`resync run`).
     pub link: Option<hil_bridge::link::LinkConfig>,
     /// `[executor]`: the fixed-period loop (`resync run`).
-    pub executor: Option<crate::executor::ExecutorConfig>,
+    pub executor: Option<controller::executor::ExecutorConfig>,
     /// `[watchdog]`: timeouts and input ranges (`resync run`).
-    pub watchdog: Option<crate::watchdog::WatchdogConfig>,
+    pub watchdog: Option<controller::watchdog::WatchdogConfig>,
 }
 
 /// A refused scenario: which key, and why.
@@ -253,7 +252,7 @@ impl Scenario {
                 ),
             ));
         }
-        let period_ns = crate::executor::Nanos((period * 1e9).round() as u64);
+        let period_ns = controller::time::Nanos::from_secs_f64(period);
         if let Some(w) = &self.watchdog {
             w.validate(period_ns)
                 .map_err(|e| (e.key.to_string(), e.reason.clone()))?;

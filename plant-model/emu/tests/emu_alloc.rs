@@ -12,7 +12,7 @@ use std::time::Duration;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::signals::SignalMaps;
 use hil_bridge::wire::Format;
-use plant_model::emu::{EmuConfig, EmuMode, Emulator};
+use op5650_emu::{EmuConfig, EmuMode, Emulator};
 use plant_model::PlantParams;
 
 struct Counting;

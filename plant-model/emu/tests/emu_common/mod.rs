@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use hil_bridge::link::LinkConfig;
 use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout, SignalMaps};
 use hil_bridge::wire::Format;
-use plant_model::emu::{EmuConfig, EmuReport, Emulator};
+use op5650_emu::{EmuConfig, EmuReport, Emulator};
 use plant_model::{DgMeasurement, PlantParams};
 
 /// One plant frame as received.

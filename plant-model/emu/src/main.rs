@@ -1,4 +1,4 @@
-//! `op5650-emu`: the software OP5650 (see `plant_model::emu` and `docs/emulator.md`).
+//! `op5650-emu`: the software OP5650 (see `op5650_emu` and `docs/emulator.md`).
 //!
 //! ```text
 //! op5650-emu --bind ADDR --remote ADDR [--format opal-asyncip] [--rate-hz 1000]
@@ -14,38 +14,24 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 use clap::Parser;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use plant_model::attack::{AttackConfig, Preset};
-use plant_model::emu::{EmuConfig, EmuMode, Emulator, ExitReason, Reply};
+use op5650_emu::{EmuConfig, EmuMode, Emulator, ExitReason, Reply};
 use plant_model::PlantParams;
 
-/// Set by the signal handler; polled by the emulator loop.
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_sig: libc::c_int) {
-    // Async-signal-safe: a relaxed atomic store only.
-    STOP.store(true, Ordering::Relaxed);
-}
-
-fn install_handlers() -> std::io::Result<()> {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: a zeroed sigaction is a valid "no flags, empty mask" value; the handler is
-        // an `extern "C" fn(c_int)` that only stores to an atomic.
-        let rc = unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut())
-        };
-        if rc != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
+/// A flag set on SIGINT/SIGTERM (signal-hook's handler only stores to it); the emulator loop
+/// polls it.
+fn stop_on_signals() -> std::io::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone())?;
     }
-    Ok(())
+    Ok(stop)
 }
 
 #[derive(Parser, Debug)]
@@ -102,7 +88,7 @@ struct Args {
     #[arg(long, default_value_t = 50.0)]
     watchdog_ms: f64,
     /// Lockstep: exit when no controller frame came for this long [s].
-    #[arg(long, default_value_t = plant_model::emu::DEFAULT_IDLE_EXIT_S)]
+    #[arg(long, default_value_t = op5650_emu::DEFAULT_IDLE_EXIT_S)]
     idle_exit_s: f64,
     /// dev_id (villas source_index) of sent frames.
     #[arg(long, default_value_t = 0)]
@@ -160,10 +146,13 @@ fn config(a: &Args) -> Result<EmuConfig, String> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if let Err(e) = install_handlers() {
-        eprintln!("op5650-emu: installing signal handlers: {e}");
-        return ExitCode::from(2);
-    }
+    let stop = match stop_on_signals() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("op5650-emu: installing signal handlers: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let cfg = match config(&args) {
         Ok(c) => c,
         Err(e) => {
@@ -181,7 +170,7 @@ fn main() -> ExitCode {
     if let Some(addr) = emu.local_addr() {
         eprintln!("{}", serde_json::json!({ "listening": addr.to_string() }));
     }
-    let report = emu.run(&STOP);
+    let report = emu.run(&stop);
     match serde_json::to_string_pretty(&report) {
         Ok(j) => println!("{j}"),
         Err(e) => eprintln!("op5650-emu: report: {e}"),

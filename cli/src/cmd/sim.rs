@@ -1,12 +1,48 @@
 //! `resync sim`: the paper's case study (or any scenario) faster than real time, no sockets.
 
-use crate::law::{Discretisation, LawKind};
+use controller::law::{Discretisation, LawKind};
 use crate::plot;
 use crate::scenario::{Overrides, Scenario};
 use crate::sim;
 use plant_model::attack::Preset;
 use std::io::IsTerminal;
 use std::path::PathBuf;
+
+/// `--law`: the firmware's [`LawKind`] on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LawArg {
+    /// Eqs 9 and 11.
+    Conventional,
+    /// Eqs 20–21.
+    Resilient,
+}
+
+impl From<LawArg> for LawKind {
+    fn from(a: LawArg) -> LawKind {
+        match a {
+            LawArg::Conventional => LawKind::Conventional,
+            LawArg::Resilient => LawKind::Resilient,
+        }
+    }
+}
+
+/// `--discretisation`: the firmware's [`Discretisation`] on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum DiscretisationArg {
+    /// Own-agent implicit step (closed form) plus exact φ/φ̂ update. Default.
+    Implicit,
+    /// Forward Euler of eqs 9, 11, 20, 21 with measured ξ.
+    Explicit,
+}
+
+impl From<DiscretisationArg> for Discretisation {
+    fn from(a: DiscretisationArg) -> Discretisation {
+        match a {
+            DiscretisationArg::Implicit => Discretisation::Implicit,
+            DiscretisationArg::Explicit => Discretisation::Explicit,
+        }
+    }
+}
 
 /// Options shared by `sim` and `sil`: which scenario, and what to change in it.
 #[derive(clap::Args, Clone, Debug)]
@@ -16,7 +52,7 @@ pub struct ScenarioArgs {
     pub scenario: String,
     /// Override the scenario's law.
     #[arg(long, value_enum)]
-    pub law: Option<LawKind>,
+    pub law: Option<LawArg>,
     /// Override the attack: none, table1, exp-only.
     #[arg(long)]
     pub attack: Option<Preset>,
@@ -28,7 +64,7 @@ pub struct ScenarioArgs {
     pub duration: Option<f64>,
     /// Discretisation of the law.
     #[arg(long, value_enum)]
-    pub discretisation: Option<Discretisation>,
+    pub discretisation: Option<DiscretisationArg>,
     /// Write one CSV row every N controller steps.
     #[arg(long)]
     pub log_every: Option<u32>,
@@ -44,11 +80,11 @@ impl ScenarioArgs {
     /// Loads the scenario and applies the overrides (validated; errors name the key).
     pub fn load(&self) -> anyhow::Result<Scenario> {
         let o = Overrides {
-            law: self.law,
+            law: self.law.map(LawKind::from),
             attack: self.attack,
             rate_hz: self.rate_hz,
             duration_s: self.duration,
-            discretisation: self.discretisation,
+            discretisation: self.discretisation.map(Discretisation::from),
             log_every: self.log_every,
             predict_actuation: self.predict_actuation,
         };

@@ -1,4 +1,4 @@
-//! `op5650-emu`: the software OP5650. The plant of [`crate::Plant`], served on UDP exactly as the
+//! `op5650-emu`: the software OP5650. The plant of [`plant_model::Plant`], served on UDP exactly as the
 //! real-time simulator serves it (the formats and signal maps of `hil-bridge`), in one of two
 //! modes:
 //!
@@ -46,8 +46,8 @@ use hil_bridge::signals::{
 use hil_bridge::wire::Format;
 use serde::{Deserialize, Serialize};
 
-use crate::attack::{Attack, AttackConfig, AttackError};
-use crate::{DgMeasurement, Plant, PlantError, PlantParams};
+use plant_model::attack::{Attack, AttackConfig, AttackError};
+use plant_model::{DgMeasurement, Plant, PlantError, PlantParams};
 
 /// Default exchange rate [Hz].
 pub const DEFAULT_RATE_HZ: f64 = 1000.0;

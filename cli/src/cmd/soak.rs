@@ -3,8 +3,8 @@
 //! every `--sample-s`. Reports deadline misses (the executor's overruns and the emulator's),
 //! the watchdog's transitions, RSS at start-up, after it (`--startup-s`) and at the end, and
 //! the link counters; writes `soak.json` next to the run's usual files. Not part of CI.
-use crate::hil_cmd::{run_sil_with_faults, SilMode};
-use crate::sim_cmd::ScenarioArgs;
+use crate::cmd::hil::{run_sil_with_faults, SilMode};
+use crate::cmd::sim::ScenarioArgs;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -90,7 +90,7 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
     let s = args.load()?;
     let out = args.out.clone();
     std::fs::create_dir_all(&out)?;
-    crate::rtsys::install_shutdown_signals()?;
+    controller::rtsys::install_shutdown_signals()?;
     let rss_before = rss_kb();
     let samples: Arc<Mutex<Vec<(f64, u64)>>> = Arc::new(Mutex::new(Vec::with_capacity(4096)));
     let done = Arc::new(AtomicBool::new(false));

@@ -9,9 +9,10 @@
 //! system calls (those are `resync bench rtt`'s subject). A logger thread drains the
 //! telemetry to a null sink, as in `resync run`.
 
-use controller::executor::{Cycle, FrameSource, Nanos, Tick, Trigger};
+use controller::executor::{Cycle, FrameSource};
+use controller::time::{Nanos, Tick, Trigger};
 use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use controller::scenario::Scenario;
+use resync::scenario::Scenario;
 use controller::telemetry::{self, Logger};
 use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -118,7 +119,6 @@ fn bench(c: &mut Criterion) {
         kinds,
         ranges: wd.ranges,
         law: s.build_law(),
-        attack: s.build_attack(),
         watchdog: Watchdog::new(timeouts),
         clocking: Clocking::OnFrame { resend: false },
         period_s: s.period_s(),
@@ -126,7 +126,7 @@ fn bench(c: &mut Criterion) {
         telemetry: tx,
         heartbeat: Heartbeat::new(),
         seq_mirror: Arc::new(AtomicU32::new(0)),
-        report: s.report.clone(),
+        envelope: s.report.envelope(),
     });
     let mut k = 0u64;
     let mut one = |cycle: &mut FirmwareCycle<BytesTransport>| {

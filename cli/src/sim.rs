@@ -4,13 +4,26 @@
 //! One controller step k at t = k·h: measure the plant → law step (eqs 9/11 or 20–21) →
 //! actuator adds the attack (eq 5+) → the plant integrates ū over [t, t + h] (eqs 3–4).
 
-use crate::law::{Law, Measurement};
-use crate::report::{DgRow, PlantValues, Recorder, Series, StepRow, Summary, MAX_DG};
-use crate::scenario::{ReportConfig, Scenario};
+use crate::report::{DgRow, Recorder, Series, StepRow, Summary};
+use crate::scenario::Scenario;
+use controller::law::{Law, Measurement};
+use hil_bridge::signals::MAX_DG;
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
 use std::path::Path;
 use std::time::Instant;
+
+/// What the plant reports of one DG on the wire (the measurement slots of a plant frame).
+pub fn reported(m: &DgMeasurement) -> hil_bridge::signals::DgMeasurement {
+    hil_bridge::signals::DgMeasurement {
+        omega: m.omega,
+        v_od: m.v_od,
+        p: m.p,
+        q: m.q,
+        omega_n: m.omega_n,
+        v_n: m.v_n,
+    }
+}
 
 /// Converts a plant measurement into what the law reads.
 pub fn law_measurement(m: &DgMeasurement) -> Measurement {
@@ -20,46 +33,6 @@ pub fn law_measurement(m: &DgMeasurement) -> Measurement {
         omega_n: m.omega_n,
         v_n: m.v_n,
     }
-}
-
-/// A measurement outside the divergence envelope of the scenario.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Diverged {
-    /// DG number, from 1.
-    pub dg: usize,
-    pub f_hz: f64,
-    pub v_od: f64,
-}
-
-impl std::fmt::Display for Diverged {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "DG{} left the divergence envelope: f = {:.3} Hz, v_od = {:.1} V",
-            self.dg, self.f_hz, self.v_od
-        )
-    }
-}
-
-/// Checks (f_i, v_odi) against `report.divergence`; the first DG outside it. O(N), no
-/// allocation (the firmware cycle calls it too).
-pub fn divergence(
-    r: &ReportConfig,
-    f_and_vod: impl Iterator<Item = (f64, f64)>,
-) -> Option<Diverged> {
-    let d = &r.divergence;
-    for (i, (f_hz, v_od)) in f_and_vod.enumerate() {
-        let f_ok = (f_hz - r.f_nominal_hz).abs() <= d.f_dev_hz;
-        let v_ok = v_od >= d.vod_min_v && v_od <= d.vod_max_v;
-        if !(f_ok && v_ok) {
-            return Some(Diverged {
-                dg: i + 1,
-                f_hz,
-                v_od,
-            });
-        }
-    }
-    None
 }
 
 /// ‖e_f‖_∞, ‖e_v‖_∞ of eqs 14–15 from one set of measurements. The leader value seen by a
@@ -138,7 +111,7 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
     for k in 0..steps {
         let t = k as f64 * h;
         plant.measure(&mut meas);
-        if let Some(d) = divergence(&s.report, meas.iter().map(|m| (m.f_hz, m.v_od))) {
+        if let Some(d) = s.report.envelope().check(meas.iter().map(|m| (m.f_hz, m.v_od))) {
             summary.diverged = true;
             summary.diverged_reason = Some(d.to_string());
             summary.diverged_at_s = Some(t);
@@ -153,7 +126,7 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);
         for i in 0..n {
-            row.dg[i] = DgRow::new(&PlantValues::from(&meas[i]), law.output(i), mu[i]);
+            row.dg[i] = DgRow::new(&reported(&meas[i]), law.output(i), mu[i]);
             u_f[i] = rates[i].0 + mu[i].0;
             u_v[i] = rates[i].1 + mu[i].1;
         }

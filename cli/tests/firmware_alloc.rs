@@ -3,9 +3,10 @@
 //! encode, telemetry of a row and two datagrams) after 1 000 cycles of warm-up allocate zero
 //! bytes on the cycle's thread. The plant is an in-process `Plant` behind a `Transport`
 //! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
-use controller::executor::{Cycle, FrameSource, Nanos, Tick, Trigger};
+use controller::executor::{Cycle, FrameSource};
+use controller::time::{Nanos, Tick, Trigger};
 use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use controller::scenario::Scenario;
+use resync::scenario::Scenario;
 use controller::telemetry::{self, Logger};
 use controller::watchdog::{Heartbeat, InputRanges, SignalKind, Watchdog, WatchdogConfig};
 use hil_bridge::link::{LinkStats, SendOutcome, Transport};
@@ -159,7 +160,6 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
         kinds,
         ranges: InputRanges::default(),
         law: s.build_law(),
-        attack: s.build_attack(),
         watchdog: Watchdog::new(timeouts),
         clocking: Clocking::OnFrame { resend: false },
         period_s: s.period_s(),
@@ -167,7 +167,7 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
         telemetry: tx,
         heartbeat: Heartbeat::new(),
         seq_mirror: Arc::new(AtomicU32::new(0)),
-        report: s.report.clone(),
+        envelope: s.report.envelope(),
     });
     let mut run = |k: u64| {
         let now = Nanos(1_000_000_000 + k * period.0);

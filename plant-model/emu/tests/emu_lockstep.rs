@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use emu_common::{assert_bits, start};
 use plant_model::attack::{Attack, AttackConfig, Channel, Shape, Signal};
-use plant_model::emu::{EmuMode, ExitReason, MODE_FAILSAFE, MODE_RUN, MODE_SYNC};
+use op5650_emu::{EmuMode, ExitReason, MODE_FAILSAFE, MODE_RUN, MODE_SYNC};
 use plant_model::{DgMeasurement, Plant, PlantParams};
 
 const H: f64 = 1e-3;

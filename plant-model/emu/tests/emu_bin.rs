@@ -60,7 +60,7 @@ fn wait_report(mut child: Child) -> serde_json::Value {
 
 #[test]
 fn sigterm_exits_cleanly_with_a_report() {
-    for sig in [libc::SIGTERM, libc::SIGINT] {
+    for sig in ["TERM", "INT"] {
         let ctrl = UdpSocket::bind("127.0.0.1:0").unwrap();
         let remote = ctrl.local_addr().unwrap().to_string();
         let (child, _addr) = spawn(&[
@@ -79,9 +79,11 @@ fn sigterm_exits_cleanly_with_a_report() {
         let mut vals = [0.0; 64];
         let h = Format::OpalAsyncIp.decode(&buf[..n], &mut vals).unwrap();
         assert_eq!(h.count, SignalMaps::default_for(4).plant_layout().len);
-        // SAFETY: kill(2) on our own child's pid.
-        let rc = unsafe { libc::kill(child.id() as libc::pid_t, sig) };
-        assert_eq!(rc, 0);
+        let killed = std::process::Command::new("kill")
+            .args([&format!("-{sig}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
         let r = wait_report(child);
         assert_eq!(r["exit"], "stopped");
         assert_eq!(r["mode"], "realtime");

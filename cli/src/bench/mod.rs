@@ -4,18 +4,18 @@
 //!
 //! - **jitter**: the executor of `resync run` ([`executor::spawn_rt`], [`Executor`] in periodic
 //!   mode, the same real-time requests) driving (1) an empty [`Cycle`] and (2) the full paper
-//!   cycle — [`crate::hil_cmd::run_firmware_with`], the function `resync run` calls, with the
-//!   real [`crate::firmware::FirmwareCycle`] exchanging UDP frames with an `op5650-emu` in
+//!   cycle — [`crate::cmd::hil::run_firmware_with`], the function `resync run` calls, with the
+//!   real [`controller::firmware::FirmwareCycle`] exchanging UDP frames with an `op5650-emu` in
 //!   realtime mode on the other core (as `resync sil` runs it) — and, with `--vs-cyclictest`,
 //!   Debian's cyclictest with the same period, priority, core, mlockall and number of loops.
 //!   Wake-up latency is `cycle start − deadline` for resync and cyclictest's own latency
 //!   (`wake − programmed expiry`): the same quantity.
 //! - **rtt**: the controller ⇄ `op5650-emu` round trip measured by the firmware itself through
 //!   the plant's `echo_seq` slot, one round trip per period as in a real run: the firmware
-//!   ([`crate::hil_cmd::run_firmware_with`], executor in periodic mode) against the emulator
+//!   ([`crate::cmd::hil::run_firmware_with`], executor in periodic mode) against the emulator
 //!   in lockstep answering each frame on receipt and advancing the plant after the answer
-//!   ([`plant_model::emu::Reply::OnReceipt`], as an OP5650 answers from its own time step), and
-//!   again answering after the advance ([`plant_model::emu::Reply::AfterStep`], the plant's
+//!   ([`op5650_emu::Reply::OnReceipt`], as an OP5650 answers from its own time step), and
+//!   again answering after the advance ([`op5650_emu::Reply::AfterStep`], the plant's
 //!   compute inside the round trip); beside a bare UDP ping-pong of the same datagram sizes,
 //!   paced the same way on the same cores, as the baseline.
 //!
@@ -24,12 +24,13 @@
 //! inside them it does what the firmware does and nothing more (the probes below add one
 //! atomic store per cycle).
 
-use crate::executor::{self, Cycle, CycleControl, Executor, ExecutorConfig, MonotonicClock, Tick};
-use crate::firmware::{Clocking, MAX_VALUES};
-use crate::hil_cmd::{run_firmware_with, RunSetup};
-use crate::rtsys::{self, RtReport, RtRequest};
+use controller::executor::{self, Cycle, CycleControl, Executor, ExecutorConfig};
+use controller::time::{MonotonicClock, Tick};
+use controller::firmware::{Clocking, MAX_VALUES};
+use crate::cmd::hil::{run_firmware_with, RunSetup};
+use controller::rtsys::{self, RtReport, RtRequest};
 use crate::scenario::{Overrides, Scenario};
-use crate::watchdog::WatchdogConfig;
+use controller::watchdog::WatchdogConfig;
 use anyhow::Context;
 use hdrhistogram::Histogram;
 use hil_bridge::link::{LinkConfig, LinkStats, SendOutcome, Transport};
@@ -643,7 +644,7 @@ struct SilRun {
 /// period; `await_reply_ns` is the [`Probe`]'s wait for each reply (`None`: none).
 fn run_sil_probed(
     s: &Scenario,
-    emu: impl FnOnce(&mut plant_model::emu::EmuConfig),
+    emu: impl FnOnce(&mut op5650_emu::EmuConfig),
     executor: ExecutorConfig,
     emu_cpu: usize,
     out: &Path,
@@ -651,14 +652,14 @@ fn run_sil_probed(
     await_reply_ns: Option<u64>,
 ) -> anyhow::Result<SilRun> {
     let (ctrl_addr, emu_addr) = free_ports()?;
-    let mut emu_cfg = plant_model::emu::EmuConfig::new(
+    let mut emu_cfg = op5650_emu::EmuConfig::new(
         s.plant.clone(),
         LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
     );
     emu_cfg.attack = s.attack.clone();
     emu_cfg.period_s = s.period_s();
     emu(&mut emu_cfg);
-    let emulator = plant_model::emu::Emulator::open(&emu_cfg)?;
+    let emulator = op5650_emu::Emulator::open(&emu_cfg)?;
     let emu_stop = Arc::new(AtomicBool::new(false));
     let emu_stop2 = emu_stop.clone();
     let emu = std::thread::Builder::new()
@@ -685,7 +686,7 @@ fn run_sil_probed(
         out: out.to_path_buf(),
         steps: s.steps(),
     };
-    if emu_cfg.mode == plant_model::emu::EmuMode::Realtime {
+    if emu_cfg.mode == op5650_emu::EmuMode::Realtime {
         std::thread::sleep(Duration::from_millis(20));
     }
     let rec2 = rec.clone();
@@ -736,7 +737,7 @@ fn ensure_cyclictest() -> Result<(), String> {
     }
     eprintln!("cyclictest not found: installing Debian's rt-tests (apt-get install -y rt-tests)");
     // SAFETY: plain syscall without arguments.
-    if unsafe { libc::geteuid() } != 0 {
+    if !controller::rtsys::is_root() {
         return Err(
             "cyclictest is not installed and installing rt-tests needs root \
                     (run `sudo apt-get install rt-tests` once)"
@@ -895,7 +896,7 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
         let s = paper_at(rate, cycles as f64 / rate).context("the full cycle's scenario")?;
         let run = run_sil_probed(
             &s,
-            |c| c.mode = plant_model::emu::EmuMode::Realtime,
+            |c| c.mode = op5650_emu::EmuMode::Realtime,
             exec_config(a),
             other_cpu(a.cpu),
             &a.out.join("full-cycle"),
@@ -1363,7 +1364,7 @@ impl SilRtt {
 /// waiting `wait_ns` for each reply.
 fn sil_paced(
     s: &Scenario,
-    reply: plant_model::emu::Reply,
+    reply: op5650_emu::Reply,
     exec: &ExecutorConfig,
     emu_cpu: usize,
     spin: Duration,
@@ -1373,7 +1374,7 @@ fn sil_paced(
     run_sil_probed(
         s,
         |c| {
-            c.mode = plant_model::emu::EmuMode::Lockstep;
+            c.mode = op5650_emu::EmuMode::Lockstep;
             c.reply = reply;
             c.paced_controller = true;
             c.spin_s = spin.as_secs_f64();
@@ -1388,7 +1389,7 @@ fn sil_paced(
 
 /// `resync bench rtt`.
 pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
-    use plant_model::emu::Reply;
+    use op5650_emu::Reply;
     anyhow::ensure!(a.count > 0, "--count must be positive");
     anyhow::ensure!(
         a.block_s.is_finite() && a.block_s > 0.0,
@@ -1664,16 +1665,6 @@ fn plant_period_cost(s: &Scenario, cpu: usize, n: u64) -> anyhow::Result<Percent
 // ---------------------------------------------------------------------------------------------
 // Plots
 
-const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-
-fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
-    });
-}
-
-/// Log-spaced bins: 20 per decade from 10 ns to 100 s. (bin centre µs, count).
 struct Curve {
     label: String,
     bins: Vec<(f64, u64)>,
@@ -1731,7 +1722,7 @@ struct Panel {
 
 /// Histograms as lines over log-spaced bins, log-scale counts; one panel per row.
 fn plot_panels(path: &Path, panels: &[Panel]) -> Result<(), Box<dyn std::error::Error>> {
-    register_font();
+    crate::plot::register_font();
     let root = BitMapBackend::new(path, (1100, 480 * panels.len() as u32)).into_drawing_area();
     root.fill(&WHITE)?;
     let areas = root.split_evenly((panels.len(), 1));

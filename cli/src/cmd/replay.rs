@@ -21,15 +21,16 @@
 //!
 //! DIR2 receives `session.rec` (the replay's own record, with the original's header: equal to
 //! the original byte for byte when the replay matches), `timeseries.csv` and `replay.json`.
-use crate::executor::{Cycle, CycleControl, FrameSource, Nanos, Tick, Trigger};
-use crate::firmware::{mode, Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use crate::hil_cmd::RunSink;
-use crate::record::{Direction, Entry, RecordReader, RecordWriter};
+use controller::executor::{Cycle, CycleControl, FrameSource};
+use controller::time::{Nanos, Tick, Trigger};
+use controller::firmware::{mode, Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use crate::cmd::hil::RunSink;
+use controller::record::{Direction, Entry, RecordReader, RecordWriter};
 use crate::report::{Recorder, Summary};
 use crate::scenario::Scenario;
-use crate::sim_cmd::ScenarioArgs;
-use crate::telemetry;
-use crate::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
+use crate::cmd::sim::ScenarioArgs;
+use controller::telemetry;
+use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use anyhow::Context;
 use hil_bridge::link::{LinkStats, SendOutcome, Transport, DEFAULT_CONFIRM_RESTART};
 use hil_bridge::seq::DEFAULT_RESTART_AFTER;
@@ -350,7 +351,7 @@ pub fn replay(
         "the record has {} DGs, the scenario {n}",
         header.n_dg
     );
-    let period = Nanos((s.period_s() * 1e9).round() as u64);
+    let period = Nanos::from_secs_f64(s.period_s());
     anyhow::ensure!(
         header.period_ns == period.0,
         "the record's period is {} ns, the scenario's {} ns (pass its --scenario/--rate-hz)",
@@ -390,7 +391,7 @@ pub fn replay(
         Duration::from_micros(100),
         RunSink {
             consumed: Some(consumed.clone()),
-            ..RunSink::new(recorder, writer)
+            ..RunSink::new(recorder, writer, s.build_attack())
         },
     )?;
     let mut cycle = FirmwareCycle::new(FirmwareParts {
@@ -404,7 +405,6 @@ pub fn replay(
             .collect(),
         ranges: wd_cfg.ranges,
         law: s.build_law(),
-        attack: s.build_attack(),
         watchdog: Watchdog::new(timeouts),
         clocking: fw_clocking,
         period_s: s.period_s(),
@@ -413,7 +413,7 @@ pub fn replay(
         telemetry: tx,
         heartbeat: Heartbeat::new(),
         seq_mirror: Arc::new(AtomicU32::new(0)),
-        report: s.report.clone(),
+        envelope: s.report.envelope(),
     });
 
     let mut k: u64 = 0;
@@ -481,7 +481,7 @@ pub fn replay(
         }
     }
     let counts = cycle.counts();
-    let late: Vec<crate::watchdog::Transition> = cycle.watchdog().transitions().copied().collect();
+    let late: Vec<controller::watchdog::Transition> = cycle.watchdog().transitions().copied().collect();
     let mut report = cycle.link().report();
     let read_error = cycle.link().read_error();
     drop(cycle);

@@ -2,23 +2,24 @@
 //! `resync run` (against a real OP5650 or any peer speaking the configured format), plus
 //! `resync opal-map`. Both runs drive the same [`FirmwareCycle`] with the same executor.
 
-use crate::executor::{
-    self, Executor, ExecutorConfig, MonotonicClock, Nanos, TimingMode, TimingSummary,
-};
-use crate::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use crate::record::{self, RecordWriter};
-use crate::report::{self, Recorder, Summary};
+use crate::cmd::sim::ScenarioArgs;
+use crate::report::{self, Recorder, StepRow, Summary};
 use crate::scenario::Scenario;
-use crate::sim_cmd::ScenarioArgs;
-use crate::telemetry::{self, Logger};
-use crate::watchdog::{Heartbeat, SignalKind, Supervisor, Watchdog, WatchdogConfig};
 use anyhow::Context;
+use controller::executor::{ExecutorConfig, TimingMode};
+use controller::firmware::{Clocking, Telemetry};
+use controller::record::{self, RecordWriter};
+use controller::runtime;
+use controller::telemetry;
+use controller::time::Nanos;
+use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::{Link, LinkConfig, Transport};
-use hil_bridge::signals::SignalMap;
+use hil_bridge::signals::{SignalMap, MAX_DG};
 use hil_bridge::wire::Format;
+use plant_model::attack::Attack;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -85,15 +86,20 @@ pub(crate) struct RunSink {
     /// The first write error; the run reports it at the end.
     pub(crate) error: Option<std::io::Error>,
     /// Every watchdog transition of the run, in order.
-    pub(crate) transitions: Vec<crate::watchdog::Transition>,
+    pub(crate) transitions: Vec<controller::watchdog::Transition>,
     /// Records taken so far, for a caller that waits for the logger to catch up (replay).
     pub(crate) consumed: Option<Arc<std::sync::atomic::AtomicU64>>,
+    /// The scenario's attack, for the μ columns (eq 5+): the firmware sends the law's rates,
+    /// the plant adds μ; the row reports the μ of its time.
+    pub(crate) attack: Attack,
+    pub(crate) mu: [(f64, f64); MAX_DG],
 }
 
 impl RunSink {
     pub(crate) fn new(
         recorder: Recorder,
         writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
+        attack: Attack,
     ) -> RunSink {
         RunSink {
             recorder,
@@ -101,6 +107,8 @@ impl RunSink {
             error: None,
             transitions: Vec::new(),
             consumed: None,
+            attack,
+            mu: [(0.0, 0.0); MAX_DG],
         }
     }
 }
@@ -108,7 +116,11 @@ impl RunSink {
 impl telemetry::Sink<Telemetry> for RunSink {
     fn put(&mut self, item: Telemetry) {
         let r = match item {
-            Telemetry::Step(row) => self.recorder.record(&row).map(|_| ()),
+            Telemetry::Step(step) => {
+                self.attack.eval(step.t, &mut self.mu[..step.n]);
+                let row = StepRow::from_firmware(&step, &self.mu);
+                self.recorder.record(&row).map(|_| ())
+            }
             Telemetry::Datagram(d) => self.writer.write(&d),
             Telemetry::Transition(t) => {
                 self.transitions.push(t);
@@ -140,8 +152,9 @@ pub struct RunResult {
     pub series: report::Series,
 }
 
-/// Runs the firmware: RT thread (executor + cycle), logger thread (CSV, session.rec). Returns
-/// once the cycle stops (duration, divergence) or a shutdown signal arrives.
+/// Runs the firmware ([`controller::runtime::run`]: RT thread, logger, supervisor) and writes
+/// `timeseries.csv`, `session.rec` and `summary.json`. Returns once the cycle stops (duration,
+/// divergence) or a shutdown signal arrives.
 pub fn run_firmware(
     s: &Scenario,
     setup: RunSetup,
@@ -163,128 +176,34 @@ where
     F: FnOnce(Link) -> T,
 {
     let n = s.graph.followers.len();
-    let plant_map = SignalMap::plant_to_controller_default(n);
-    let ctrl_map = SignalMap::controller_to_plant_default(n);
-    let plant = plant_map.plant_layout()?;
-    let ctrl = ctrl_map.controller_layout()?;
-    let kinds: Vec<SignalKind> = plant_map
-        .signals()
-        .iter()
-        .map(|sg| SignalKind::from(sg.quantity))
-        .collect();
-    let period = Nanos((s.period_s() * 1e9).round() as u64);
-    let timeouts = setup
-        .watchdog
-        .validate(period)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut link_cfg = setup.link.clone();
-    link_cfg.echo_slot = plant_map.slot_of("echo_seq");
-    let opened =
-        Link::open(&link_cfg).with_context(|| format!("opening the link on {}", link_cfg.local))?;
-    let supervisor_socket = opened.try_clone_socket()?;
-    let link = wrap(opened);
-    let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
+    let period = Nanos::from_secs_f64(s.period_s());
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     std::fs::create_dir_all(&setup.out)?;
     let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?;
     let rec_file = std::io::BufWriter::new(std::fs::File::create(setup.out.join("session.rec"))?);
     let rec_header = record::Header {
-        format: format!("{:?}", link_cfg.format),
+        format: format!("{:?}", setup.link.format),
         n_dg: n as u16,
         period_ns: period.0,
         start_unix_ns: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0),
-        start_mono_ns: crate::rtsys::monotonic_ns(),
+        start_mono_ns: controller::rtsys::monotonic_ns(),
     };
     let writer = RecordWriter::new(rec_file, &rec_header)?;
-    let sink = RunSink::new(recorder, writer);
-    let logger = Logger::spawn("resync-log", rx, Duration::from_micros(200), sink)?;
-
-    let heartbeat = Heartbeat::new();
-    let seq_mirror = Arc::new(AtomicU32::new(0));
-    let supervisor = spawn_supervisor(
-        &heartbeat,
-        &seq_mirror,
-        timeouts.stall_after,
-        supervisor_socket,
-        &link_cfg,
-        &ctrl,
-        n,
-        setup.clocking == (Clocking::OnFrame { resend: true }),
-    )?;
-    let mut cycle = FirmwareCycle::new(FirmwareParts {
-        link,
-        plant,
-        ctrl,
-        kinds,
-        ranges: setup.watchdog.ranges,
-        law: s.build_law(),
-        attack: s.build_attack(),
-        watchdog: Watchdog::new(timeouts),
+    let sink = RunSink::new(recorder, writer, s.build_attack());
+    let runtime_setup = runtime::RunSetup {
+        link: setup.link,
+        executor: setup.executor,
+        watchdog: setup.watchdog,
         clocking: setup.clocking,
         period_s: s.period_s(),
-        steps_limit: setup.steps,
-        telemetry: tx,
-        heartbeat,
-        seq_mirror,
-        report: s.report.clone(),
-    });
-    let mut exec_cfg = setup.executor.clone();
-    exec_cfg.period_us = (s.period_s() * 1e6).round() as u32;
-    exec_cfg.mode = match setup.clocking {
-        Clocking::OnFrame { .. } => TimingMode::OnFrame,
-        Clocking::Periodic => TimingMode::Periodic,
+        steps: setup.steps,
+        law: s.build_law(),
+        envelope: s.report.envelope(),
     };
-    let lockstep = setup.clocking == (Clocking::OnFrame { resend: true });
-    if lockstep {
-        // The plant answers within microseconds and waits for us: poll the whole period
-        // instead of sleeping to the expected arrival, so lockstep runs as fast as it can.
-        exec_cfg.spin_us = Some(exec_cfg.period_us);
-    }
-    let timing = exec_cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
-    let require_rt = exec_cfg.require_rt;
-    let stop_rt = stop;
-    let wall = std::time::Instant::now();
-    let handle = executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
-        // Reported once at start, before the loop; a refusal is fatal only with --require-rt.
-        eprintln!("real-time: {rt}");
-        let mut ex = Executor::with_timing(timing.for_rt(&rt), MonotonicClock);
-        if require_rt && rt.any_refused() {
-            cycle.send_failsafe(Nanos(crate::rtsys::monotonic_ns()));
-            let summary: TimingSummary = ex.summary();
-            return (cycle, summary, rt, None);
-        }
-        if lockstep {
-            cycle.send_sync(Nanos(crate::rtsys::monotonic_ns()));
-        }
-        let end = ex.run(&mut cycle, stop_rt);
-        cycle.send_failsafe(Nanos(crate::rtsys::monotonic_ns()));
-        let summary: TimingSummary = ex.summary();
-        (cycle, summary, rt, Some(end))
-    })?;
-    let joined = handle
-        .join()
-        .map_err(|_| anyhow::anyhow!("the RT thread panicked"));
-    let stalls = supervisor.stop();
-    let (cycle, timing_summary, rt, _end) = joined?;
-    let elapsed = wall.elapsed().as_secs_f64();
-    if require_rt && rt.any_refused() {
-        anyhow::bail!("--require-rt: a real-time request was refused ({rt})");
-    }
-    let counts = cycle.counts();
-    let link_stats = cycle.link().stats();
-    let cycle_faults = cycle.link().fault_stats();
-    // Transitions after the last cycle are still in the watchdog's ring.
-    let late_transitions: Vec<crate::watchdog::Transition> =
-        cycle.watchdog().transitions().copied().collect();
-    let diverged = cycle.diverged();
-    let wd_counts = cycle.watchdog().counts();
-    drop(cycle); // drops the telemetry sender: the logger drains and stops
-    let end = logger
-        .join()
-        .map_err(|_| anyhow::anyhow!("the logger thread panicked"))?;
+    let end = runtime::run(runtime_setup, sink, stop, wrap)?;
     let RunSink {
         recorder,
         writer,
@@ -292,7 +211,7 @@ where
         transitions: mut all_transitions,
         ..
     } = end.sink;
-    all_transitions.extend(late_transitions);
+    all_transitions.extend(end.late_transitions);
     let transitions: Vec<serde_json::Value> = all_transitions
         .iter()
         .map(|t| serde_json::to_value(t).unwrap_or_default())
@@ -301,6 +220,7 @@ where
         return Err(e).context("writing the run's files");
     }
     writer.finish()?;
+    let counts = end.counts;
     let mut summary = Summary {
         law: format!("{:?}", s.law.kind).to_lowercase(),
         attack: s.attack_label(),
@@ -313,78 +233,31 @@ where
         nonfinite_events: counts.nonfinite_events + counts.frames_rejected - counts.foreign_echoes,
         ..Summary::default()
     };
-    if let Some(d) = diverged {
+    if let Some(d) = end.diverged {
         summary.diverged = true;
         summary.diverged_reason = Some(d.to_string());
     }
     let series = recorder.finish(&mut summary)?;
     summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
-    summary.realtime_factor = if elapsed > 0.0 {
-        summary.steps as f64 * s.period_s() / elapsed
+    summary.realtime_factor = if end.elapsed_s > 0.0 {
+        summary.steps as f64 * s.period_s() / end.elapsed_s
     } else {
         0.0
     };
     summary.link = Some(serde_json::json!({
-        "faults": cycle_faults,
-        "stats": link_stats,
+        "faults": end.fault_stats,
+        "stats": end.link_stats,
         "cycles": counts,
-        "telemetry_dropped": end.dropped,
+        "telemetry_dropped": end.telemetry_dropped,
     }));
     summary.watchdog = Some(serde_json::json!({
         "transitions": transitions,
-        "counts": wd_counts,
-        "supervisor_stalls": stalls,
+        "counts": end.watchdog_counts,
+        "supervisor_stalls": end.stalls,
     }));
-    summary.timing = Some(serde_json::to_value(timing_summary)?);
+    summary.timing = Some(serde_json::to_value(end.timing)?);
     report::write_summary(&setup.out, &summary)?;
     Ok(RunResult { summary, series })
-}
-
-/// The supervisor: when the RT thread's heartbeat stops for `stall_after`, it sends the
-/// fail-safe frame (zero rates, mode 2) from the link's own socket and records the stall.
-fn spawn_supervisor(
-    heartbeat: &Heartbeat,
-    seq: &Arc<AtomicU32>,
-    stall_after: Nanos,
-    socket: std::net::UdpSocket,
-    link: &LinkConfig,
-    ctrl: &hil_bridge::signals::ControllerFrameLayout,
-    n: usize,
-    lockstep: bool,
-) -> anyhow::Result<Supervisor> {
-    let (seq, ctrl, format, remote, dev_id) = (
-        seq.clone(),
-        ctrl.clone(),
-        link.format,
-        link.remote,
-        link.dev_id,
-    );
-    let zero = vec![(0.0, 0.0); n];
-    let mut values = vec![0.0; ctrl.len];
-    let mut bytes = vec![0u8; 8 + 8 * crate::firmware::MAX_VALUES];
-    Ok(Supervisor::spawn(
-        heartbeat.clone(),
-        stall_after,
-        move |_stall| {
-            // In lockstep the plant waits for us, so a stall is harmless; a fail-safe frame
-            // would advance it a period behind the cycle's back (its number is one the cycle
-            // has not sent) and every later answer would echo a frame the cycle never sent.
-            if lockstep {
-                return;
-            }
-            let k = seq.load(Ordering::Relaxed);
-            ctrl.write(
-                &mut values,
-                k,
-                k.wrapping_sub(1),
-                crate::firmware::mode::FAILSAFE,
-                &zero,
-            );
-            if let Ok(len) = format.encode(k, dev_id, &values, &mut bytes) {
-                let _ = socket.send_to(&bytes[..len], remote);
-            }
-        },
-    )?)
 }
 
 /// Two free loopback UDP ports (bound and released; the window in which another program could
@@ -399,7 +272,7 @@ fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
-    crate::rtsys::install_shutdown_signals()?;
+    controller::rtsys::install_shutdown_signals()?;
     let result = run_sil_with_faults(&s, a.mode, &out, a.require_rt, a.faults)?;
     if !a.no_plots {
         let label = format!(
@@ -409,7 +282,7 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
         crate::plot::plot_run(&out, &label, &result.series)
             .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
     }
-    crate::sim_cmd::print_summary(&out, &result.summary);
+    crate::cmd::sim::print_summary(&out, &result.summary);
     if let Some(t) = &result.summary.timing {
         println!("timing: {t}");
     }
@@ -437,24 +310,24 @@ pub fn run_sil_with_faults(
     faults: Option<hil_bridge::fault::FaultSpec>,
 ) -> anyhow::Result<RunResult> {
     let (ctrl_addr, emu_addr) = free_ports()?;
-    let mut emu_cfg = plant_model::emu::EmuConfig::new(
+    let mut emu_cfg = op5650_emu::EmuConfig::new(
         s.plant.clone(),
         LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
     );
     emu_cfg.attack = s.attack.clone();
     emu_cfg.period_s = s.period_s();
     emu_cfg.mode = match mode {
-        SilMode::Realtime => plant_model::emu::EmuMode::Realtime,
-        SilMode::Lockstep => plant_model::emu::EmuMode::Lockstep,
+        SilMode::Realtime => op5650_emu::EmuMode::Realtime,
+        SilMode::Lockstep => op5650_emu::EmuMode::Lockstep,
     };
     // Bind (and settle the plant) before the firmware sends its first frame, so none is lost.
-    let emulator = plant_model::emu::Emulator::open(&emu_cfg)?;
+    let emulator = op5650_emu::Emulator::open(&emu_cfg)?;
     let emu_stop = Arc::new(AtomicBool::new(false));
     let emu_stop2 = emu_stop.clone();
     let emu = std::thread::Builder::new()
         .name("op5650-emu".into())
         .spawn(move || {
-            let _ = crate::rtsys::apply(&crate::rtsys::RtRequest {
+            let _ = controller::rtsys::apply(&controller::rtsys::RtRequest {
                 priority: 70,
                 mlockall: false,
                 cpu: Some(1),
@@ -482,10 +355,10 @@ pub fn run_sil_with_faults(
         std::thread::sleep(Duration::from_millis(20));
     }
     let result = match faults {
-        Some(spec) => run_firmware_with(s, setup, crate::rtsys::shutdown_flag(), move |l| {
+        Some(spec) => run_firmware_with(s, setup, controller::rtsys::shutdown_flag(), move |l| {
             hil_bridge::fault::FaultyTransport::new(l, spec)
         }),
-        None => run_firmware(s, setup, crate::rtsys::shutdown_flag()),
+        None => run_firmware(s, setup, controller::rtsys::shutdown_flag()),
     };
     emu_stop.store(true, std::sync::atomic::Ordering::SeqCst);
     let emu_report = emu
@@ -533,9 +406,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         out: a.out.clone(),
         steps: s.steps(),
     };
-    crate::rtsys::install_shutdown_signals()?;
-    let result = run_firmware(&s, setup, crate::rtsys::shutdown_flag())?;
-    crate::sim_cmd::print_summary(&a.out, &result.summary);
+    controller::rtsys::install_shutdown_signals()?;
+    let result = run_firmware(&s, setup, controller::rtsys::shutdown_flag())?;
+    crate::cmd::sim::print_summary(&a.out, &result.summary);
     Ok(())
 }
 

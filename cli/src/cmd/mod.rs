@@ -1,0 +1,7 @@
+//! One module per `resync` subcommand (`bench` has its own tree).
+
+pub mod frame;
+pub mod hil;
+pub mod replay;
+pub mod sim;
+pub mod soak;

@@ -1,0 +1,12 @@
+//! `resync`, the command-line tool around the firmware library (`controller`): scenarios
+//! (loading and validating `scenarios/*.toml`), what a run leaves behind (`report`, `plot`), the
+//! single-threaded simulation (`sim`), the commands (`cmd`) and the timing benchmarks (`bench`).
+
+#![deny(unsafe_code)]
+
+pub mod bench;
+pub mod cmd;
+pub mod plot;
+pub mod report;
+pub mod scenario;
+pub mod sim;
