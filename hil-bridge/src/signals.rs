@@ -950,37 +950,24 @@ mod tests {
     }
 
     #[test]
-    fn too_many_slots_for_format() {
-        let m = SignalMap::plant_to_controller_default(11); // 3 + 66 = 69 slots
-        assert_eq!(
-            m.check_format(&Format::OpalAsyncIp).unwrap_err(),
-            SignalError::TooManySlots {
-                key: "plant_to_controller".into(),
-                slots: 69,
-                max: 64,
-                format: Format::OpalAsyncIp
-            }
-        );
-        assert!(m.check_format(&Format::VillasBinary).is_ok());
-    }
-
-    #[test]
-    fn load_checks_the_format() {
+    fn ten_dgs_fill_an_opal_frame_and_an_eleventh_is_refused_for_every_format() {
         let names = |m: &SignalMap| m.signals().iter().map(|s| s.name.clone()).collect();
         let cfg = |n| SignalMapsConfig {
             plant_to_controller: names(&SignalMap::plant_to_controller_default(n)),
             controller_to_plant: names(&SignalMap::controller_to_plant_default(n)),
         };
-        assert!(SignalMaps::load(cfg(10), &Format::OpalAsyncIp).is_ok()); // 63 slots
-        assert!(matches!(
-            SignalMaps::load(cfg(11), &Format::OpalAsyncIp),
-            Err(SignalError::TooManySlots {
-                slots: 69,
-                max: 64,
-                ..
-            })
-        ));
-        assert!(SignalMaps::load(cfg(11), &Format::VillasBinary).is_ok());
+        let ten = SignalMap::plant_to_controller_default(MAX_DG);
+        assert_eq!(ten.len(), 63);
+        assert!(ten.check_format(&Format::OpalAsyncIp).is_ok());
+        assert!(SignalMaps::load(cfg(10), &Format::OpalAsyncIp).is_ok());
+        let mut eleven = cfg(10);
+        eleven
+            .plant_to_controller
+            .extend(PLANT_DG.iter().map(|q| format!("dg11.{}", q.name())));
+        for format in [Format::OpalAsyncIp, Format::VillasBinary] {
+            let e = SignalMaps::load(eleven.clone(), &format).unwrap_err();
+            assert!(matches!(e, SignalError::TooManyDgs { dg: 11, .. }), "{e:?}");
+        }
     }
 
     #[test]

@@ -1,7 +1,6 @@
 //! The emulator's loop allocates nothing per frame (lockstep and realtime): a counting global
 //! allocator, read before and after many exchanges once warmed up. One test in this binary, so
 //! no other test thread allocates meanwhile; the test side uses fixed buffers only.
-#![cfg(feature = "emu")]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::net::UdpSocket;

@@ -1,6 +1,5 @@
 //! The `op5650-emu` binary: serves, exits cleanly on SIGTERM/SIGINT with a JSON report, and
 //! ends a lockstep run after `--duration`.
-#![cfg(feature = "emu")]
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::{SocketAddr, UdpSocket};

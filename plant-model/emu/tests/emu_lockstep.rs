@@ -1,6 +1,5 @@
 //! Lockstep: the emulator over loopback UDP reproduces an in-process `Plant` driven the same
 //! way (the order of `resync sim`), bit for bit.
-#![cfg(feature = "emu")]
 
 mod emu_common;
 

@@ -2,7 +2,6 @@
 //! stands (its rates not yet applied, `echo_seq` = its seq), and the period is advanced after
 //! the answer; the next answer shows those rates. Checked bit for bit against an in-process
 //! `Plant`.
-#![cfg(feature = "emu")]
 
 mod emu_common;
 

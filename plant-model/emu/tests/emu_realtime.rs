@@ -1,7 +1,6 @@
 //! Realtime: frames flow at the configured rate; when the controller goes silent the
 //! model-side watchdog zeroes the rates (setpoints hold), a refused frame does not revive it,
 //! valid frames do. Assertions are on counters and values, never on wall-clock bounds.
-#![cfg(feature = "emu")]
 
 mod emu_common;
 

@@ -1,6 +1,5 @@
 //! Controller frames that are not finite, of the wrong length or with an unknown mode are
 //! refused and counted, never applied.
-#![cfg(feature = "emu")]
 
 mod emu_common;
 
