@@ -509,7 +509,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 self.rates = [(0.0, 0.0); MAX_DG];
                 self.law.reset_prediction();
             }
-            (Reaction::FailSafe { .. }, _) => {
+            (Reaction::FailSafe, _) => {
                 self.rates = [(0.0, 0.0); MAX_DG];
                 self.law.reset_prediction();
                 frame_mode = mode::FAILSAFE;

@@ -4,7 +4,7 @@
 use controller::executor::{CycleControl, Executor, ExecutorConfig, RunEnd};
 use controller::time::{MonotonicClock, Tick};
 use controller::rtsys;
-use controller::watchdog::{FailSafeAction, FrameStatus, Reaction, Watchdog, WatchdogConfig};
+use controller::watchdog::{FrameStatus, Reaction, Watchdog, WatchdogConfig};
 use std::time::{Duration, Instant};
 
 #[test]
@@ -44,11 +44,6 @@ fn sigterm_stops_the_loop_then_one_failsafe() {
     assert!(cycles >= 20);
     assert_eq!(ex.summary().cycles, cycles);
     let r = wd.force_failsafe(last.unwrap());
-    assert_eq!(
-        r,
-        Reaction::FailSafe {
-            action: FailSafeAction::ZeroRates
-        }
-    );
+    assert_eq!(r, Reaction::FailSafe);
     assert_eq!(wd.counts().failsafes, 1);
 }

@@ -3,7 +3,7 @@
 //! the transition log; and the supervisor thread firing once per stall.
 use controller::time::Nanos;
 use controller::watchdog::{
-    FailSafeAction, FrameStatus, Heartbeat, LinkState, Reaction, Reason, State, Supervisor,
+    FrameStatus, Heartbeat, LinkState, Reaction, Reason, State, Supervisor,
     Transition, Watchdog, WatchdogConfig,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -36,9 +36,7 @@ fn at(ms: u64) -> Nanos {
 const HOLD: Reaction = Reaction::HoldZeroRates {
     freeze_adaptation: true,
 };
-const FS: Reaction = Reaction::FailSafe {
-    action: FailSafeAction::ZeroRates,
-};
+const FS: Reaction = Reaction::FailSafe;
 
 #[test]
 fn starting_until_the_first_frame_then_normal() {
@@ -199,18 +197,10 @@ fn rejected_frames_count_as_silence_and_are_counted() {
 }
 
 #[test]
-fn ramp_to_nominal_and_shutdown() {
-    let mut wd = watchdog(WatchdogConfig {
-        failsafe: FailSafeAction::RampToNominal,
-        ..Default::default()
-    });
+fn shutdown_forces_failsafe() {
+    let mut wd = watchdog(WatchdogConfig::default());
     feed(&mut wd, 0, 3, |_| FrameStatus::Ok);
-    assert_eq!(
-        wd.force_failsafe(at(3)),
-        Reaction::FailSafe {
-            action: FailSafeAction::RampToNominal
-        }
-    );
+    assert_eq!(wd.force_failsafe(at(3)), Reaction::FailSafe);
     assert_eq!(wd.link(), LinkState::FailSafe);
     let last = wd.transitions().last().copied().unwrap();
     assert_eq!((last.t, last.reason), (at(3), Reason::Shutdown));

@@ -38,9 +38,7 @@ fn emulator_binary() -> PathBuf {
         "build",
         "-q",
         "-p",
-        "plant-model",
-        "--features",
-        "emu",
+        "op5650-emu",
         "--bin",
         "op5650-emu",
     ]);
