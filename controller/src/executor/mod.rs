@@ -42,11 +42,16 @@
 //! Time is passed into the cycle in the [`Tick`]; the executor is generic over a [`Clock`] so its
 //! arithmetic is tested with [`crate::time::MockClock`]. Real-time scheduling is not requested here: the binary
 //! calls [`crate::rtsys::apply`] on the thread (see [`spawn_rt`]) and prints the report.
+
+mod config;
+mod stats;
+
+pub use config::{ExecutorConfig, Timing, TimingMode, DEFAULT_SPIN_US, SHORT_PERIOD_SPIN_US};
+pub use stats::{TimingStats, TimingSummary};
+
 use crate::rtsys::{self, RtReport, RtRequest};
 use crate::time::{Clock, Nanos, Tick, Trigger};
 use crate::watchdog::{ConfigError, Heartbeat};
-use hdrhistogram::Histogram;
-use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What the cycle asks of the executor.
@@ -74,133 +79,6 @@ pub trait FrameSource {
     fn poll(&mut self, now: Nanos) -> bool;
 }
 
-/// The two timing modes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TimingMode {
-    #[default]
-    Periodic,
-    OnFrame,
-}
-
-/// Spin window for periods of 1 ms and more, µs (see the module doc).
-pub const DEFAULT_SPIN_US: u32 = 300;
-
-/// Spin window for periods under 1 ms, µs (capped at half the period; see the module doc).
-pub const SHORT_PERIOD_SPIN_US: u32 = 50;
-
-/// `[executor]` configuration.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ExecutorConfig {
-    /// Loop period, µs.
-    pub period_us: u32,
-    /// Spin before each deadline, µs. Default: 300 µs for periods ≥ 1 ms, else 50 µs (at most
-    /// half the period).
-    pub spin_us: Option<u32>,
-    /// SCHED_FIFO priority 1..=99; 0 = do not ask.
-    pub priority: u8,
-    /// Pin the RT thread to this CPU.
-    pub cpu: Option<usize>,
-    pub mlockall: bool,
-    /// Any refused RT request is fatal (otherwise a warning).
-    pub require_rt: bool,
-    pub mode: TimingMode,
-    /// On-frame: how long past the expected arrival to wait for a frame, µs. Default: period/2.
-    pub frame_budget_us: Option<u32>,
-}
-
-impl Default for ExecutorConfig {
-    fn default() -> Self {
-        ExecutorConfig {
-            period_us: 1000,
-            spin_us: None,
-            priority: 80,
-            cpu: None,
-            mlockall: true,
-            require_rt: false,
-            mode: TimingMode::Periodic,
-            frame_budget_us: None,
-        }
-    }
-}
-
-/// [`ExecutorConfig`] checked and resolved to nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Timing {
-    pub period: Nanos,
-    pub spin: Nanos,
-    pub budget: Nanos,
-    /// `spin` is the default rule, not a configured `spin_us`.
-    pub spin_default: bool,
-    pub mode: TimingMode,
-}
-
-impl Timing {
-    /// The timing to run with, given what the kernel granted: a *default* spin window of a
-    /// period ≥ 1 ms becomes 0 without SCHED_FIFO (a spinning CFS thread is preempted; see the
-    /// module doc). A configured `spin_us`, and the default window of shorter periods, stay.
-    pub fn for_rt(mut self, rt: &RtReport) -> Timing {
-        let fifo = rt.sched_fifo == crate::rtsys::Grant::Granted;
-        if self.spin_default && !fifo && self.period >= Nanos::from_ms(1) {
-            self.spin = Nanos::ZERO;
-        }
-        self
-    }
-}
-
-impl ExecutorConfig {
-    /// Checks every key (positive period, spin ≤ period, budget < period, priority ≤ 99) and
-    /// resolves the defaults.
-    pub fn validate(&self) -> Result<Timing, ConfigError> {
-        if self.period_us == 0 {
-            return Err(ConfigError::new("executor.period_us", "must be positive"));
-        }
-        let spin_us = self.spin_us.unwrap_or(if self.period_us >= 1000 {
-            DEFAULT_SPIN_US
-        } else {
-            SHORT_PERIOD_SPIN_US.min(self.period_us / 2)
-        });
-        if spin_us > self.period_us {
-            return Err(ConfigError::new(
-                "executor.spin_us",
-                format!("{spin_us} exceeds the period {}", self.period_us),
-            ));
-        }
-        let budget_us = self.frame_budget_us.unwrap_or(self.period_us / 2);
-        if budget_us == 0 || budget_us >= self.period_us {
-            return Err(ConfigError::new(
-                "executor.frame_budget_us",
-                format!(
-                    "{budget_us} must be positive and below the period {}",
-                    self.period_us
-                ),
-            ));
-        }
-        if self.priority > 99 {
-            return Err(ConfigError::new(
-                "executor.priority",
-                format!("{} is outside 0..=99 (0 = no SCHED_FIFO)", self.priority),
-            ));
-        }
-        Ok(Timing {
-            period: Nanos::from_us(u64::from(self.period_us)),
-            spin: Nanos::from_us(u64::from(spin_us)),
-            budget: Nanos::from_us(u64::from(budget_us)),
-            mode: self.mode,
-            spin_default: self.spin_us.is_none(),
-        })
-    }
-
-    pub fn rt_request(&self) -> RtRequest {
-        RtRequest {
-            priority: self.priority,
-            mlockall: self.mlockall,
-            cpu: self.cpu,
-        }
-    }
-}
-
 /// Starts a named thread that applies `req` to itself, then runs `f` with the report (which the
 /// caller prints and, under `--require-rt`, refuses with [`RtReport::any_refused`]). Build the
 /// executor inside `f` with `Executor::with_timing(cfg.validate()?.for_rt(&report), clock)`.
@@ -214,126 +92,6 @@ pub fn spawn_rt<R: Send + 'static>(
         .spawn(move || f(rtsys::apply(&req)))
 }
 
-/// Largest value the histograms hold (10 s); larger ones saturate there.
-const HIST_MAX_NS: u64 = 10_000_000_000;
-
-/// Fixed-bound latency statistics (2 significant digits, 1 ns..10 s), allocated once in
-/// [`TimingStats::new`]; [`TimingStats::record`] never resizes.
-#[derive(Debug, Clone)]
-pub struct TimingStats {
-    wake: Histogram<u64>,
-    compute: Histogram<u64>,
-    jitter: Histogram<u64>,
-    wake_max: u64,
-    compute_max: u64,
-    cycles: u64,
-    overruns: u64,
-}
-
-impl Default for TimingStats {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl TimingStats {
-    pub fn new() -> TimingStats {
-        let h = || {
-            let mut h = Histogram::new_with_bounds(1, HIST_MAX_NS, 2).expect("static bounds");
-            h.auto(false);
-            h
-        };
-        TimingStats {
-            wake: h(),
-            compute: h(),
-            jitter: h(),
-            wake_max: 0,
-            compute_max: 0,
-            cycles: 0,
-            overruns: 0,
-        }
-    }
-
-    /// One cycle's wake latency, compute time and (after the first) period jitter.
-    /// O(1), no allocation, no lock.
-    #[inline]
-    pub fn record(&mut self, wake: Nanos, compute: Nanos, jitter: Option<Nanos>) {
-        self.wake.saturating_record(wake.0);
-        self.compute.saturating_record(compute.0);
-        if let Some(j) = jitter {
-            self.jitter.saturating_record(j.0);
-        }
-        self.wake_max = self.wake_max.max(wake.0);
-        self.compute_max = self.compute_max.max(compute.0);
-        self.cycles += 1;
-    }
-
-    /// O(1), no allocation.
-    #[inline]
-    pub fn add_overruns(&mut self, n: u64) {
-        self.overruns += n;
-    }
-
-    pub fn cycles(&self) -> u64 {
-        self.cycles
-    }
-
-    pub fn overruns(&self) -> u64 {
-        self.overruns
-    }
-
-    pub fn wake_histogram(&self) -> &Histogram<u64> {
-        &self.wake
-    }
-
-    pub fn compute_histogram(&self) -> &Histogram<u64> {
-        &self.compute
-    }
-
-    pub fn jitter_histogram(&self) -> &Histogram<u64> {
-        &self.jitter
-    }
-
-    /// The `timing` object of summary.json. Not for the hot path.
-    pub fn summary(&self) -> TimingSummary {
-        let us = |h: &Histogram<u64>, q: f64| {
-            if h.is_empty() {
-                0.0
-            } else {
-                h.value_at_quantile(q) as f64 / 1000.0
-            }
-        };
-        TimingSummary {
-            wake_p50_us: us(&self.wake, 0.50),
-            wake_p99_us: us(&self.wake, 0.99),
-            wake_p999_us: us(&self.wake, 0.999),
-            wake_max_us: self.wake_max as f64 / 1000.0,
-            cycle_p99_us: us(&self.compute, 0.99),
-            cycle_max_us: self.compute_max as f64 / 1000.0,
-            jitter_p99_us: us(&self.jitter, 0.99),
-            overruns: self.overruns,
-            cycles: self.cycles,
-        }
-    }
-}
-
-/// The `timing` object of summary.json. Percentiles are histogram values (≤ 1 % resolution);
-/// maxima are exact.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TimingSummary {
-    /// Wake latency: cycle start − deadline.
-    pub wake_p50_us: f64,
-    pub wake_p99_us: f64,
-    pub wake_p999_us: f64,
-    pub wake_max_us: f64,
-    /// Cycle compute time (start to end of `run_cycle`).
-    pub cycle_p99_us: f64,
-    pub cycle_max_us: f64,
-    /// |interval between starts − nominal interval|.
-    pub jitter_p99_us: f64,
-    pub overruns: u64,
-    pub cycles: u64,
-}
 
 /// Why [`Executor::run`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -416,7 +174,7 @@ impl<C: Clock> Executor<C> {
                 deadline,
                 woke,
                 period: self.timing.period,
-                overruns: self.stats.overruns,
+                overruns: self.stats.overruns(),
                 skipped,
                 trigger: Trigger::Clock,
             };
@@ -467,7 +225,7 @@ impl<C: Clock> Executor<C> {
                 deadline: expected,
                 woke,
                 period,
-                overruns: self.stats.overruns,
+                overruns: self.stats.overruns(),
                 skipped: missed,
                 trigger: if got {
                     Trigger::Frame
@@ -555,72 +313,5 @@ mod tests {
         assert_eq!(next_deadline(s, p, 0, Nanos(1_100)), (1, 0));
         assert_eq!(next_deadline(s, p, 0, Nanos(1_101)), (2, 1));
         assert_eq!(next_deadline(s, p, 4, Nanos(1_400 + 350)), (8, 3));
-    }
-
-    #[test]
-    fn config_defaults_and_errors() {
-        let t = ExecutorConfig::default().validate().unwrap();
-        assert_eq!(t.period, Nanos::from_ms(1));
-        assert_eq!(t.spin, Nanos::from_us(300));
-        assert_eq!(t.budget, Nanos::from_us(500));
-        let short = ExecutorConfig {
-            period_us: 100,
-            ..Default::default()
-        };
-        assert_eq!(short.validate().unwrap().spin, Nanos::from_us(50));
-        let tiny = ExecutorConfig {
-            period_us: 60,
-            ..Default::default()
-        };
-        assert_eq!(tiny.validate().unwrap().spin, Nanos::from_us(30));
-        let bad = ExecutorConfig {
-            spin_us: Some(2000),
-            ..Default::default()
-        };
-        assert_eq!(bad.validate().unwrap_err().key, "executor.spin_us");
-        let rt = |fifo| RtReport {
-            priority: 80,
-            sched_fifo: fifo,
-            mlockall: rtsys::Grant::NotRequested,
-            cpu: None,
-            affinity: rtsys::Grant::NotRequested,
-            timer_slack: rtsys::Grant::Granted,
-            preempt_rt: false,
-        };
-        let refused = rtsys::Grant::Refused { errno: 1 };
-        assert_eq!(
-            t.for_rt(&rt(rtsys::Grant::Granted)).spin,
-            Nanos::from_us(300)
-        );
-        assert_eq!(t.for_rt(&rt(refused)).spin, Nanos::ZERO);
-        let explicit = ExecutorConfig {
-            spin_us: Some(300),
-            ..Default::default()
-        };
-        let te = explicit.validate().unwrap();
-        assert_eq!(te.for_rt(&rt(refused)).spin, Nanos::from_us(300));
-        let ts = short.validate().unwrap();
-        assert_eq!(ts.for_rt(&rt(refused)).spin, Nanos::from_us(50));
-        let bad = ExecutorConfig {
-            period_us: 0,
-            ..Default::default()
-        };
-        assert_eq!(bad.validate().unwrap_err().key, "executor.period_us");
-        let cfg: ExecutorConfig =
-            toml::from_str("period_us = 100\nmode = \"on-frame\"\ncpu = 1").unwrap();
-        assert_eq!(cfg.mode, TimingMode::OnFrame);
-        assert_eq!(cfg.cpu, Some(1));
-        assert!(toml::from_str::<ExecutorConfig>("perod_us = 1").is_err());
-    }
-
-    #[test]
-    fn stats_record_zero_and_saturate() {
-        let mut s = TimingStats::new();
-        s.record(Nanos(0), Nanos(5_000), None);
-        s.record(Nanos(20_000_000_000), Nanos(5_000), Some(Nanos(1)));
-        let sum = s.summary();
-        assert_eq!(sum.cycles, 2);
-        assert_eq!(sum.wake_max_us, 20_000_000.0);
-        assert!(sum.wake_p999_us <= 10_100_000.0);
     }
 }
