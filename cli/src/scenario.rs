@@ -53,9 +53,40 @@ struct ScenarioFile {
     #[serde(default)]
     link: Option<hil_bridge::link::LinkConfig>,
     #[serde(default)]
-    executor: Option<controller::executor::ExecutorConfig>,
+    executor: Option<toml::Value>,
     #[serde(default)]
     watchdog: Option<controller::watchdog::WatchdogConfig>,
+}
+
+/// A lab file: the scenario it runs, by name, and what the lab adds to it. The scenario's own
+/// values (graph, law, attack, plant, report) are not repeated: they exist once, in the named
+/// scenario (`paper` is the embedded `scenarios/paper.toml`).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LabFile {
+    /// `paper`, or a scenario file, relative to the lab file's directory.
+    scenario: String,
+    /// The lab's name (default: the scenario's).
+    #[serde(default)]
+    name: Option<String>,
+    /// Overrides the scenario's duration, s.
+    #[serde(default)]
+    duration_s: Option<f64>,
+    /// Overrides the scenario's attack (`none`, `table1`, `exp-only`): a lab whose model
+    /// injects no attack runs the scenario with `none`.
+    #[serde(default)]
+    attack: Option<Preset>,
+    #[serde(default)]
+    link: Option<hil_bridge::link::LinkConfig>,
+    #[serde(default)]
+    executor: Option<toml::Value>,
+    #[serde(default)]
+    watchdog: Option<controller::watchdog::WatchdogConfig>,
+}
+
+/// The message of a TOML error.
+fn toml_error(e: &toml::de::Error) -> String {
+    e.message().to_string()
 }
 
 /// A validated scenario.
@@ -131,10 +162,13 @@ impl Scenario {
             key: key.into(),
             reason,
         };
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| {
-            let msg = e.message().to_string();
-            err("(toml)", msg)
-        })?;
+        let doc: toml::Table = toml::from_str(text).map_err(|e| err("(toml)", toml_error(&e)))?;
+        if doc.contains_key("scenario") {
+            return Self::from_lab(doc, source_name, base_dir);
+        }
+        let file: ScenarioFile = toml::Value::Table(doc)
+            .try_into()
+            .map_err(|e: toml::de::Error| err("(toml)", toml_error(&e)))?;
         let plant = match &file.plant {
             toml::Value::String(name) => {
                 let plant_text = match base_dir {
@@ -170,11 +204,99 @@ impl Scenario {
             plant,
             report: file.report,
             link: file.link,
-            executor: file.executor,
+            executor: None,
             watchdog: file.watchdog,
         };
+        let s = s
+            .with_executor(file.executor)
+            .map_err(|(key, reason)| err(&key, reason))?;
         s.validate().map_err(|(key, reason)| err(&key, reason))?;
         Ok(s)
+    }
+
+    /// A lab file ([`LabFile`]): loads the scenario it names, then adds its `[link]`,
+    /// `[executor]` and `[watchdog]` and applies its overrides. A lab file naming another lab
+    /// file is refused (one level of composition, so a chain cannot loop).
+    fn from_lab(
+        doc: toml::Table,
+        source_name: &str,
+        base_dir: Option<&Path>,
+    ) -> Result<Self, ScenarioError> {
+        let err = |key: &str, reason: String| ScenarioError {
+            source_name: source_name.into(),
+            key: key.into(),
+            reason,
+        };
+        let lab: LabFile = toml::Value::Table(doc)
+            .try_into()
+            .map_err(|e: toml::de::Error| err("(toml)", toml_error(&e)))?;
+        let base = if lab.scenario == "paper" {
+            Scenario::paper()
+        } else {
+            let path = match base_dir {
+                Some(dir) => dir.join(&lab.scenario),
+                None => Path::new(&lab.scenario).to_path_buf(),
+            };
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| err("scenario", format!("{}: {e}", path.display())))?;
+            let doc: toml::Table =
+                toml::from_str(&text).map_err(|e| err("scenario", toml_error(&e)))?;
+            if doc.contains_key("scenario") {
+                return Err(err(
+                    "scenario",
+                    format!("{} is a lab file itself; name a scenario", path.display()),
+                ));
+            }
+            let name = path.to_string_lossy();
+            Scenario::from_toml(&text, &name, path.parent())?
+        };
+        let mut s = base
+            .with(&Overrides {
+                duration_s: lab.duration_s,
+                attack: lab.attack,
+                ..Default::default()
+            })
+            .map_err(|e| err(&e.key, e.reason))?;
+        if let Some(name) = lab.name {
+            s.name = name;
+        }
+        s.link = lab.link.or(s.link);
+        s.watchdog = lab.watchdog.or(s.watchdog);
+        let s = s
+            .with_executor(lab.executor)
+            .map_err(|(key, reason)| err(&key, reason))?;
+        s.validate().map_err(|(key, reason)| err(&key, reason))?;
+        Ok(s)
+    }
+
+    /// Reads an `[executor]` table. The loop period is the scenario's `rate_hz`: the table may
+    /// repeat it as `period_us` (the OP5650's exchange rate written next to the lab's other
+    /// timing), but a `period_us` that differs from 1/`rate_hz` sets the period twice,
+    /// differently, and is refused.
+    fn with_executor(mut self, table: Option<toml::Value>) -> Result<Self, (String, String)> {
+        let Some(table) = table else {
+            return Ok(self);
+        };
+        let given = table.get("period_us").and_then(|v| v.as_integer());
+        let mut e: controller::executor::ExecutorConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| ("executor".to_string(), toml_error(&e)))?;
+        let period_us = (1e6 / self.rate_hz).round();
+        if let Some(p) = given {
+            if p as f64 != period_us {
+                return Err((
+                    "executor.period_us".into(),
+                    format!(
+                        "{p} µs, but rate_hz = {} gives a period of {period_us} µs: the period \
+                         is set twice, differently (drop period_us, or make them agree)",
+                        self.rate_hz
+                    ),
+                ));
+            }
+        }
+        e.period_us = period_us as u32;
+        self.executor = Some(e);
+        Ok(self)
     }
 
     /// Applies command-line overrides and validates again.
@@ -193,6 +315,9 @@ impl Scenario {
         }
         if let Some(r) = o.rate_hz {
             self.rate_hz = r;
+            if let Some(e) = self.executor.as_mut() {
+                e.period_us = (1e6 / r).round() as u32;
+            }
         }
         if let Some(d) = o.duration_s {
             self.duration_s = d;
