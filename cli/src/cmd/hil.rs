@@ -262,7 +262,7 @@ where
 
 /// Two free loopback UDP ports (bound and released; the window in which another program could
 /// take one is a few microseconds).
-fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
+pub(crate) fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
     let a = std::net::UdpSocket::bind("127.0.0.1:0")?;
     let b = std::net::UdpSocket::bind("127.0.0.1:0")?;
     Ok((a.local_addr()?, b.local_addr()?))
