@@ -487,4 +487,68 @@ mod tests {
         assert_eq!(s.attack_label(), "exp-only");
         assert_eq!(s.steps(), 200_000);
     }
+
+    /// `opalrt/lab.toml` names the paper scenario and adds the lab's tables: its law, graph,
+    /// attack and report are the embedded scenario's, not a copy.
+    #[test]
+    fn the_lab_file_composes_the_paper_scenario() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../opalrt");
+        let lab = Scenario::load(&format!("{dir}/lab.toml")).unwrap();
+        let paper = Scenario::paper();
+        assert_eq!(lab.name, "lab");
+        assert_eq!((lab.law, lab.graph), (paper.law, paper.graph));
+        assert_eq!((lab.attack, lab.report), (paper.attack, paper.report));
+        assert_eq!((lab.rate_hz, lab.duration_s), (paper.rate_hz, paper.duration_s));
+        let link = lab.link.expect("[link]");
+        assert_eq!(link.dev_id, 1);
+        let e = lab.executor.expect("[executor]");
+        assert_eq!((e.period_us, e.cpu), (1000, Some(1)));
+        assert!(lab.watchdog.is_some());
+    }
+
+    fn lab_in(dir: &Path, text: &str) -> Result<Scenario, ScenarioError> {
+        let path = dir.join("lab.toml");
+        std::fs::write(&path, text).unwrap();
+        Scenario::load(path.to_str().unwrap())
+    }
+
+    #[test]
+    fn a_lab_file_is_refused_with_the_key_and_the_reason() {
+        let dir = tempfile::tempdir().unwrap();
+        // The period set twice, differently.
+        let e = lab_in(dir.path(), "scenario = \"paper\"\n[executor]\nperiod_us = 500\n")
+            .unwrap_err();
+        assert_eq!(e.key, "executor.period_us", "{e}");
+        assert!(e.reason.contains("set twice"), "{e}");
+        // … set twice, the same: accepted, and the period follows rate_hz.
+        let ok = lab_in(dir.path(), "scenario = \"paper\"\n[executor]\nperiod_us = 1000\n");
+        assert_eq!(ok.unwrap().executor.unwrap().period_us, 1000);
+        // Only the lab's own keys: the law belongs to the scenario.
+        let e = lab_in(dir.path(), "scenario = \"paper\"\n[law]\nkind = \"resilient\"\n")
+            .unwrap_err();
+        assert!(e.reason.contains("law"), "{e}");
+        // A lab file naming a lab file.
+        std::fs::write(dir.path().join("inner.toml"), "scenario = \"paper\"\n").unwrap();
+        let e = lab_in(dir.path(), "scenario = \"inner.toml\"\n").unwrap_err();
+        assert_eq!(e.key, "scenario", "{e}");
+        // A scenario file that does not exist, named with its path.
+        let e = lab_in(dir.path(), "scenario = \"missing.toml\"\n").unwrap_err();
+        assert!(e.reason.contains("missing.toml"), "{e}");
+        // Overrides are validated like the command line's.
+        let e = lab_in(dir.path(), "scenario = \"paper\"\nduration_s = -1.0\n").unwrap_err();
+        assert_eq!(e.key, "duration_s", "{e}");
+    }
+
+    #[test]
+    fn a_rate_override_moves_the_executor_period_with_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let lab = lab_in(dir.path(), "scenario = \"paper\"\n[executor]\nmode = \"on-frame\"\n")
+            .unwrap()
+            .with(&Overrides {
+                rate_hz: Some(10_000.0),
+                ..Default::default()
+            })
+            .unwrap();
+        assert_eq!(lab.executor.unwrap().period_us, 100);
+    }
 }

@@ -28,7 +28,6 @@ fn ensure_cyclictest() -> Result<(), String> {
         return Ok(());
     }
     eprintln!("cyclictest not found: installing Debian's rt-tests (apt-get install -y rt-tests)");
-    // SAFETY: plain syscall without arguments.
     if !controller::rtsys::is_root() {
         return Err(
             "cyclictest is not installed and installing rt-tests needs root \

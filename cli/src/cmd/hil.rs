@@ -1,6 +1,6 @@
 //! `resync sil` (the controller against the bundled OP5650 twin over real UDP on loopback) and
 //! `resync run` (against a real OP5650 or any peer speaking the configured format), plus
-//! `resync opal-map`. Both runs drive the same [`FirmwareCycle`] with the same executor.
+//! `resync opal-map`. Both runs drive the same firmware cycle through [`controller::runtime::run`].
 
 use crate::cmd::sim::ScenarioArgs;
 use crate::report::{self, Recorder, StepRow, Summary};
