@@ -14,41 +14,17 @@ use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::{Format, Header};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use resync_tests::alloc::{assert_installed, this_thread, CountingAllocator};
 use std::sync::atomic::AtomicU32;
 use std::sync::Arc;
 use std::time::Duration;
 
-struct Counting;
-
-thread_local! {
-    static CALLS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-        System.alloc(l)
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-        System.alloc_zeroed(l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
-        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-        System.realloc(p, l, new)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOC: CountingAllocator = CountingAllocator;
 
+/// Allocation calls this thread has made so far.
 fn calls() -> u64 {
-    CALLS.with(|c| c.get())
+    this_thread().calls
 }
 
 /// The plant side of the wire, in-process: applies u + μ, advances one period, answers.
@@ -127,6 +103,7 @@ impl Transport for PlantTransport {
 
 #[test]
 fn ten_thousand_firmware_cycles_allocate_nothing() {
+    assert_installed();
     let s = Scenario::paper();
     let n = 4;
     let plant_map = SignalMap::plant_to_controller_default(n);

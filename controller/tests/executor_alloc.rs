@@ -1,7 +1,8 @@
 //! Zero allocation in the loop: 10 000 executor cycles on the real clock, each running the
 //! watchdog, the output guard, the timing statistics and a telemetry `try_send` of a row and a
 //! datagram copy, allocate zero bytes on the RT thread after warm-up. A counting global
-//! allocator counts per thread, so the logger thread (which may allocate) is not counted.
+//! allocator (the kit's) counts per thread, so the logger thread (which may allocate) is not
+//! counted.
 use controller::executor::{CycleControl, Executor, ExecutorConfig};
 use controller::time::{MonotonicClock, Nanos, Tick};
 use controller::record::{Datagram, Direction};
@@ -9,46 +10,17 @@ use controller::telemetry::{self, Logger};
 use controller::watchdog::{
     sanitize_rates, validate_frame, FrameStatus, InputRanges, SignalKind, Watchdog, WatchdogConfig,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use resync_tests::alloc::{this_thread, CountingAllocator};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-struct Counting;
-
-thread_local! {
-    static BYTES: Cell<u64> = const { Cell::new(0) };
-    static CALLS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count(size: usize) {
-    let _ = BYTES.try_with(|b| b.set(b.get() + size as u64));
-    let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count(l.size());
-        System.alloc(l)
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        count(l.size());
-        System.alloc_zeroed(l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
-        count(new);
-        System.realloc(p, l, new)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
+/// This thread's running (bytes, calls).
 fn allocated() -> (u64, u64) {
-    (BYTES.with(|b| b.get()), CALLS.with(|c| c.get()))
+    let a = this_thread();
+    (a.bytes, a.calls)
 }
 
 /// What the lead's per-step row will look like: fixed arrays, `Copy`.

@@ -1,50 +1,20 @@
-//! A counting global allocator: after `Link::open`, receiving (drain, decode, classify, copy)
-//! and sending allocate nothing, for every format.
+//! A counting global allocator (the kit's, per thread): after `Link::open`, receiving (drain,
+//! decode, classify, copy) and sending allocate nothing, for every format.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use hil_bridge::link::{Link, LinkConfig, SendOutcome};
 use hil_bridge::wire::Format;
-
-struct Counting;
-
-thread_local! {
-    /// Allocations made by this thread while counting is on (const-initialised: no
-    /// allocation, no destructor, usable inside the allocator).
-    static COUNT: Cell<Option<u64>> = const { Cell::new(None) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = COUNT.try_with(|c| {
-            if let Some(n) = c.get() {
-                c.set(Some(n + 1));
-            }
-        });
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+use resync_tests::alloc::{count, CountingAllocator};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn counting<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    COUNT.with(|c| c.set(Some(0)));
-    let r = f();
-    let n = COUNT.with(|c| c.replace(None)).unwrap_or(0);
-    (r, n)
-}
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn link_cycle_allocates_nothing() {
     // The counter itself works.
-    let (v, n) = counting(|| Vec::<u8>::with_capacity(8));
+    let (v, n, _) = count(|| Vec::<u8>::with_capacity(8));
     assert!(n >= 1 && v.capacity() >= 8);
     for format in [
         Format::OpalAsyncIp,
@@ -77,7 +47,7 @@ fn link_cycle_allocates_nothing() {
         for (i, f) in frames.iter().enumerate() {
             plant.send_to(f, to).unwrap();
             let seq = i as u32 + 1;
-            let ((), allocs) = counting(|| {
+            let ((), allocs, _) = count(|| {
                 assert!(matches!(
                     link.send_at(seq, &tx, seq as u64 * 1000),
                     SendOutcome::Sent(_)

@@ -1,11 +1,23 @@
-//! End-to-end tests live in `tests/tests/`; this crate holds what several of them read.
+//! The shared test kit of the resync workspace. End-to-end tests live in `tests/tests/`; this
+//! library holds what tests of several crates use:
+//!
+//! - [`alloc`]: the counting global allocator of the "allocates nothing" tests;
+//! - [`net`]: free loopback ports;
+//! - [`emu`]: the `op5650-emu` binary, built and waited for;
+//! - [`run`]: reading a run's `summary.json` and `timeseries.csv`, one run at a time.
+//!
+//! Every workspace crate takes it as a dev-dependency, so its normal dependencies include
+//! no workspace crate (a crate whose tests use the kit): that would be a dependency cycle.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
 
-use std::path::Path;
+#[allow(unsafe_code)]
+pub mod alloc;
+pub mod emu;
+pub mod net;
+pub mod run;
 
-/// The time `t` (first column) of the last row of `dir/timeseries.csv`: where the run's law
-/// time ended.
-pub fn last_row_t(dir: &Path) -> f64 {
-    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
-    let last = csv.lines().last().unwrap();
-    last.split(',').next().unwrap().parse().unwrap()
-}
+pub use alloc::{count, CountingAllocator};
+pub use emu::{emulator_binary, wait_listening};
+pub use net::free_port;
+pub use run::{json_u64, last_row_t, one_at_a_time, stop_flag, summary_json};

@@ -1,10 +1,10 @@
 //! The emulator's loop allocates nothing per frame (lockstep and realtime): a counting global
-//! allocator, read before and after many exchanges once warmed up. One test in this binary, so
-//! no other test thread allocates meanwhile; the test side uses fixed buffers only.
+//! allocator (the kit's), read for the whole process (the loop runs on a thread of its own)
+//! before and after many exchanges once warmed up. One test in this binary, so no other test
+//! thread allocates meanwhile; the test side uses fixed buffers only.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::net::UdpSocket;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -13,26 +13,10 @@ use hil_bridge::signals::SignalMaps;
 use hil_bridge::wire::Format;
 use op5650_emu::{EmuConfig, EmuMode, Emulator};
 use plant_model::PlantParams;
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use resync_tests::alloc::{all_threads, assert_installed, CountingAllocator};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 fn exchange_allocations(mode: EmuMode) -> u64 {
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -75,12 +59,12 @@ fn exchange_allocations(mode: EmuMode) -> u64 {
         let (n, _) = sock.recv_from(&mut rx).expect("plant frame");
         Format::OpalAsyncIp.decode(&rx[..n], &mut vals).unwrap();
         if i == 200 {
-            before = ALLOCS.load(Ordering::Relaxed);
+            before = all_threads().calls;
         }
         seq += 1;
         send(seq, 1.0, &mut v, &mut tx);
     }
-    let after = ALLOCS.load(Ordering::Relaxed);
+    let after = all_threads().calls;
     stop.store(true, Ordering::Relaxed);
     let r = h.join().unwrap();
     assert!(r.frames_applied >= 1000, "{}", r.frames_applied);
@@ -89,6 +73,7 @@ fn exchange_allocations(mode: EmuMode) -> u64 {
 
 #[test]
 fn loop_allocates_nothing_per_frame() {
+    assert_installed();
     assert_eq!(exchange_allocations(EmuMode::Lockstep), 0, "lockstep");
     assert_eq!(exchange_allocations(EmuMode::Realtime), 0, "realtime");
 }

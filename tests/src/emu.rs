@@ -1,0 +1,80 @@
+//! The `op5650-emu` binary, for the tests that run the emulator as a process of its own.
+
+use std::io::{BufRead, BufReader, Read};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+
+/// `target/<profile>/op5650-emu`, built with `cargo build -p op5650-emu --bin op5650-emu` in
+/// the profile and target directory of the running test binary (a no-op when up to date).
+///
+/// For test binaries outside the `op5650-emu` package: there `CARGO_BIN_EXE_op5650-emu` does
+/// not exist.
+pub fn emulator_binary() -> PathBuf {
+    let exe = std::env::current_exe().expect("path of the test binary");
+    // target/<profile>/deps/<test>-<hash> → target/<profile>
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test binary under target/<profile>/deps")
+        .to_path_buf();
+    let profile = profile_dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .expect("profile directory name")
+        .to_owned();
+    let target_dir = profile_dir.parent().expect("target directory");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root above tests/");
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(workspace)
+        .args(["build", "-q", "-p", "op5650-emu", "--bin", "op5650-emu"]);
+    // `debug` is the dev profile's directory; every other profile's directory is its name.
+    if profile != "debug" {
+        cmd.args(["--profile", &profile]);
+    }
+    cmd.env("CARGO_TARGET_DIR", target_dir);
+    let st = cmd.status().expect("running cargo build for op5650-emu");
+    assert!(st.success(), "building op5650-emu failed");
+    let bin = profile_dir.join("op5650-emu");
+    assert!(bin.exists(), "{} missing after the build", bin.display());
+    bin
+}
+
+/// Waits until the emulator process `child` (spawned with `stderr(Stdio::piped())`) prints its
+/// `{"listening": "ADDR"}` line on stderr and returns ADDR; lines before it are skipped.
+/// From then on a thread drains the rest of stderr (so the child never blocks on a full pipe)
+/// and echoes it to the test's output when the child closes it.
+///
+/// Panics if the child exits (closes stderr) before that line.
+pub fn wait_listening(child: &mut Child) -> SocketAddr {
+    let mut err = BufReader::new(
+        child
+            .stderr
+            .take()
+            .expect("the emulator's stderr is piped"),
+    );
+    let mut line = String::new();
+    let addr = loop {
+        line.clear();
+        let n = err.read_line(&mut line).expect("reading op5650-emu stderr");
+        assert!(n > 0, "op5650-emu exited before binding");
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(line.trim()) {
+            if let Some(a) = v.get("listening").and_then(|a| a.as_str()) {
+                break a
+                    .parse()
+                    .unwrap_or_else(|e| panic!("listening address {a:?}: {e}"));
+            }
+        }
+    };
+    std::thread::spawn(move || {
+        let mut rest = String::new();
+        let _ = err.read_to_string(&mut rest);
+        if !rest.is_empty() {
+            eprintln!("op5650-emu stderr: {rest}");
+        }
+    });
+    addr
+}
