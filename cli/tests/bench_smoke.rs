@@ -1,11 +1,11 @@
 //! `resync bench jitter` and `resync bench rtt` write well-formed results. Behaviour only: the
 //! keys are there and the numbers finite; no timing is asserted (benchmarks, not tests).
+//!
+//! The two benches spin SCHED_FIFO threads on the same core at the same priority; run
+//! concurrently they would starve each other (FIFO does not preempt within a priority): each
+//! holds `one_at_a_time`.
+use resync_tests::one_at_a_time;
 use std::process::Command;
-use std::sync::Mutex;
-
-/// The two benches spin SCHED_FIFO threads on the same core at the same priority; run
-/// concurrently they would starve each other (FIFO does not preempt within a priority).
-static SERIAL: Mutex<()> = Mutex::new(());
 
 fn finite(v: &serde_json::Value, path: &str) -> f64 {
     let mut x = v;
@@ -21,7 +21,7 @@ fn finite(v: &serde_json::Value, path: &str) -> f64 {
 
 #[test]
 fn bench_jitter_writes_jitter_json() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_resync"))
         .args(["bench", "jitter", "--duration", "0.2", "--out"])
@@ -58,7 +58,7 @@ fn bench_jitter_writes_jitter_json() {
 
 #[test]
 fn bench_rtt_writes_rtt_json() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_resync"))
         .args(["bench", "rtt", "--count", "300", "--out"])

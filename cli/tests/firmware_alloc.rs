@@ -4,16 +4,16 @@
 //! bytes on the cycle's thread. The plant is an in-process `Plant` behind a `Transport`
 //! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
 use controller::executor::{Cycle, FrameSource};
-use controller::time::{Nanos, Tick, Trigger};
 use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use resync::scenario::Scenario;
 use controller::telemetry::{self, Logger};
+use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, InputRanges, SignalKind, Watchdog, WatchdogConfig};
 use hil_bridge::link::{LinkStats, SendOutcome, Transport};
 use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::{Format, Header};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
+use resync::scenario::Scenario;
 use resync_tests::alloc::{assert_installed, this_thread, CountingAllocator};
 use std::sync::atomic::AtomicU32;
 use std::sync::Arc;

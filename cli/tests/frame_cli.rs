@@ -153,12 +153,7 @@ fn malformed_exits_1_with_reason_on_stderr() {
 #[test]
 fn listen_prints_frames_and_stats() {
     // Reserve a free loopback port, release it, and let `listen` bind it.
-    let port = UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
+    let addr = resync_tests::free_port().to_string();
     let mut child = Command::new(env!("CARGO_BIN_EXE_resync"))
         .args([
             "frame",

@@ -2,7 +2,7 @@
 //! speaking opal-asyncip as an OP5650's AsyncIP block does, with a toy plant. It also sends a
 //! malformed datagram, a NaN frame and a frame from a foreign port; each must be counted, none
 //! may reach the law, and every reply must be well-formed and finite.
-use std::net::UdpSocket;
+use resync_tests::free_port;
 use std::process::Command;
 
 #[test]
@@ -12,14 +12,7 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let port = |_| {
-        UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    };
-    let (ctrl_port, peer_port) = (port(0), port(1));
+    let (ctrl_port, peer_port) = (free_port().port(), free_port().port());
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let paper = std::fs::read_to_string(format!("{root}/scenarios/paper.toml")).unwrap();
     let cfg = paper

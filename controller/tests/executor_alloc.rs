@@ -4,9 +4,9 @@
 //! allocator (the kit's) counts per thread, so the logger thread (which may allocate) is not
 //! counted.
 use controller::executor::{CycleControl, Executor, ExecutorConfig};
-use controller::time::{MonotonicClock, Nanos, Tick};
 use controller::record::{Datagram, Direction};
 use controller::telemetry::{self, Logger};
+use controller::time::{MonotonicClock, Nanos, Tick};
 use controller::watchdog::{
     sanitize_rates, validate_frame, FrameStatus, InputRanges, SignalKind, Watchdog, WatchdogConfig,
 };

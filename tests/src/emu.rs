@@ -50,12 +50,7 @@ pub fn emulator_binary() -> PathBuf {
 ///
 /// Panics if the child exits (closes stderr) before that line.
 pub fn wait_listening(child: &mut Child) -> SocketAddr {
-    let mut err = BufReader::new(
-        child
-            .stderr
-            .take()
-            .expect("the emulator's stderr is piped"),
-    );
+    let mut err = BufReader::new(child.stderr.take().expect("the emulator's stderr is piped"));
     let mut line = String::new();
     let addr = loop {
         line.clear();

@@ -5,71 +5,19 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use resync::cmd::hil::{run_firmware, RunSetup};
 use controller::record::{Direction, RecordReader};
-use resync::scenario::{Overrides, Scenario};
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
-use serde_json::Value;
-use std::io::{BufRead, BufReader};
-use std::net::{SocketAddr, UdpSocket};
-use std::path::{Path, PathBuf};
+use resync::cmd::hil::{run_firmware, RunSetup};
+use resync::scenario::{Overrides, Scenario};
+use resync_tests::{
+    emulator_binary, free_port, json_u64 as u, stop_flag, summary_json, wait_listening,
+};
+use std::net::SocketAddr;
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
-
-/// `target/<profile>/op5650-emu`, built once with `cargo build` (a no-op when up to date).
-fn emulator_binary() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    // target/<profile>/deps/crash_restart-… → target/<profile>
-    let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-    let bin = profile_dir.join("op5650-emu");
-    let profile = profile_dir
-        .file_name()
-        .unwrap()
-        .to_str()
-        .unwrap()
-        .to_owned();
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let mut cmd = Command::new(cargo);
-    cmd.current_dir(workspace).args([
-        "build",
-        "-q",
-        "-p",
-        "plant-model",
-        "--features",
-        "emu",
-        "--bin",
-        "op5650-emu",
-    ]);
-    if profile != "debug" {
-        cmd.args([
-            "--profile",
-            if profile == "release" {
-                "release"
-            } else {
-                &profile
-            },
-        ]);
-    }
-    cmd.env(
-        "CARGO_TARGET_DIR",
-        profile_dir.parent().unwrap().to_str().unwrap(),
-    );
-    let st = cmd.status().expect("running cargo build for op5650-emu");
-    assert!(st.success(), "building op5650-emu failed");
-    assert!(bin.exists(), "{} missing after the build", bin.display());
-    bin
-}
-
-fn free_port() -> SocketAddr {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-}
 
 /// Starts the emulator process and waits until it has bound (its `{"listening":…}` line).
 fn spawn_emulator(bin: &Path, emu: SocketAddr, ctrl: SocketAddr) -> Child {
@@ -89,30 +37,8 @@ fn spawn_emulator(bin: &Path, emu: SocketAddr, ctrl: SocketAddr) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    loop {
-        line.clear();
-        assert!(
-            err.read_line(&mut line).unwrap() > 0,
-            "op5650-emu exited before binding"
-        );
-        if line.contains("listening") {
-            break;
-        }
-    }
-    // Keep draining stderr so the child never blocks on a full pipe.
-    std::thread::spawn(move || {
-        let mut sink = String::new();
-        while err.read_line(&mut sink).map(|n| n > 0).unwrap_or(false) {
-            sink.clear();
-        }
-    });
+    wait_listening(&mut child);
     child
-}
-
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a u64: {v}"))
 }
 
 #[test]
@@ -138,7 +64,7 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
         out: dir.path().to_path_buf(),
         steps: s.steps(),
     };
-    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let stop = stop_flag();
     let s2 = s.clone();
     let fw = std::thread::spawn(move || run_firmware(&s2, setup, stop));
     std::thread::sleep(Duration::from_millis(1500));
@@ -150,9 +76,7 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     second.kill().unwrap();
     second.wait().unwrap();
 
-    let j: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary_json(dir.path());
     assert_eq!(
         result.summary.steps, 4000,
         "the run finished after the restart"

@@ -3,39 +3,20 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
-use resync::report::Summary;
-use resync::scenario::{Overrides, Scenario};
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use op5650_emu::{EmuConfig, EmuMode, EmuReport, Emulator};
-use serde_json::Value;
+use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
+use resync::report::Summary;
+use resync::scenario::{Overrides, Scenario};
+use resync_tests::{free_port, one_at_a_time, stop_flag, summary_json};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
-
-/// SIL runs pin SCHED_FIFO threads to CPUs 0 and 1: two at once would starve each other, so
-/// the tests of this file run one at a time.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn free_port() -> SocketAddr {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-}
-
-fn stop_flag() -> &'static AtomicBool {
-    Box::leak(Box::new(AtomicBool::new(false)))
-}
 
 /// An emulator thread serving `s` at `emu`, talking to the controller at `ctrl`.
 fn emulator(
@@ -77,10 +58,6 @@ fn setup(
     }
 }
 
-fn summary_json(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
 fn assert_no_nonfinite(dir: &Path) {
     for f in ["timeseries.csv", "summary.json"] {
         let text = std::fs::read_to_string(dir.join(f)).unwrap().to_lowercase();
@@ -108,7 +85,7 @@ fn bands(s: &Summary) {
 
 #[test]
 fn lockstep_sil_equals_sim_byte_for_byte() {
-    let _serial = serial();
+    let _one = one_at_a_time();
     let s = Scenario::paper();
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     resync::sim::run(&s, a.path(), false).unwrap();
@@ -137,7 +114,7 @@ fn lockstep_sil_equals_sim_byte_for_byte() {
 
 #[test]
 fn realtime_sil_meets_the_1khz_bands() {
-    let _serial = serial();
+    let _one = one_at_a_time();
     let s = Scenario::paper();
     let dir = tempfile::tempdir().unwrap();
     let r = run_sil(&s, SilMode::Realtime, dir.path(), false).unwrap();
@@ -164,7 +141,7 @@ fn silent_ms(reason: &str) -> f64 {
 
 #[test]
 fn emulator_killed_then_restarted_holding_failsafe_recovery() {
-    let _serial = serial();
+    let _one = one_at_a_time();
     let s = Scenario::paper()
         .with(&Overrides {
             duration_s: Some(3.0),
@@ -247,7 +224,7 @@ fn emulator_killed_then_restarted_holding_failsafe_recovery() {
 
 #[test]
 fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
-    let _serial = serial();
+    let _one = one_at_a_time();
     let s = Scenario::paper()
         .with(&Overrides {
             duration_s: Some(6.0),

@@ -11,17 +11,17 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
-use resync::scenario::Scenario;
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
+use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
+use resync::scenario::Scenario;
+use resync_tests::{emulator_binary, json_u64 as u, stop_flag, wait_listening};
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read};
+use std::io::Read;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::atomic::AtomicBool;
 
 fn sh(args: &[&str]) -> Result<(), String> {
     let out = Command::new(args[0])
@@ -111,41 +111,6 @@ fn setup_net(id: u32) -> Result<(Net, String, String), String> {
     Ok((net, host_ip, ns_ip))
 }
 
-/// `target/<profile>/op5650-emu`, built with `cargo build` (a no-op when up to date).
-fn emulator_binary() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-    let profile = profile_dir
-        .file_name()
-        .unwrap()
-        .to_str()
-        .unwrap()
-        .to_owned();
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let mut cmd = Command::new(cargo);
-    cmd.current_dir(workspace).args([
-        "build",
-        "-q",
-        "-p",
-        "plant-model",
-        "--features",
-        "emu",
-        "--bin",
-        "op5650-emu",
-    ]);
-    if profile != "debug" {
-        cmd.args(["--profile", &profile]);
-    }
-    cmd.env("CARGO_TARGET_DIR", profile_dir.parent().unwrap());
-    assert!(cmd.status().unwrap().success(), "building op5650-emu");
-    profile_dir.join("op5650-emu")
-}
-
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a u64: {v}"))
-}
-
 #[test]
 fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
     let id = std::process::id() % 10_000;
@@ -182,19 +147,7 @@ fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    loop {
-        line.clear();
-        assert!(err.read_line(&mut line).unwrap() > 0, "op5650-emu exited");
-        if line.contains("listening") {
-            break;
-        }
-    }
-    std::thread::spawn(move || {
-        let mut rest = String::new();
-        let _ = err.read_to_string(&mut rest);
-    });
+    wait_listening(&mut child);
     let dir = tempfile::tempdir().unwrap();
     let setup = RunSetup {
         link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
@@ -207,7 +160,7 @@ fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
         out: dir.path().to_path_buf(),
         steps: s.steps(),
     };
-    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let stop = stop_flag();
     let r = run_firmware(&s, setup, stop);
     let _ = sh(&["kill", "-TERM", &child.id().to_string()]);
     let mut report = String::new();

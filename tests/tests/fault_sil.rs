@@ -10,29 +10,14 @@
 //!   recovery after the cut, nothing non-finite anywhere. (In lockstep a cut only stops the
 //!   plant's time: the controller resends until the link is back; see docs/reliability.md.)
 
-use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use controller::record::{Direction, RecordReader};
-use resync::scenario::{Overrides, Scenario};
 use hil_bridge::fault::FaultSpec;
 use hil_bridge::wire::Format;
+use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
+use resync::scenario::{Overrides, Scenario};
+use resync_tests::{json_u64 as u, one_at_a_time, summary_json};
 use serde_json::Value;
 use std::path::Path;
-use std::sync::Mutex;
-
-/// SIL runs pin their threads to CPUs 0 and 1: one at a time, so they do not starve each other.
-static SIL: Mutex<()> = Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    SIL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn summary_json(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a u64: {v}"))
-}
 
 /// Every value of every datagram in session.rec is finite, and so is every CSV cell.
 fn assert_all_finite(dir: &Path) {

@@ -15,20 +15,19 @@
 
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use resync::cmd::hil::{run_firmware, RunSetup};
 use controller::record::{Direction, RecordReader};
-use resync::scenario::{Overrides, Scenario};
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
+use resync::cmd::hil::{run_firmware, RunSetup};
+use resync::scenario::{Overrides, Scenario};
+use resync_tests::{free_port, json_u64 as u, one_at_a_time, stop_flag, summary_json};
 use serde_json::Value;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-static ONE: Mutex<()> = Mutex::new(());
 
 const N_DG: usize = 4;
 const SLOTS: usize = 3 + 6 * N_DG;
@@ -220,12 +219,8 @@ fn script(sock: UdpSocket, ctrl: SocketAddr, done: Arc<AtomicBool>) -> Sent {
     s
 }
 
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a u64: {v}"))
-}
-
 fn hostile_run(clocking: Clocking) {
-    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let s = Scenario::paper()
         .with(&Overrides {
             duration_s: Some(3.0),
@@ -234,10 +229,7 @@ fn hostile_run(clocking: Clocking) {
         .unwrap();
     let peer_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let peer = peer_sock.local_addr().unwrap();
-    let ctrl = UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let ctrl = free_port();
     let dir = tempfile::tempdir().unwrap();
     // −0 and subnormals are zeros; the default voltage bands start at 1 V, so they are
     // refused there (a DG at 0 V is no state to run secondary control from); P and Q, which
@@ -258,7 +250,7 @@ fn hostile_run(clocking: Clocking) {
     let done = Arc::new(AtomicBool::new(false));
     let done2 = done.clone();
     let peer_thread = std::thread::spawn(move || script(peer_sock, ctrl, done2));
-    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let stop = stop_flag();
     let result = run_firmware(&s, setup, stop);
     done.store(true, Ordering::SeqCst);
     let sent = peer_thread.join().unwrap();
@@ -277,9 +269,7 @@ fn hostile_run(clocking: Clocking) {
     }
     assert!(!result.summary.diverged);
 
-    let j: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary_json(dir.path());
     let st = &j["link"]["stats"];
     let cy = &j["link"]["cycles"];
     eprintln!("stats {st}\ncycles {cy}");
@@ -436,7 +426,7 @@ fn hostile_senders_on_frame() {
 /// frames each millisecond (echo −1) and, right after its frame 1500, one odd frame
 /// `(odd_seq, odd_echo)` carrying v_od = 345 V. Returns the CSV and the summary.
 fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
-    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let s = Scenario::paper()
         .with(&Overrides {
             duration_s: Some(2.5),
@@ -445,10 +435,7 @@ fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
         .unwrap();
     let peer_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let peer = peer_sock.local_addr().unwrap();
-    let ctrl = UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let ctrl = free_port();
     let dir = tempfile::tempdir().unwrap();
     let setup = RunSetup {
         link: LinkConfig::new(ctrl, peer, Format::OpalAsyncIp),
@@ -478,15 +465,13 @@ fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
             }
         }
     });
-    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let stop = stop_flag();
     let r = run_firmware(&s, setup, stop);
     done.store(true, Ordering::SeqCst);
     t.join().unwrap();
     r.unwrap();
     let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
-    let j: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary_json(dir.path());
     (csv, j)
 }
 

@@ -1,20 +1,13 @@
 //! `resync replay`: record a SIL run, replay its session.rec through the firmware cycle
 //! offline, compare (copper-rs's determinism test: record, replay, compare byte for byte).
 
-use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use controller::record::{Direction, RecordReader, RecordWriter};
+use hil_bridge::wire::Format;
+use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use resync::cmd::replay::{replay, ReplayClocking};
 use resync::scenario::{Overrides, Scenario};
-use hil_bridge::wire::Format;
+use resync_tests::one_at_a_time;
 use std::path::Path;
-use std::sync::Mutex;
-
-/// SIL runs pin their threads to CPUs 0 and 1: one at a time.
-static SIL: Mutex<()> = Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    SIL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn read(d: &Path, f: &str) -> Vec<u8> {
     std::fs::read(d.join(f)).unwrap()

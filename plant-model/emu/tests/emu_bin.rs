@@ -1,7 +1,7 @@
 //! The `op5650-emu` binary: serves, exits cleanly on SIGTERM/SIGINT with a JSON report, and
 //! ends a lockstep run after `--duration`.
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::Read;
 use std::net::{SocketAddr, UdpSocket};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -20,20 +20,7 @@ fn spawn(args: &[&str]) -> (Child, SocketAddr) {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn op5650-emu");
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    err.read_line(&mut line).expect("read stderr");
-    let v: serde_json::Value =
-        serde_json::from_str(line.trim()).unwrap_or_else(|e| panic!("{e}: {line:?}"));
-    let addr = v["listening"].as_str().expect("listening").parse().unwrap();
-    // Keep draining stderr so the child never blocks on it.
-    std::thread::spawn(move || {
-        let mut rest = String::new();
-        let _ = err.read_to_string(&mut rest);
-        if !rest.is_empty() {
-            eprintln!("op5650-emu stderr: {rest}");
-        }
-    });
+    let addr = resync_tests::wait_listening(&mut child);
     (child, addr)
 }
 
