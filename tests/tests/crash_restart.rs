@@ -3,14 +3,13 @@
 //! `resync run`, periodic clocking) must hold, fail safe, detect the restart from the plant's
 //! sequence number, re-synchronise and finish its run; `session.rec` shows exactly when.
 
-use controller::executor::ExecutorConfig;
+mod common;
+
+use common::{paper_for, run_setup};
 use controller::firmware::Clocking;
 use controller::record::{Direction, RecordReader};
-use controller::watchdog::WatchdogConfig;
-use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
-use resync::cmd::hil::{run_firmware, RunSetup};
-use resync::scenario::{Overrides, Scenario};
+use resync::cmd::hil::run_firmware;
 use resync_tests::{
     emulator_binary, free_port, json_u64 as u, stop_flag, summary_json, wait_listening,
 };
@@ -44,26 +43,11 @@ fn spawn_emulator(bin: &Path, emu: SocketAddr, ctrl: SocketAddr) -> Child {
 #[test]
 fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     let bin = emulator_binary();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(4.0),
-            ..Default::default()
-        })
-        .unwrap();
+    let s = paper_for(4.0);
     let (ctrl, emu) = (free_port(), free_port());
     let dir = tempfile::tempdir().unwrap();
     let mut first = spawn_emulator(&bin, emu, ctrl);
-    let setup = RunSetup {
-        link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
-        executor: ExecutorConfig {
-            cpu: Some(0),
-            ..ExecutorConfig::default()
-        },
-        watchdog: WatchdogConfig::default(),
-        clocking: Clocking::Periodic,
-        out: dir.path().to_path_buf(),
-        steps: s.steps(),
-    };
+    let setup = run_setup(&s, ctrl, emu, Clocking::Periodic, dir.path());
     let stop = stop_flag();
     let s2 = s.clone();
     let fw = std::thread::spawn(move || run_firmware(&s2, setup, stop));

@@ -1,15 +1,16 @@
 //! End to end over real UDP on loopback: the firmware (`run_firmware`, the code path of
 //! `resync run` and `resync sil`) against `op5650-emu` in a thread.
 
-use controller::executor::ExecutorConfig;
+mod common;
+
+use common::{paper_for, run_setup};
 use controller::firmware::Clocking;
-use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use op5650_emu::{EmuConfig, EmuMode, EmuReport, Emulator};
-use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
+use resync::cmd::hil::{run_firmware, run_sil, SilMode};
 use resync::report::Summary;
-use resync::scenario::{Overrides, Scenario};
+use resync::scenario::Scenario;
 use resync_tests::{free_port, one_at_a_time, stop_flag, summary_json};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
@@ -36,26 +37,6 @@ fn emulator(
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
     (stop, std::thread::spawn(move || e.run(&stop2)))
-}
-
-fn setup(
-    s: &Scenario,
-    ctrl: SocketAddr,
-    emu: SocketAddr,
-    clocking: Clocking,
-    out: &Path,
-) -> RunSetup {
-    RunSetup {
-        link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
-        executor: ExecutorConfig {
-            cpu: Some(0),
-            ..ExecutorConfig::default()
-        },
-        watchdog: WatchdogConfig::default(),
-        clocking,
-        out: out.to_path_buf(),
-        steps: s.steps(),
-    }
 }
 
 fn assert_no_nonfinite(dir: &Path) {
@@ -142,16 +123,11 @@ fn silent_ms(reason: &str) -> f64 {
 #[test]
 fn emulator_killed_then_restarted_holding_failsafe_recovery() {
     let _one = one_at_a_time();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(3.0),
-            ..Default::default()
-        })
-        .unwrap();
+    let s = paper_for(3.0);
     let (ctrl, emu) = (free_port(), free_port());
     let dir = tempfile::tempdir().unwrap();
     let (stop_a, a) = emulator(&s, EmuMode::Realtime, emu, ctrl);
-    let su = setup(
+    let su = run_setup(
         &s,
         ctrl,
         emu,
@@ -225,12 +201,7 @@ fn emulator_killed_then_restarted_holding_failsafe_recovery() {
 #[test]
 fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
     let _one = one_at_a_time();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(6.0),
-            ..Default::default()
-        })
-        .unwrap();
+    let s = paper_for(6.0);
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     resync::sim::run(&s, a.path(), false).unwrap();
     let (ctrl, emu) = (free_port(), free_port());
@@ -254,7 +225,7 @@ fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
         }
         sent
     });
-    let su = setup(&s, ctrl, emu, Clocking::OnFrame { resend: true }, b.path());
+    let su = run_setup(&s, ctrl, emu, Clocking::OnFrame { resend: true }, b.path());
     let r = run_firmware(&s, su, stop_flag()).unwrap();
     done.store(true, Ordering::SeqCst);
     let sent = hostile.join().unwrap();

@@ -9,12 +9,11 @@
 //! `SKIP: …` and passes where any is missing. `RESYNC_NETNS_WITHOUT_NETEM=1` runs it across
 //! the veth pair without netem (checks the plumbing where the kernel has no netem).
 
-use controller::executor::ExecutorConfig;
+mod common;
+
+use common::run_setup;
 use controller::firmware::Clocking;
-use controller::watchdog::WatchdogConfig;
-use hil_bridge::link::LinkConfig;
-use hil_bridge::wire::Format;
-use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
+use resync::cmd::hil::{run_firmware, run_sil, SilMode};
 use resync::scenario::Scenario;
 use resync_tests::{emulator_binary, json_u64 as u, stop_flag, wait_listening};
 use serde_json::Value;
@@ -149,17 +148,13 @@ fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
         .unwrap();
     wait_listening(&mut child);
     let dir = tempfile::tempdir().unwrap();
-    let setup = RunSetup {
-        link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
-        executor: ExecutorConfig {
-            cpu: Some(0),
-            ..ExecutorConfig::default()
-        },
-        watchdog: WatchdogConfig::default(),
-        clocking: Clocking::OnFrame { resend: true },
-        out: dir.path().to_path_buf(),
-        steps: s.steps(),
-    };
+    let setup = run_setup(
+        &s,
+        ctrl,
+        emu,
+        Clocking::OnFrame { resend: true },
+        dir.path(),
+    );
     let stop = stop_flag();
     let r = run_firmware(&s, setup, stop);
     let _ = sh(&["kill", "-TERM", &child.id().to_string()]);

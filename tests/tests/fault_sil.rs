@@ -10,11 +10,14 @@
 //!   recovery after the cut, nothing non-finite anywhere. (In lockstep a cut only stops the
 //!   plant's time: the controller resends until the link is back; see docs/reliability.md.)
 
+mod common;
+
+use common::paper_for;
 use controller::record::{Direction, RecordReader};
 use hil_bridge::fault::FaultSpec;
 use hil_bridge::wire::Format;
 use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
-use resync::scenario::{Overrides, Scenario};
+use resync::scenario::Scenario;
 use resync_tests::{json_u64 as u, one_at_a_time, summary_json};
 use serde_json::Value;
 use std::path::Path;
@@ -134,12 +137,7 @@ fn lockstep_under_loss_dup_reorder_jitter_keeps_the_bands_and_counts_every_fault
 #[test]
 fn realtime_cut_holds_fails_safe_and_recovers() {
     let _one = one_at_a_time();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(9.5),
-            ..Default::default()
-        })
-        .unwrap();
+    let s = paper_for(9.5);
     let dir = tempfile::tempdir().unwrap();
     let spec: FaultSpec = "cut=8..8.5".parse().unwrap();
     let r = run_sil_with_faults(&s, SilMode::Realtime, dir.path(), false, Some(spec)).unwrap();

@@ -13,6 +13,9 @@
 //! Nothing may crash the controller, stall its cycle (no Degraded), or reach the law: every row
 //! the law ran on holds exactly the script's values, and every hostile datagram is counted.
 
+mod common;
+
+use common::{paper_for, run_setup};
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
 use controller::record::{Direction, RecordReader};
@@ -20,7 +23,6 @@ use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use resync::cmd::hil::{run_firmware, RunSetup};
-use resync::scenario::{Overrides, Scenario};
 use resync_tests::{free_port, json_u64 as u, one_at_a_time, stop_flag, summary_json};
 use serde_json::Value;
 use std::net::{SocketAddr, UdpSocket};
@@ -221,12 +223,7 @@ fn script(sock: UdpSocket, ctrl: SocketAddr, done: Arc<AtomicBool>) -> Sent {
 
 fn hostile_run(clocking: Clocking) {
     let _one = one_at_a_time();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(3.0),
-            ..Default::default()
-        })
-        .unwrap();
+    let s = paper_for(3.0);
     let peer_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let peer = peer_sock.local_addr().unwrap();
     let ctrl = free_port();
@@ -237,15 +234,8 @@ fn hostile_run(clocking: Clocking) {
     let watchdog = WatchdogConfig::default();
     assert!(watchdog.ranges.v_od.min > 0.0 && watchdog.ranges.v_n.min > 0.0);
     let setup = RunSetup {
-        link: LinkConfig::new(ctrl, peer, Format::OpalAsyncIp),
-        executor: ExecutorConfig {
-            cpu: Some(0),
-            ..ExecutorConfig::default()
-        },
         watchdog,
-        clocking,
-        out: dir.path().to_path_buf(),
-        steps: s.steps(),
+        ..run_setup(&s, ctrl, peer, clocking, dir.path())
     };
     let done = Arc::new(AtomicBool::new(false));
     let done2 = done.clone();
@@ -427,12 +417,7 @@ fn hostile_senders_on_frame() {
 /// `(odd_seq, odd_echo)` carrying v_od = 345 V. Returns the CSV and the summary.
 fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
     let _one = one_at_a_time();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(2.5),
-            ..Default::default()
-        })
-        .unwrap();
+    let s = paper_for(2.5);
     let peer_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let peer = peer_sock.local_addr().unwrap();
     let ctrl = free_port();

@@ -1,11 +1,13 @@
 //! `resync replay`: record a SIL run, replay its session.rec through the firmware cycle
 //! offline, compare (copper-rs's determinism test: record, replay, compare byte for byte).
 
+mod common;
+
+use common::paper_for;
 use controller::record::{Direction, RecordReader, RecordWriter};
 use hil_bridge::wire::Format;
 use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use resync::cmd::replay::{replay, ReplayClocking};
-use resync::scenario::{Overrides, Scenario};
 use resync_tests::one_at_a_time;
 use std::path::Path;
 
@@ -13,19 +15,10 @@ fn read(d: &Path, f: &str) -> Vec<u8> {
     std::fs::read(d.join(f)).unwrap()
 }
 
-fn short(s: f64) -> Scenario {
-    Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(s),
-            ..Default::default()
-        })
-        .unwrap()
-}
-
 #[test]
 fn lockstep_run_under_faults_replays_bit_for_bit() {
     let _one = one_at_a_time();
-    let s = short(5.0);
+    let s = paper_for(5.0);
     let (run, out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     // Faults make the record interesting: resends, stale answers ignored, frames lost.
     let spec = "loss=0.05,dup=0.02,reorder=0.02,seed=11".parse().unwrap();
@@ -49,7 +42,7 @@ fn lockstep_run_under_faults_replays_bit_for_bit() {
 #[test]
 fn realtime_run_replays_bit_for_bit() {
     let _one = one_at_a_time();
-    let s = short(3.0);
+    let s = paper_for(3.0);
     let (run, out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let res = run_sil(&s, SilMode::Realtime, run.path(), false).unwrap();
     let dropped = res.summary.link.as_ref().unwrap()["telemetry_dropped"]
@@ -73,7 +66,7 @@ fn realtime_run_replays_bit_for_bit() {
 #[test]
 fn a_changed_plant_frame_is_found() {
     let _one = one_at_a_time();
-    let s = short(2.0);
+    let s = paper_for(2.0);
     let (run, out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     run_sil(&s, SilMode::Lockstep, run.path(), false).unwrap();
     // Rewrite the record with dg1.v_od of the 1000th plant frame 0.1 V higher.
