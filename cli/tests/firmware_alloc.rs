@@ -4,51 +4,27 @@
 //! bytes on the cycle's thread. The plant is an in-process `Plant` behind a `Transport`
 //! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
 use controller::executor::{Cycle, FrameSource};
-use controller::time::{Nanos, Tick, Trigger};
 use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use resync::scenario::Scenario;
 use controller::telemetry::{self, Logger};
+use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, InputRanges, SignalKind, Watchdog, WatchdogConfig};
 use hil_bridge::link::{LinkStats, SendOutcome, Transport};
 use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::{Format, Header};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use resync::scenario::Scenario;
+use resync_tests::alloc::{assert_installed, this_thread, CountingAllocator};
 use std::sync::atomic::AtomicU32;
 use std::sync::Arc;
 use std::time::Duration;
 
-struct Counting;
-
-thread_local! {
-    static CALLS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-        System.alloc(l)
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-        System.alloc_zeroed(l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
-        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
-        System.realloc(p, l, new)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOC: CountingAllocator = CountingAllocator;
 
+/// Allocation calls this thread has made so far.
 fn calls() -> u64 {
-    CALLS.with(|c| c.get())
+    this_thread().calls
 }
 
 /// The plant side of the wire, in-process: applies u + μ, advances one period, answers.
@@ -127,6 +103,7 @@ impl Transport for PlantTransport {
 
 #[test]
 fn ten_thousand_firmware_cycles_allocate_nothing() {
+    assert_installed();
     let s = Scenario::paper();
     let n = 4;
     let plant_map = SignalMap::plant_to_controller_default(n);

@@ -1,41 +1,23 @@
 //! End to end over real UDP on loopback: the firmware (`run_firmware`, the code path of
 //! `resync run` and `resync sil`) against `op5650-emu` in a thread.
 
-use controller::executor::ExecutorConfig;
+mod common;
+
+use common::{paper_for, run_setup};
 use controller::firmware::Clocking;
-use resync::cmd::hil::{run_firmware, run_sil, RunSetup, SilMode};
-use resync::report::Summary;
-use resync::scenario::{Overrides, Scenario};
-use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use op5650_emu::{EmuConfig, EmuMode, EmuReport, Emulator};
-use serde_json::Value;
+use resync::cmd::hil::{run_firmware, run_sil, SilMode};
+use resync::report::Summary;
+use resync::scenario::Scenario;
+use resync_tests::{free_port, one_at_a_time, stop_flag, summary_json};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
-
-/// SIL runs pin SCHED_FIFO threads to CPUs 0 and 1: two at once would starve each other, so
-/// the tests of this file run one at a time.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn free_port() -> SocketAddr {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-}
-
-fn stop_flag() -> &'static AtomicBool {
-    Box::leak(Box::new(AtomicBool::new(false)))
-}
 
 /// An emulator thread serving `s` at `emu`, talking to the controller at `ctrl`.
 fn emulator(
@@ -55,30 +37,6 @@ fn emulator(
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
     (stop, std::thread::spawn(move || e.run(&stop2)))
-}
-
-fn setup(
-    s: &Scenario,
-    ctrl: SocketAddr,
-    emu: SocketAddr,
-    clocking: Clocking,
-    out: &Path,
-) -> RunSetup {
-    RunSetup {
-        link: LinkConfig::new(ctrl, emu, Format::OpalAsyncIp),
-        executor: ExecutorConfig {
-            cpu: Some(0),
-            ..ExecutorConfig::default()
-        },
-        watchdog: WatchdogConfig::default(),
-        clocking,
-        out: out.to_path_buf(),
-        steps: s.steps(),
-    }
-}
-
-fn summary_json(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
 fn assert_no_nonfinite(dir: &Path) {
@@ -108,7 +66,7 @@ fn bands(s: &Summary) {
 
 #[test]
 fn lockstep_sil_equals_sim_byte_for_byte() {
-    let _serial = serial();
+    let _one = one_at_a_time();
     let s = Scenario::paper();
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     resync::sim::run(&s, a.path(), false).unwrap();
@@ -137,7 +95,7 @@ fn lockstep_sil_equals_sim_byte_for_byte() {
 
 #[test]
 fn realtime_sil_meets_the_1khz_bands() {
-    let _serial = serial();
+    let _one = one_at_a_time();
     let s = Scenario::paper();
     let dir = tempfile::tempdir().unwrap();
     let r = run_sil(&s, SilMode::Realtime, dir.path(), false).unwrap();
@@ -164,17 +122,12 @@ fn silent_ms(reason: &str) -> f64 {
 
 #[test]
 fn emulator_killed_then_restarted_holding_failsafe_recovery() {
-    let _serial = serial();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(3.0),
-            ..Default::default()
-        })
-        .unwrap();
+    let _one = one_at_a_time();
+    let s = paper_for(3.0);
     let (ctrl, emu) = (free_port(), free_port());
     let dir = tempfile::tempdir().unwrap();
     let (stop_a, a) = emulator(&s, EmuMode::Realtime, emu, ctrl);
-    let su = setup(
+    let su = run_setup(
         &s,
         ctrl,
         emu,
@@ -247,13 +200,8 @@ fn emulator_killed_then_restarted_holding_failsafe_recovery() {
 
 #[test]
 fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
-    let _serial = serial();
-    let s = Scenario::paper()
-        .with(&Overrides {
-            duration_s: Some(6.0),
-            ..Default::default()
-        })
-        .unwrap();
+    let _one = one_at_a_time();
+    let s = paper_for(6.0);
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     resync::sim::run(&s, a.path(), false).unwrap();
     let (ctrl, emu) = (free_port(), free_port());
@@ -277,7 +225,7 @@ fn foreign_datagrams_during_a_lockstep_run_are_counted_and_change_nothing() {
         }
         sent
     });
-    let su = setup(&s, ctrl, emu, Clocking::OnFrame { resend: true }, b.path());
+    let su = run_setup(&s, ctrl, emu, Clocking::OnFrame { resend: true }, b.path());
     let r = run_firmware(&s, su, stop_flag()).unwrap();
     done.store(true, Ordering::SeqCst);
     let sent = hostile.join().unwrap();
