@@ -63,6 +63,36 @@ proptest! {
         prop_assert_eq!(bits(back.values), bits(&values));
     }
 
+    /// The villas decode runs 4-value chunks then a scalar remainder (SSE2): every value of
+    /// any bit pattern, at any count and any position of the chunk boundary, is exactly the
+    /// scalar `f64::from(f32::from_be_bytes(..))` (NaN: a NaN of the same sign), and values
+    /// past the count are untouched.
+    #[test]
+    fn villas_decode_any_bits_matches_the_scalar_conversion(
+        data in prop::collection::vec(any::<[u8; 4]>(), 0..=70),
+        extra in 0usize..6,
+    ) {
+        let n = data.len();
+        let mut buf = vec![0u8; 16];
+        let mut m = villas::Message::new_unchecked(&mut buf[..]);
+        m.set_data_flags();
+        m.set_length(n as u16);
+        buf.extend(data.iter().flatten());
+        let msg = villas::Message::new_checked(&buf[..]).unwrap();
+        let mut out = vec![-7.0; n + extra];
+        let back = villas::Repr::parse(&msg, &mut out).unwrap();
+        prop_assert_eq!(back.values.len(), n);
+        for (got, w) in back.values.iter().zip(&data) {
+            let want = f64::from(f32::from_be_bytes(*w));
+            if want.is_nan() {
+                prop_assert!(got.is_nan() && got.is_sign_negative() == want.is_sign_negative());
+            } else {
+                prop_assert_eq!(got.to_bits(), want.to_bits());
+            }
+        }
+        prop_assert!(out[n..].iter().all(|&v| v == -7.0));
+    }
+
     #[test]
     fn villas_multi_message(seqs in prop::collection::vec(any::<u32>(), 1..6),
                             n in 0usize..10) {

@@ -300,14 +300,9 @@ impl<'a> Repr<'a> {
             count: n,
             max: capacity,
         })?;
-        // A bytemuck view of the value bytes as `[u8; 4]` words (alignment 1, always valid;
-        // a trailing partial word is dropped by the cast's `_exact` variant) lets the loop
-        // vectorise: byte swap + widen.
-        let data = msg.data();
-        let words: &[[u8; 4]] = bytemuck::cast_slice(data.get(..data.len() / 4 * 4).unwrap_or(&[]));
-        for (d, w) in dst.iter_mut().zip(words) {
-            *d = f64::from(f32::from_be_bytes(*w));
-        }
+        // A truncated buffer (only for an unchecked message) fills fewer than `n` values; a
+        // trailing partial word is ignored.
+        decode_values(msg.data(), dst);
         Ok(Repr {
             source_index: msg.source_index(),
             sequence: msg.sequence(),
@@ -355,6 +350,60 @@ impl<'a> Repr<'a> {
             }
         }
         Ok(len)
+    }
+}
+
+/// Convert big-endian f32 words (`src`, a trailing partial word ignored) into `dst`, as many
+/// as both hold: `dst[i] = f64::from(f32::from_be_bytes(src[4i..4i+4]))`. O(n), no allocation.
+///
+/// At the default x86 / x86-64 target (SSE2) LLVM turns the plain per-word loop into a byte
+/// reversal through `punpck`/`pshuflw`/`pshufhw`/`packuswb` (seven shuffles per four values on
+/// the one shuffle port), and re-discovers that byte reversal in every shift-and-mask spelling
+/// of it. So with SSE2 the bulk runs in 16-byte chunks through `safe_arch` (safe wrappers of the
+/// SSE2 intrinsics): swap the bytes of each u16 and then the u16 halves of each u32 with shifts,
+/// widen with `cvtps2pd`. The last `n mod 4` values, and every value on other targets, take the
+/// scalar path; both give the same bits.
+#[inline]
+pub(crate) fn decode_values(src: &[u8], dst: &mut [f64]) {
+    #[cfg(all(any(target_arch = "x86", target_arch = "x86_64"), target_feature = "sse2"))]
+    let (src, dst) = {
+        // Whole chunks both sides hold (so the splits are in range, no panic); split first so
+        // that `zip` drops no chunk of either.
+        let chunks = (src.len() / 16).min(dst.len() / 4);
+        let (s_head, s_tail) = src.split_at(16 * chunks);
+        let (d_head, d_tail) = dst.split_at_mut(4 * chunks);
+        for (out, w) in d_head.chunks_exact_mut(4).zip(s_head.chunks_exact(16)) {
+            let w: [u8; 16] = w.try_into().unwrap_or([0; 16]);
+            let (lo, hi) = sse2::be_f32x4_to_f64(w);
+            out[..2].copy_from_slice(&lo);
+            out[2..].copy_from_slice(&hi);
+        }
+        (s_tail, d_tail)
+    };
+    for (d, w) in dst.iter_mut().zip(src.chunks_exact(4)) {
+        let w: [u8; 4] = w.try_into().unwrap_or([0; 4]);
+        *d = f64::from(f32::from_be_bytes(w));
+    }
+}
+
+#[cfg(all(any(target_arch = "x86", target_arch = "x86_64"), target_feature = "sse2"))]
+mod sse2 {
+    use safe_arch::{
+        bitor_m128i, cast_to_m128_from_m128i, convert_to_m128d_from_lower2_m128, m128i,
+        move_high_low_m128, shl_imm_u16_m128i, shl_imm_u32_m128i, shr_imm_u16_m128i,
+        shr_imm_u32_m128i,
+    };
+
+    /// Four big-endian f32 → f64: values 0–1 and 2–3. Five integer ops and two `cvtps2pd`.
+    #[inline(always)]
+    pub(super) fn be_f32x4_to_f64(w: [u8; 16]) -> ([f64; 2], [f64; 2]) {
+        let x = m128i::from(w);
+        let x = bitor_m128i(shl_imm_u16_m128i::<8>(x), shr_imm_u16_m128i::<8>(x));
+        let x = bitor_m128i(shl_imm_u32_m128i::<16>(x), shr_imm_u32_m128i::<16>(x));
+        let f = cast_to_m128_from_m128i(x);
+        let lo = convert_to_m128d_from_lower2_m128(f).into();
+        let hi = convert_to_m128d_from_lower2_m128(move_high_low_m128(f, f)).into();
+        (lo, hi)
     }
 }
 
@@ -455,6 +504,40 @@ mod tests {
             Repr::parse(&m, &mut out).unwrap_err(),
             WireError::TooManyValues { count: 2, max: 1 }
         );
+    }
+
+    #[test]
+    fn decode_values_chunks_and_remainder_match_the_scalar_conversion() {
+        let specials = [
+            0.0f32,
+            -0.0,
+            1.0,
+            -2.5,
+            f32::MIN_POSITIVE,
+            1e-40, // subnormal
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        for n in 0..=21 {
+            let vals: Vec<f32> = (0..n).map(|i| specials[i % specials.len()] * (i as f32 + 1.0)).collect();
+            let mut src: Vec<u8> = vals.iter().flat_map(|v| v.to_be_bytes()).collect();
+            src.extend_from_slice(&[0xAB, 0xCD]); // a trailing partial word is ignored
+            for cap in [n.saturating_sub(3), n, n + 5] {
+                let mut out = vec![f64::NAN; cap];
+                decode_values(&src, &mut out);
+                for (i, d) in out.iter().enumerate() {
+                    match vals.get(i) {
+                        Some(v) => assert_eq!(d.to_bits(), f64::from(*v).to_bits(), "n {n} i {i}"),
+                        None => assert!(d.is_nan(), "n {n} i {i}: untouched past the values"),
+                    }
+                }
+            }
+        }
+        let mut out = [0.0; 5];
+        let nan: Vec<u8> = [f32::NAN; 5].iter().flat_map(|v| v.to_be_bytes()).collect();
+        decode_values(&nan, &mut out);
+        assert!(out.iter().all(|d| d.is_nan()));
     }
 
     #[test]
