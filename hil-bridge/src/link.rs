@@ -134,14 +134,23 @@ impl std::error::Error for LinkError {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 #[allow(missing_docs)]
 pub struct MalformedCounts {
+    /// Datagrams refused as [`WireError::Truncated`].
     pub truncated: u64,
+    /// Datagrams refused as [`WireError::LengthMismatch`].
     pub length_mismatch: u64,
+    /// Datagrams refused as [`WireError::BadMsgLen`].
     pub bad_msg_len: u64,
+    /// Datagrams refused as [`WireError::TooManyValues`].
     pub too_many_values: u64,
+    /// Datagrams refused as [`WireError::BufferTooSmall`].
     pub buffer_too_small: u64,
+    /// Datagrams refused as [`WireError::BadVersion`].
     pub bad_version: u64,
+    /// Datagrams refused as [`WireError::BadType`].
     pub bad_type: u64,
+    /// Datagrams refused as [`WireError::BadReserved`].
     pub bad_reserved: u64,
+    /// Datagrams refused as [`WireError::FieldRange`].
     pub field_range: u64,
 }
 

@@ -144,16 +144,24 @@ pub enum WireError {
 /// The kind of a [`WireError`], without its numbers: an index for per-reason counters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "kebab-case")]
-#[allow(missing_docs)]
 pub enum ErrorKind {
+    /// [`WireError::Truncated`].
     Truncated,
+    /// [`WireError::LengthMismatch`].
     LengthMismatch,
+    /// [`WireError::BadMsgLen`].
     BadMsgLen,
+    /// [`WireError::TooManyValues`].
     TooManyValues,
+    /// [`WireError::BufferTooSmall`].
     BufferTooSmall,
+    /// [`WireError::BadVersion`].
     BadVersion,
+    /// [`WireError::BadType`].
     BadType,
+    /// [`WireError::BadReserved`].
     BadReserved,
+    /// [`WireError::FieldRange`].
     FieldRange,
 }
 

@@ -365,7 +365,10 @@ impl<'a> Repr<'a> {
 /// scalar path; both give the same bits.
 #[inline]
 pub(crate) fn decode_values(src: &[u8], dst: &mut [f64]) {
-    #[cfg(all(any(target_arch = "x86", target_arch = "x86_64"), target_feature = "sse2"))]
+    #[cfg(all(
+        any(target_arch = "x86", target_arch = "x86_64"),
+        target_feature = "sse2"
+    ))]
     let (src, dst) = {
         // Whole chunks both sides hold (so the splits are in range, no panic); split first so
         // that `zip` drops no chunk of either.
@@ -386,7 +389,10 @@ pub(crate) fn decode_values(src: &[u8], dst: &mut [f64]) {
     }
 }
 
-#[cfg(all(any(target_arch = "x86", target_arch = "x86_64"), target_feature = "sse2"))]
+#[cfg(all(
+    any(target_arch = "x86", target_arch = "x86_64"),
+    target_feature = "sse2"
+))]
 mod sse2 {
     use safe_arch::{
         bitor_m128i, cast_to_m128_from_m128i, convert_to_m128d_from_lower2_m128, m128i,
@@ -520,7 +526,9 @@ mod tests {
             f32::NEG_INFINITY,
         ];
         for n in 0..=21 {
-            let vals: Vec<f32> = (0..n).map(|i| specials[i % specials.len()] * (i as f32 + 1.0)).collect();
+            let vals: Vec<f32> = (0..n)
+                .map(|i| specials[i % specials.len()] * (i as f32 + 1.0))
+                .collect();
             let mut src: Vec<u8> = vals.iter().flat_map(|v| v.to_be_bytes()).collect();
             src.extend_from_slice(&[0xAB, 0xCD]); // a trailing partial word is ignored
             for cap in [n.saturating_sub(3), n, n + 5] {
