@@ -10,6 +10,7 @@
 //!
 //! See `docs/plant.md` for the equations, the step-size argument and the measured figures.
 
+pub mod actuation;
 pub mod attack;
 pub mod dg;
 #[cfg(feature = "emu")]
