@@ -17,6 +17,7 @@
 //! ([`AdaptiveGain::advance_exact`]); [`Discretisation::Explicit`] is forward Euler of eqs
 //! 20–21, kept so users can watch it fail at the paper's gains.
 
+use crate::delay::{RateHistory, HISTORY};
 use crate::graph::Graph;
 use serde::{Deserialize, Serialize};
 
@@ -184,8 +185,20 @@ pub struct LawConfig {
     /// actuator added to our rate, eq 5+), so the one-step delay of a sampled controller does not
     /// leave an offset of h·μ. The cancelling itself is still Γ's (|Γ| < e^φ). Default true.
     pub predict_actuation: bool,
+    /// Implicit step only: the delay-aware discretisation (`docs/law.md`, beyond the paper).
+    /// The residual is attributed to the rate the plant applied (named by its `echo_seq`, see
+    /// [`Law::note_applied`]), the own setpoint is predicted over the rates still in flight,
+    /// φ/φ̂ are driven by the predicted post-step error and advance only on consistent
+    /// periods. `false` is the earlier scheme (residual against our last rate, adaptation by
+    /// the measured |ξ|). Default true.
+    #[serde(default = "default_true")]
+    pub delay_compensation: bool,
     pub frequency: LoopConfig,
     pub voltage: LoopConfig,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 impl LawConfig {
@@ -194,6 +207,7 @@ impl LawConfig {
             kind,
             discretisation: Discretisation::Implicit,
             predict_actuation: true,
+            delay_compensation: true,
             frequency: LoopConfig::paper_frequency(),
             voltage: LoopConfig::paper_voltage(),
         }
@@ -354,6 +368,8 @@ struct AgentState {
     v: AdaptiveGain,
     out: AgentOutput,
     last: LastStep,
+    /// The rates sent, newest first (delay-aware step).
+    sent: RateHistory,
 }
 
 /// The law over N agents: validated configuration, graph, and per-agent state, all sized once
@@ -365,6 +381,9 @@ pub struct Law {
     /// d_i per agent (see [`Graph::self_weight`]).
     self_weight: Box<[f64]>,
     agents: Box<[AgentState]>,
+    /// Frames sent after the one the plant applied over the last period (delay-aware step;
+    /// [`Law::note_applied`]).
+    lag: usize,
     /// Setpoint bands in SI (rad/s, V).
     band_f: [f64; 2],
     band_v: [f64; 2],
@@ -396,6 +415,7 @@ impl Law {
                 ..AgentOutput::default()
             },
             last: LastStep::default(),
+            sent: RateHistory::default(),
         };
         let two_pi = 2.0 * std::f64::consts::PI;
         Ok(Law {
@@ -408,6 +428,7 @@ impl Law {
             graph,
             self_weight,
             agents: vec![agent; n].into(),
+            lag: 0,
         })
     }
 
@@ -445,7 +466,26 @@ impl Law {
         self.agents.iter_mut().for_each(|a| {
             a.last.valid = false;
             a.last.residual = (0.0, 0.0);
+            a.sent.clear();
         });
+    }
+
+    /// Names the rate the plant applied over the last period, for the next [`Law::step`]:
+    /// `lag` frames were sent after it (0: our newest; see [`crate::delay::lag`]). A lag the
+    /// history cannot cover distrusts the last step. Only the delay-aware step reads it. O(N).
+    pub fn note_applied(&mut self, lag: u32) {
+        let lag = lag as usize;
+        if lag >= HISTORY {
+            self.lag = HISTORY - 1;
+            self.distrust_last_step();
+        } else {
+            self.lag = lag;
+        }
+    }
+
+    /// Whether the delay-aware step runs (implicit, `delay_compensation`). O(1).
+    fn delay_aware(&self) -> bool {
+        self.cfg.delay_compensation && self.cfg.discretisation == Discretisation::Implicit
     }
 
     /// The last period's data cannot be trusted (a frame was missed, or the plant applied
@@ -467,6 +507,13 @@ impl Law {
         if !last.valid {
             return last.residual;
         }
+        // The rate the plant integrated over the last period: ours `lag` frames back
+        // (delay-aware), else the last one we sent.
+        let (u_f, u_v) = if self.delay_aware() {
+            self.agents[i].sent.get(self.lag)
+        } else {
+            (last.u_f, last.u_v)
+        };
         let r = |x: f64, x0: f64, u0: f64, lim: f64| {
             let r = (x - x0) / last.dt - u0;
             if r.is_finite() {
@@ -476,13 +523,8 @@ impl Law {
             }
         };
         (
-            r(
-                m.omega_n,
-                last.omega_n,
-                last.u_f,
-                self.cfg.frequency.rate_max,
-            ),
-            r(m.v_n, last.v_n, last.u_v, self.cfg.voltage.rate_max),
+            r(m.omega_n, last.omega_n, u_f, self.cfg.frequency.rate_max),
+            r(m.v_n, last.v_n, u_v, self.cfg.voltage.rate_max),
         )
     }
 
@@ -515,8 +557,9 @@ impl Law {
     /// One control step for every agent: reads `meas` (one per DG, validated finite by the
     /// caller's watchdog), the law's time `t` (s) and step `dt` (s); writes the rates
     /// (u_fi, u_vi) into `rates`. `freeze_adaptation` holds φ and φ̂ (the watchdog's *Holding*).
-    /// O(N + edges), no allocation, no lock, no clock. A non-finite intermediate never leaves:
-    /// that agent's rate is set to 0 and counted.
+    /// The delay-aware step also reads the lag of [`Law::note_applied`]. O(N·(degree + lag)),
+    /// lag < [`HISTORY`]; no allocation, no lock, no clock. A non-finite intermediate never
+    /// leaves: that agent's rate is set to 0 and counted.
     pub fn step(
         &mut self,
         t: f64,
@@ -530,14 +573,27 @@ impl Law {
             let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
             let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
             let (r_f, r_v) = self.actuation_residual(i, &meas[i]);
+            // Delay-aware: what the rates in flight, plus the residual over their periods,
+            // move the own setpoint by (per unit h) before this step's rate acts.
+            let aware = self.delay_aware();
+            let (s_f, s_v) = if aware {
+                let s = self.agents[i].sent.in_flight(self.lag);
+                let l = self.lag as f64;
+                (s.0 + l * r_f, s.1 + l * r_v)
+            } else {
+                (0.0, 0.0)
+            };
+            // φ/φ̂ advance only on a period whose data are consistent (delay-aware).
+            let freeze = freeze_adaptation || (aware && !self.agents[i].last.valid);
             let (u_f, gamma_f) = self.loop_rate(
                 i,
                 Loop::Frequency,
                 xi_f,
                 r_f,
+                s_f,
                 t,
                 dt,
-                freeze_adaptation,
+                freeze,
                 meas,
                 &mut report,
             );
@@ -546,9 +602,10 @@ impl Law {
                 Loop::Voltage,
                 xi_v,
                 r_v,
+                s_v,
                 t,
                 dt,
-                freeze_adaptation,
+                freeze,
                 meas,
                 &mut report,
             );
@@ -562,6 +619,7 @@ impl Law {
                 u_f,
                 u_v,
             };
+            a.sent.push((u_f, u_v));
             a.out = AgentOutput {
                 u_f,
                 u_v,
@@ -578,7 +636,9 @@ impl Law {
     }
 
     /// The rate and Γ of one loop of agent i, advancing that loop's φ/φ̂. `residual` is the
-    /// predicted actuation residual (0 unless the implicit step predicts it). O(1).
+    /// predicted actuation residual (0 unless the implicit step predicts it); `in_flight` the
+    /// own setpoint's predicted move, per unit h, before this step's rate acts (0 unless the
+    /// step is delay-aware). O(1).
     #[allow(clippy::too_many_arguments)]
     fn loop_rate(
         &mut self,
@@ -586,6 +646,7 @@ impl Law {
         which: Loop,
         xi: f64,
         residual: f64,
+        in_flight: f64,
         t: f64,
         dt: f64,
         freeze: bool,
@@ -611,12 +672,34 @@ impl Law {
             return (0.0, 0.0);
         }
         let implicit = self.cfg.discretisation == Discretisation::Implicit;
+        let aware = implicit && self.cfg.delay_compensation;
         let a = g.c * self.self_weight[i] * dt;
-        // The error the step would end with if we sent no rate: ξ − a·r (r = 0 when explicit).
-        let xi_free = xi - a * residual;
+        // The error the step would end with if we sent no rate: ξ − a·(s + r), s the in-flight
+        // move (0 unless delay-aware), r the residual (0 when explicit).
+        let xi_free = xi - a * (in_flight + residual);
+        let setpoint = setpoint + dt * in_flight;
         let (mut u, gamma) = match self.cfg.kind {
             LawKind::Conventional if implicit => (xi_free / (1.0 + a), 0.0),
             LawKind::Conventional => (xi, 0.0),
+            LawKind::Resilient if aware && !freeze => {
+                // φ_{k+1} and ξ̃ solved together (crate::delay::implicit_adaptation).
+                let eta = eta(g, t);
+                let mut zero = *gain;
+                zero.advance_exact(0.0, g, dt);
+                let mut one = *gain;
+                one.advance_exact(1.0, g, dt);
+                let k_phi = one.phi - zero.phi;
+                let (p, clamped) =
+                    crate::delay::implicit_adaptation(xi_free, a, eta, zero.phi, k_phi, g.phi_max);
+                let x = implicit_error(xi_free, a, p.exp(), eta);
+                gain.advance_exact(((p - zero.phi) / k_phi).max(0.0), g, dt);
+                if clamped || gain.phi > g.phi_max {
+                    gain.phi = g.phi_max;
+                    report.clamps += 1;
+                }
+                let gamma = compensation(x, gain.phi.exp(), eta);
+                (x + gamma, gamma)
+            }
             LawKind::Resilient => {
                 let e_phi = gain.phi.min(g.phi_max).exp();
                 let eta = eta(g, t);

@@ -3,6 +3,7 @@
 //! fixed-period loop and watchdogs, and the pieces of the `resync` binary.
 
 pub mod bench_cmd;
+pub mod delay;
 pub mod executor;
 pub mod firmware;
 pub mod frame_cmd;

@@ -7,6 +7,7 @@
 use crate::law::{Law, Measurement};
 use crate::report::{DgRow, PlantValues, Recorder, Series, StepRow, Summary, MAX_DG};
 use crate::scenario::{ReportConfig, Scenario};
+use plant_model::actuation::{ActuationFaults, DelayLine};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
 use std::path::Path;
@@ -96,12 +97,26 @@ pub struct SimOutcome {
 /// Runs the scenario, writing `timeseries.csv` and `summary.json` into `out`. `progress`
 /// draws a bar (the caller decides whether stderr is a terminal).
 pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
+    run_faulty(s, out, progress, ActuationFaults::default())
+}
+
+/// [`run`] with the controller's frames reaching the plant through a [`DelayLine`] with
+/// `faults` (delay, jitter, loss by seed; `plant_model::actuation`): frame k is the law's
+/// step k, the law is told each step which frame the plant applied (its `echo_seq`,
+/// [`Law::note_applied`]). A clean line is bit for bit the direct step.
+pub fn run_faulty(
+    s: &Scenario,
+    out: &Path,
+    progress: bool,
+    faults: ActuationFaults,
+) -> anyhow::Result<SimOutcome> {
     let n = s.graph.followers.len();
     anyhow::ensure!(
         n <= MAX_DG,
         "at most {MAX_DG} DGs per run, the scenario has {n}"
     );
     let mut plant = Plant::new(&s.plant)?;
+    let mut line = DelayLine::new(faults, &plant, s.period_s())?;
     let mut law = s.build_law();
     let attack: Attack = s.build_attack();
     let h = s.period_s();
@@ -113,8 +128,6 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
     let mut law_in = vec![Measurement::default(); n];
     let mut rates = vec![(0.0, 0.0); n];
     let mut mu = vec![(0.0, 0.0); n];
-    let mut u_f = vec![0.0; n];
-    let mut u_v = vec![0.0; n];
     let mut summary = Summary {
         law: format!("{:?}", s.law.kind).to_lowercase(),
         attack: s.attack_label(),
@@ -147,6 +160,9 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
         for (dst, m) in law_in.iter_mut().zip(&meas) {
             *dst = law_measurement(m);
         }
+        if k > 0 {
+            law.note_applied(crate::delay::lag(k as u32 - 1, line.echo(), k as u32));
+        }
         let r = law.step(t, h, &law_in, false, &mut rates);
         summary.clamp_events += r.clamps as u64;
         summary.nonfinite_events += r.nonfinite as u64;
@@ -154,8 +170,6 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
         let mut row = StepRow::new(t, n);
         for i in 0..n {
             row.dg[i] = DgRow::new(&PlantValues::from(&meas[i]), law.output(i), mu[i]);
-            u_f[i] = rates[i].0 + mu[i].0;
-            u_v[i] = rates[i].1 + mu[i].1;
         }
         if !rec.record(&row)? {
             summary.nonfinite_events += 1;
@@ -165,8 +179,8 @@ pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcom
             summary.diverged_at_s = Some(t);
             break;
         }
-        plant.set_rates(&u_f, &u_v);
-        if let Err(e) = plant.advance(h) {
+        line.offer(k, k as u32, &rates);
+        if let Err(e) = line.advance(&mut plant, k, &mu) {
             summary.diverged = true;
             summary.diverged_reason = Some(format!("plant: {e}"));
             summary.diverged_at_s = Some(t + h);

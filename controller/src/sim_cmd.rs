@@ -4,6 +4,7 @@ use crate::law::{Discretisation, LawKind};
 use crate::plot;
 use crate::scenario::{Overrides, Scenario};
 use crate::sim;
+use plant_model::actuation::ActuationFaults;
 use plant_model::attack::Preset;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -35,6 +36,9 @@ pub struct ScenarioArgs {
     /// Implicit step: predict the last observed actuation residual (true/false).
     #[arg(long)]
     pub predict_actuation: Option<bool>,
+    /// Implicit step: the delay-aware discretisation (true/false; docs/law.md).
+    #[arg(long)]
+    pub delay_compensation: Option<bool>,
     /// Output directory.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
@@ -52,7 +56,11 @@ impl ScenarioArgs {
             log_every: self.log_every,
             predict_actuation: self.predict_actuation,
         };
-        Ok(Scenario::load(&self.scenario)?.with(&o)?)
+        let mut s = Scenario::load(&self.scenario)?.with(&o)?;
+        if let Some(d) = self.delay_compensation {
+            s.law.delay_compensation = d;
+        }
+        Ok(s)
     }
 }
 
@@ -67,11 +75,20 @@ pub struct SimArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Deterministic actuation link: `delay-periods=D,delay-us=U,jitter-us=J,loss=P,seed=S`
+    /// (any subset; `plant_model::actuation`), the same model as lockstep `sil --faults`.
+    #[arg(long)]
+    pub faults: Option<ActuationFaults>,
 }
 
-fn run_one(s: &Scenario, out: &std::path::Path, plots: bool) -> anyhow::Result<sim::SimOutcome> {
+fn run_one(
+    s: &Scenario,
+    out: &std::path::Path,
+    plots: bool,
+    faults: ActuationFaults,
+) -> anyhow::Result<sim::SimOutcome> {
     let progress = std::io::stderr().is_terminal();
-    let outcome = sim::run(s, out, progress)?;
+    let outcome = sim::run_faulty(s, out, progress, faults)?;
     if plots {
         let label = format!(
             "{} law, {} attack",
@@ -119,8 +136,9 @@ pub fn print_summary(out: &std::path::Path, s: &crate::report::Summary) {
 
 pub fn run(a: &SimArgs) -> anyhow::Result<()> {
     let s = a.scenario.load()?;
+    let faults = a.faults.unwrap_or_default();
     if !a.compare {
-        run_one(&s, &a.scenario.out, !a.no_plots)?;
+        run_one(&s, &a.scenario.out, !a.no_plots, faults)?;
         return Ok(());
     }
     let conv = s.clone().with(&Overrides {
@@ -131,8 +149,13 @@ pub fn run(a: &SimArgs) -> anyhow::Result<()> {
         law: Some(LawKind::Resilient),
         ..Default::default()
     })?;
-    let c = run_one(&conv, &a.scenario.out.join("conventional"), !a.no_plots)?;
-    let r = run_one(&res, &a.scenario.out.join("resilient"), !a.no_plots)?;
+    let c = run_one(
+        &conv,
+        &a.scenario.out.join("conventional"),
+        !a.no_plots,
+        faults,
+    )?;
+    let r = run_one(&res, &a.scenario.out.join("resilient"), !a.no_plots, faults)?;
     if !a.no_plots {
         let path = a.scenario.out.join("compare.png");
         plot::plot_compare(&path, &c.series, &r.series)

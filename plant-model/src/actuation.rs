@@ -260,7 +260,8 @@ impl DelayLine {
             if newer {
                 self.applied_seq = Some(p.seq);
                 let n = self.n_dg;
-                self.applied.copy_from_slice(&self.rates[i * n..(i + 1) * n]);
+                self.applied
+                    .copy_from_slice(&self.rates[i * n..(i + 1) * n]);
                 self.stats.applied += 1;
             } else {
                 self.stats.overtaken += 1;
