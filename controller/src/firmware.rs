@@ -118,6 +118,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     /// Realtime on-frame: plant time in whole periods, and the last `t_sim` it was taken from.
     plant_periods: u64,
     last_t_sim: Option<f64>,
+    /// Lockstep: the `t_sim` of the last frame that moved time on.
+    lockstep_t_sim: Option<f64>,
     have_frame: bool,
     steps_limit: u64,
     telemetry: TelemetryTx<Telemetry>,
@@ -190,6 +192,7 @@ impl<L: Transport> FirmwareCycle<L> {
             last_plant_seq: 0,
             plant_periods: 0,
             last_t_sim: None,
+            lockstep_t_sim: None,
             have_frame: false,
             steps_limit: p.steps_limit,
             telemetry: p.telemetry,
@@ -410,9 +413,15 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         let lockstep = self.clocking == (Clocking::OnFrame { resend: true });
         let repeated = self.counts.frames_ok > 0 && self.plant.seq(&self.rx) == self.last_plant_seq;
         // In lockstep only the answer to our last frame moves time on; an answer to an older
-        // one (a resend crossed the reply) carries nothing new.
-        let stale_echo =
-            lockstep && self.plant.echo_seq(&self.rx) != Some(self.seq.wrapping_sub(1));
+        // one (a resend crossed the reply) carries nothing new. With `t_sim` in the map that
+        // is a frame whose plant time moved on (its echo may name an older frame of ours: the
+        // plant's actuation has a delay); without, one echoing our last frame.
+        let stale_echo = lockstep
+            && match (self.plant.t_sim(&self.rx), self.lockstep_t_sim) {
+                (Some(ts), Some(prev)) => ts <= prev,
+                (Some(_), None) => false,
+                (None, _) => self.plant.echo_seq(&self.rx) != Some(self.seq.wrapping_sub(1)),
+            };
         if got && (repeated || stale_echo) {
             self.counts.repeated_frames += 1;
             got = false;
@@ -449,11 +458,26 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         };
         if status == FrameStatus::Ok {
             let seq = self.plant.seq(&self.rx);
-            // A plant frame that did not see our last frame applied: the last period's residual
-            // cannot be computed; hold the previous estimate.
-            if self.plant.echo_seq(&self.rx) != Some(self.seq.wrapping_sub(1)) {
+            let echo = self.plant.echo_seq(&self.rx);
+            if echo != Some(self.seq.wrapping_sub(1)) {
                 self.counts.echo_mismatches += 1;
-                self.law.distrust_last_step();
+                // The earlier scheme: the plant did not apply our last frame, so the last
+                // period's residual cannot be computed; hold the previous estimate. The
+                // delay-aware one attributes it to the frame the echo names instead.
+                if !self.law.config().delay_compensation {
+                    self.law.distrust_last_step();
+                }
+            }
+            // Without an echo slot the plant cannot say: assume it applied our last frame.
+            if self.law.config().delay_compensation && self.plant.echo_seq.is_some() {
+                self.law.note_applied(crate::delay::lag(
+                    self.seq.wrapping_sub(1),
+                    echo,
+                    self.counts.law_steps as u32,
+                ));
+            }
+            if lockstep {
+                self.lockstep_t_sim = self.plant.t_sim(&self.rx);
             }
             self.last_plant_seq = seq;
             self.advance_plant_time();

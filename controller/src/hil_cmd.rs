@@ -16,6 +16,7 @@ use anyhow::Context;
 use hil_bridge::link::{Link, LinkConfig, Transport};
 use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::Format;
+use plant_model::actuation::ActuationFaults;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -45,9 +46,12 @@ pub struct SilArgs {
     pub no_plots: bool,
     /// Inject link faults on the controller's link, e.g.
     /// `loss=0.1,dup=0.01,reorder=0.02,jitter-us=2000,corrupt=0.01,seed=7` or `cut=8..8.5`
-    /// (see `docs/reliability.md`); counted in summary.json `link.faults`.
+    /// (see `docs/reliability.md`); counted in summary.json `link.faults`. In lockstep a spec
+    /// of the actuation keys only (`delay-periods=D,delay-us=U,jitter-us=J,loss=P,seed=S`,
+    /// `plant_model::actuation`) goes to the emulator instead, deterministic in plant time:
+    /// the run then equals `resync sim --faults` with the same spec, byte for byte.
     #[arg(long)]
-    pub faults: Option<hil_bridge::fault::FaultSpec>,
+    pub faults: Option<String>,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -400,7 +404,22 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
     crate::rtsys::install_shutdown_signals()?;
-    let result = run_sil_with_faults(&s, a.mode, &out, a.require_rt, a.faults)?;
+    let actuation = match (&a.faults, a.mode) {
+        (Some(f), SilMode::Lockstep) => f.parse::<ActuationFaults>().ok(),
+        _ => None,
+    };
+    let result = match actuation {
+        Some(act) => run_sil_lockstep_actuation(&s, &out, a.require_rt, act)?,
+        None => {
+            let spec = a
+                .faults
+                .as_deref()
+                .map(str::parse::<hil_bridge::fault::FaultSpec>)
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            run_sil_with_faults(&s, a.mode, &out, a.require_rt, spec)?
+        }
+    };
     if !a.no_plots {
         let label = format!(
             "SIL {:?}: {} law, {} attack",
@@ -427,6 +446,17 @@ pub fn run_sil(
     run_sil_with_faults(s, mode, out, require_rt, None)
 }
 
+/// Lockstep [`run_sil`] with the emulator's actuation link faulty (`plant_model::actuation`):
+/// deterministic in plant time, equal to `sim::run_faulty` with the same `faults`.
+pub fn run_sil_lockstep_actuation(
+    s: &Scenario,
+    out: &Path,
+    require_rt: bool,
+    faults: ActuationFaults,
+) -> anyhow::Result<RunResult> {
+    run_sil_inner(s, SilMode::Lockstep, out, require_rt, None, faults)
+}
+
 /// [`run_sil`] with the controller's link wrapped in a [`hil_bridge::fault::FaultyTransport`]
 /// when `faults` is given.
 pub fn run_sil_with_faults(
@@ -436,6 +466,17 @@ pub fn run_sil_with_faults(
     require_rt: bool,
     faults: Option<hil_bridge::fault::FaultSpec>,
 ) -> anyhow::Result<RunResult> {
+    run_sil_inner(s, mode, out, require_rt, faults, ActuationFaults::default())
+}
+
+fn run_sil_inner(
+    s: &Scenario,
+    mode: SilMode,
+    out: &Path,
+    require_rt: bool,
+    faults: Option<hil_bridge::fault::FaultSpec>,
+    actuation: ActuationFaults,
+) -> anyhow::Result<RunResult> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = plant_model::emu::EmuConfig::new(
         s.plant.clone(),
@@ -443,6 +484,7 @@ pub fn run_sil_with_faults(
     );
     emu_cfg.attack = s.attack.clone();
     emu_cfg.period_s = s.period_s();
+    emu_cfg.actuation = actuation;
     emu_cfg.mode = match mode {
         SilMode::Realtime => plant_model::emu::EmuMode::Realtime,
         SilMode::Lockstep => plant_model::emu::EmuMode::Lockstep,

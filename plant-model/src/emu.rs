@@ -46,6 +46,7 @@ use hil_bridge::signals::{
 use hil_bridge::wire::Format;
 use serde::{Deserialize, Serialize};
 
+use crate::actuation::{ActuationFaults, DelayLine};
 use crate::attack::{Attack, AttackConfig, AttackError};
 use crate::{DgMeasurement, Plant, PlantError, PlantParams};
 
@@ -162,6 +163,12 @@ pub struct EmuConfig {
     /// all the time: a SCHED_FIFO thread that keeps a core busy is stopped by the kernel for
     /// ≈ 50 ms of every second, and a frame arriving then waits that long. Default false.
     pub paced_controller: bool,
+    /// Lockstep: the deterministic actuation link (`crate::actuation`): run frame k's rates
+    /// reach the plant through a [`DelayLine`] (delay in plant periods and µs, jitter, loss by
+    /// seed) and `echo_seq` names the frame acting at the end of each period — the same model
+    /// as `resync sim --faults`, so the two stay equal bit for bit. Default clean (the frame
+    /// acts at once, as before).
+    pub actuation: ActuationFaults,
 }
 
 impl EmuConfig {
@@ -184,6 +191,7 @@ impl EmuConfig {
             spin_s: DEFAULT_SPIN_S,
             reply: Reply::AfterStep,
             paced_controller: false,
+            actuation: ActuationFaults::default(),
         }
     }
 }
@@ -379,6 +387,8 @@ pub struct Emulator {
     last_seq: Option<u32>,
     /// Seq of the last lockstep frame that advanced the plant.
     last_advanced: Option<u32>,
+    /// Lockstep with `actuation` faults: the delay line the rates pass through.
+    line: Option<DelayLine>,
     report: EmuReport,
 }
 
@@ -440,6 +450,9 @@ impl Emulator {
                     key: "paced_controller",
                 });
             }
+            if !cfg.actuation.is_clean() {
+                return Err(EmuError::LockstepOnly { key: "actuation" });
+            }
         }
         cfg.plant.validate()?;
         let n = cfg.plant.dg.len();
@@ -455,6 +468,9 @@ impl Emulator {
             Ok(s) if s >= 1 => {}
             _ => return Err(period_err),
         }
+        let line = (!cfg.actuation.is_clean())
+            .then(|| DelayLine::new(cfg.actuation, &plant, cfg.period_s))
+            .transpose()?;
         let attack = Attack::new(&cfg.attack, n)?;
         let pmap = cfg
             .plant_map
@@ -552,6 +568,7 @@ impl Emulator {
             sent: 0,
             last_seq: None,
             last_advanced: None,
+            line,
             report,
         })
     }
@@ -670,6 +687,24 @@ impl Emulator {
     fn step(&mut self, zero: bool) -> bool {
         let t = self.time();
         self.attack.eval(t, &mut self.buf.mu);
+        if let Some(line) = self.line.as_mut() {
+            // Lockstep through the delay line: this frame (zero rates for fail-safe) joins
+            // the line, which integrates the period with whatever has arrived.
+            if zero {
+                self.buf.u.iter_mut().for_each(|u| *u = (0.0, 0.0));
+            }
+            line.offer(self.k, self.last_seq.unwrap_or(0), &self.buf.u);
+            return match line.advance(&mut self.plant, self.k, &self.buf.mu) {
+                Ok(()) => {
+                    self.k += 1;
+                    true
+                }
+                Err(e) => {
+                    self.report.plant_error = Some(format!("at t = {t} s: {e}"));
+                    false
+                }
+            };
+        }
         let b = &mut self.buf;
         for i in 0..b.u.len() {
             let (uf, uv) = if zero { (0.0, 0.0) } else { b.u[i] };
@@ -706,7 +741,12 @@ impl Emulator {
             put(s, self.k as f64 * self.cfg.period_s);
         }
         if let Some(s) = l.echo_seq {
-            put(s, self.last_seq.map_or(NO_ECHO, f64::from));
+            // Through a delay line the echo names the frame acting now, not the last taken.
+            let echo = match &self.line {
+                Some(line) => line.echo(),
+                None => self.last_seq,
+            };
+            put(s, echo.map_or(NO_ECHO, f64::from));
         }
         for (slots, m) in l.dg.iter().zip(self.buf.meas.iter()) {
             put(slots.omega, m.omega);
