@@ -184,6 +184,9 @@ pub struct Summary {
     pub phi_v_max: f64,
     /// Engineering clamps of the law that changed a value (φ_max, rate limit, setpoint band).
     pub clamp_events: u64,
+    /// Law time of the last step with a clamp event, s (`resync sim`; none without one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub last_clamp_s: Option<f64>,
     /// True when the clamps acted at least once per controller step on average: the law is
     /// riding its engineering limits, not controlling (the explicit discretisation at 1 kHz).
     pub clamp_saturated: bool,

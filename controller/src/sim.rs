@@ -165,6 +165,9 @@ pub fn run_faulty(
         }
         let r = law.step(t, h, &law_in, false, &mut rates);
         summary.clamp_events += r.clamps as u64;
+        if r.clamps > 0 {
+            summary.last_clamp_s = Some(t);
+        }
         summary.nonfinite_events += r.nonfinite as u64;
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);

@@ -1,0 +1,98 @@
+//! Issue 11's "must show" on a link with transport delay and loss: the paper scenario
+//! (Table 1, 20 s, bands on t ≥ 6 s) through the deterministic actuation link of
+//! `plant_model::actuation`, in `resync sim` (which lockstep SIL equals byte for byte with the
+//! same faults: `tests/tests/delay_lockstep.rs`). Nothing here reads a clock.
+
+use controller::report::Summary;
+use controller::scenario::{Overrides, Scenario};
+use controller::sim;
+use plant_model::actuation::ActuationFaults;
+
+/// The link specs of the issue.
+const SPECS: [&str; 4] = [
+    "delay-periods=1",
+    "delay-periods=2",
+    "delay-us=200",
+    "delay-periods=1,loss=0.1",
+];
+
+fn run(rate_hz: f64, spec: &str, delay_compensation: bool) -> Summary {
+    let mut s = Scenario::paper()
+        .with(&Overrides {
+            rate_hz: Some(rate_hz),
+            ..Default::default()
+        })
+        .unwrap();
+    s.law.delay_compensation = delay_compensation;
+    let faults: ActuationFaults = spec.parse().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    sim::run_faulty(&s, dir.path(), false, faults)
+        .unwrap()
+        .summary
+}
+
+/// freq_dev_max ≤ 0.05 Hz, v_od ∈ [327, 353] V, no clamp event after t = 1 s.
+fn assert_bands(s: &Summary, what: &str) {
+    assert!(!s.diverged, "{what}: {:?}", s.diverged_reason);
+    assert!(
+        s.freq_dev_max_hz <= 0.05,
+        "{what}: freq_dev_max {} Hz",
+        s.freq_dev_max_hz
+    );
+    assert!(
+        s.vod_min_v >= 327.0 && s.vod_max_v <= 353.0,
+        "{what}: v_od [{}, {}] V",
+        s.vod_min_v,
+        s.vod_max_v
+    );
+    assert!(
+        s.last_clamp_s.map_or(true, |t| t < 1.0),
+        "{what}: clamp event at t = {:?} s ({} in all)",
+        s.last_clamp_s,
+        s.clamp_events
+    );
+}
+
+#[test]
+fn delay_aware_law_holds_the_bands_at_1khz() {
+    for spec in SPECS {
+        assert_bands(&run(1000.0, spec, true), &format!("1 kHz {spec}"));
+    }
+}
+
+#[test]
+fn delay_aware_law_holds_the_bands_at_10khz() {
+    for spec in SPECS {
+        assert_bands(&run(10_000.0, spec, true), &format!("10 kHz {spec}"));
+    }
+}
+
+/// The earlier scheme (`delay_compensation = false`) loses the band with one period of delay:
+/// the bands above are the new discretisation's doing.
+#[test]
+fn earlier_scheme_loses_the_band_with_one_period_of_delay() {
+    let s = run(1000.0, "delay-periods=1", false);
+    assert!(
+        s.freq_dev_max_hz > 0.05 || s.vod_max_v > 353.0 || s.vod_min_v < 327.0,
+        "freq_dev_max {} Hz, v_od [{}, {}] V",
+        s.freq_dev_max_hz,
+        s.vod_min_v,
+        s.vod_max_v
+    );
+}
+
+/// On a clean link the delay-aware law is no worse than the earlier scheme's figures
+/// (issue 11: 1 kHz ≤ 0.0104 Hz, spread ≤ 0.1 %, 10 kHz ≤ 0.0063 Hz), and touches no clamp at
+/// 1 kHz, start-up included.
+#[test]
+fn clean_link_figures_are_no_worse() {
+    let s1 = run(1000.0, "", true);
+    let old = run(1000.0, "", false);
+    assert!(!s1.diverged);
+    assert!(s1.freq_dev_max_hz <= 0.0104, "{}", s1.freq_dev_max_hz);
+    assert!(s1.freq_dev_max_hz <= old.freq_dev_max_hz + 1e-5);
+    assert!(s1.sharing_spread_pct <= 0.1, "{}", s1.sharing_spread_pct);
+    assert_eq!(s1.clamp_events, 0, "clamps at {:?}", s1.last_clamp_s);
+    let s10 = run(10_000.0, "", true);
+    assert!(s10.freq_dev_max_hz <= 0.0063, "{}", s10.freq_dev_max_hz);
+}
