@@ -32,8 +32,10 @@
 //! # Modes
 //! `periodic`: the executor's own clock starts each cycle. `on-frame`: each OP5650 frame starts a
 //! cycle; the executor polls a [`FrameSource`] from `expected − spin` until `expected + budget`,
-//! and if no frame came the cycle runs anyway (trigger [`Trigger::Timeout`], counted as an
-//! overrun) so the watchdogs see the silence. After a frame, the next expected arrival is
+//! and if no frame came the cycle runs anyway (trigger [`Trigger::Timeout`]) so the watchdogs
+//! see the silence. A timeout is the plant's silence, not our lateness: it is not an overrun
+//! (the link watchdog judges silence; the overrun streak only the controller's own deadline
+//! misses). After a frame, the next expected arrival is
 //! `woke + period` (the plant's clock leads); after a timeout it is `expected + period`, unless
 //! the timed-out cycle ended past that (the thread itself was stalled): then it is
 //! `end + period` and the expectations the stall swallowed count as overruns, so a stall never
@@ -627,7 +629,9 @@ impl<C: Clock> Executor<C> {
                 return RunEnd::StopFlag;
             }
             let woke = self.clock.now();
-            let missed = late + u64::from(!got);
+            // Only our own lateness: a cycle that ended past the next expected arrival, or
+            // the expectations a stall swallowed; a timeout (plant silence) is no overrun.
+            let missed = late;
             self.stats.add_overruns(missed);
             let tick = Tick {
                 k,

@@ -74,6 +74,8 @@ pub struct CycleCounts {
     pub resends: u64,
     /// Plant frames that repeated the last one's sequence (ignored).
     pub repeated_frames: u64,
+    /// Loops whose estimated attack passed the actuator's authority (`crate::authority`).
+    pub authority_events: u64,
     /// Plant frames whose echo_seq was not our last frame (it arrived late or was lost).
     pub echo_mismatches: u64,
     /// Plant frames refused because their echo_seq names no frame we sent in this run: they
@@ -524,6 +526,11 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 );
                 self.counts.clamp_events += r.clamps as u64;
                 self.counts.nonfinite_events += r.nonfinite as u64;
+                if let Some(e) = r.authority {
+                    self.counts.authority_events += 1;
+                    let f = e.which == crate::authority::ActuatorLoop::Frequency;
+                    self.watchdog.on_authority(now, e.dg, f);
+                }
                 self.counts.law_steps += 1;
                 stepped = true;
             }

@@ -17,6 +17,7 @@
 //! ([`AdaptiveGain::advance_exact`]); [`Discretisation::Explicit`] is forward Euler of eqs
 //! 20–21, kept so users can watch it fail at the paper's gains.
 
+use crate::authority::{ActuatorLoop, AuthorityEvent, AuthorityMonitor};
 use crate::delay::{RateHistory, HISTORY};
 use crate::graph::Graph;
 use serde::{Deserialize, Serialize};
@@ -273,12 +274,15 @@ pub struct AgentOutput {
 }
 
 /// Counts from one step; the caller accumulates them into the run's summary.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepReport {
     /// Engineering clamps that changed a value (φ_max, rate_max, setpoint band).
     pub clamps: u32,
     /// Non-finite intermediate values replaced by a zero rate.
     pub nonfinite: u32,
+    /// A loop whose estimated attack passed the actuator's authority in this step (the first
+    /// if several; [`crate::authority`]).
+    pub authority: Option<AuthorityEvent>,
 }
 
 /// The adaptive pair (φ, φ̂) of one agent and one loop (eqs 20–21).
@@ -370,6 +374,8 @@ struct AgentState {
     last: LastStep,
     /// The rates sent, newest first (delay-aware step).
     sent: RateHistory,
+    /// Whether the estimated attack passed the rate limit ([`crate::authority`]).
+    authority: AuthorityMonitor,
 }
 
 /// The law over N agents: validated configuration, graph, and per-agent state, all sized once
@@ -416,6 +422,7 @@ impl Law {
             },
             last: LastStep::default(),
             sent: RateHistory::default(),
+            authority: AuthorityMonitor::default(),
         };
         let two_pi = 2.0 * std::f64::consts::PI;
         Ok(Law {
@@ -573,6 +580,23 @@ impl Law {
             let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
             let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
             let (r_f, r_v) = self.actuation_residual(i, &meas[i]);
+            if self.agents[i].last.valid && self.cfg.predict_actuation {
+                let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
+                let mon = &mut self.agents[i].authority;
+                for (which, r, lim, l) in [
+                    (0, r_f, lim.0, ActuatorLoop::Frequency),
+                    (1, r_v, lim.1, ActuatorLoop::Voltage),
+                ] {
+                    if mon.observe(which, r, lim) && report.authority.is_none() {
+                        report.authority = Some(AuthorityEvent {
+                            t_s: t,
+                            dg: i + 1,
+                            which: l,
+                            rate_max: lim,
+                        });
+                    }
+                }
+            }
             // Delay-aware: what the rates in flight, plus the residual over their periods,
             // move the own setpoint by (per unit h) before this step's rate acts.
             let aware = self.delay_aware();

@@ -2,6 +2,7 @@
 //! (`shared/paper/resilient-secondary-control.tex`), its communication graph, the
 //! fixed-period loop and watchdogs, and the pieces of the `resync` binary.
 
+pub mod authority;
 pub mod bench_cmd;
 pub mod delay;
 pub mod executor;

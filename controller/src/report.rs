@@ -187,6 +187,9 @@ pub struct Summary {
     /// Law time of the last step with a clamp event, s (`resync sim`; none without one).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub last_clamp_s: Option<f64>,
+    /// Loops whose estimated attack passed the actuator's authority, when
+    /// (`crate::authority`; `resync sim`, the SIL runs raise it as a watchdog transition).
+    pub authority_exceeded: Vec<crate::authority::AuthorityEvent>,
     /// True when the clamps acted at least once per controller step on average: the law is
     /// riding its engineering limits, not controlling (the explicit discretisation at 1 kHz).
     pub clamp_saturated: bool,

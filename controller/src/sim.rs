@@ -168,6 +168,9 @@ pub fn run_faulty(
         if r.clamps > 0 {
             summary.last_clamp_s = Some(t);
         }
+        if let Some(e) = r.authority {
+            summary.authority_exceeded.push(e);
+        }
         summary.nonfinite_events += r.nonfinite as u64;
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);

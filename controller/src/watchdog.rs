@@ -380,6 +380,10 @@ pub enum State {
     FailSafe,
     OnTime,
     Degraded,
+    /// The law's estimated attack is within what the rate clamps let it cancel.
+    WithinAuthority,
+    /// … and past it, for one DG's loop (`crate::authority`).
+    BeyondAuthority,
 }
 
 impl From<LinkState> for State {
@@ -402,6 +406,8 @@ impl State {
             State::FailSafe => "fail_safe",
             State::OnTime => "on_time",
             State::Degraded => "degraded",
+            State::WithinAuthority => "within_authority",
+            State::BeyondAuthority => "beyond_authority",
         }
     }
 }
@@ -429,6 +435,12 @@ pub enum Reason {
     },
     /// SIGINT/SIGTERM.
     Shutdown,
+    /// DG `dg` (from 1): the estimated attack on its frequency (or voltage) loop passed the
+    /// rate limit (`crate::authority`).
+    BeyondAuthority {
+        dg: u8,
+        frequency: bool,
+    },
 }
 
 impl fmt::Display for Reason {
@@ -446,6 +458,11 @@ impl fmt::Display for Reason {
             Reason::OverrunStreak { cycles } => write!(f, "{cycles} consecutive overruns"),
             Reason::OnTimeAgain { cycles } => write!(f, "{cycles} consecutive on-time cycles"),
             Reason::Shutdown => f.write_str("shutdown signal"),
+            Reason::BeyondAuthority { dg, frequency } => write!(
+                f,
+                "DG{dg} {} attack estimate beyond the rate limit",
+                if frequency { "frequency" } else { "voltage" }
+            ),
         }
     }
 }
@@ -655,6 +672,22 @@ impl Watchdog {
                 });
             }
         }
+    }
+
+    /// Records that DG `dg`'s loop passed the actuator's authority (`crate::authority`): a
+    /// transition within → beyond authority with that reason, once per DG and loop (the law
+    /// reports each once). The link state and reaction do not change: the law keeps
+    /// cancelling what it can. O(1), no allocation.
+    pub fn on_authority(&mut self, now: Nanos, dg: usize, frequency: bool) {
+        self.push(Transition {
+            t: now,
+            from: State::WithinAuthority,
+            to: State::BeyondAuthority,
+            reason: Reason::BeyondAuthority {
+                dg: dg.min(u8::MAX as usize) as u8,
+                frequency,
+            },
+        });
     }
 
     /// Enters FailSafe now (the SIGINT/SIGTERM path) and returns its reaction. O(1).

@@ -96,3 +96,44 @@ fn clean_link_figures_are_no_worse() {
     let s10 = run(10_000.0, "", true);
     assert!(s10.freq_dev_max_hz <= 0.0063, "{}", s10.freq_dev_max_hz);
 }
+
+/// Past the actuator's authority: Table 1's μ_v4 = e^{0.45t} passes rate_max = 2·10⁴ V/s at
+/// t = ln(2·10⁴)/0.45 ≈ 22 s. A 30 s run reports it for DG4's voltage loop within a few
+/// periods of the crossing (read off the scenario's own attack), and the 20 s run reports none.
+#[test]
+fn attack_beyond_the_actuator_is_reported_with_time_and_dg() {
+    let s = Scenario::paper()
+        .with(&Overrides {
+            duration_s: Some(30.0),
+            ..Default::default()
+        })
+        .unwrap();
+    let attack = s.build_attack();
+    let n = s.graph.followers.len();
+    let lim = s.law.voltage.rate_max;
+    let mut mu = vec![(0.0, 0.0); n];
+    let h = s.period_s();
+    let crossing = (0..s.steps())
+        .map(|k| k as f64 * h)
+        .find(|&t| {
+            attack.eval(t, &mut mu);
+            mu[3].1.abs() >= lim
+        })
+        .expect("the attack passes the limit within 30 s");
+    let dir = tempfile::tempdir().unwrap();
+    let sum = sim::run(&s, dir.path(), false).unwrap().summary;
+    let e = sum
+        .authority_exceeded
+        .iter()
+        .find(|e| e.dg == 4 && e.which == controller::authority::ActuatorLoop::Voltage)
+        .expect("DG4 voltage reported");
+    assert!(
+        e.t_s >= crossing && e.t_s <= crossing + 0.05,
+        "detected at {} s, crossing at {crossing} s",
+        e.t_s
+    );
+    assert!(sum.authority_exceeded.iter().all(|e| e.t_s >= crossing));
+    let json = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+    assert!(json.contains("authority_exceeded"));
+    assert!(run(1000.0, "", true).authority_exceeded.is_empty());
+}

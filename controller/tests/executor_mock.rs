@@ -255,11 +255,12 @@ fn on_frame_mode_starts_on_frames_and_times_out_on_silence() {
             "{tick:?} {at:?}"
         );
     }
-    // The lost frame: the cycle ran at expected + budget, counted as an overrun.
+    // The lost frame: the cycle ran at expected + budget. Plant silence is not our deadline
+    // miss: no overrun (issue 11).
     assert_eq!(t[3].deadline, Nanos(t[2].woke.0 + P));
     assert_eq!(t[3].woke, Nanos(t[3].deadline.0 + 500_000));
-    assert_eq!((t[3].skipped, t[3].overruns), (1, 1));
-    assert_eq!(ex.summary().overruns, 1);
+    assert_eq!((t[3].skipped, t[3].overruns), (0, 0));
+    assert_eq!(ex.summary().overruns, 0);
     assert!(clock.now() > T0);
 }
 
@@ -323,8 +324,9 @@ fn on_frame_stall_after_a_timeout_is_skipped_not_worked_off_in_a_burst() {
         assert!(w[1].woke.0 - w[0].woke.0 >= P, "{:?}", w);
     }
     assert_eq!(t[1].deadline, Nanos(t[0].woke.0 + 50 * P + P));
-    // The 50 swallowed expectations (and the timeout itself) are overruns.
-    assert_eq!(t[1].skipped, 50 + 1);
+    // The 50 expectations the stall swallowed are overruns (the timeout itself, plant
+    // silence, is not).
+    assert_eq!(t[1].skipped, 50);
 }
 
 /// A cycle that never gets a frame; its first cycle takes `stall`, the others nothing.
