@@ -58,6 +58,9 @@ pub enum BenchWhat {
     Jitter(JitterArgs),
     /// Controller ⇄ op5650-emu round trip through the echo slots, beside a bare UDP ping-pong
     Rtt(RttArgs),
+    /// The law's tolerance map: delay × loss × jitter through the deterministic actuation link,
+    /// heat maps of freq_dev_max and the worst v_od excursion, delay-aware and earlier law
+    Tolerance(crate::tolerance::ToleranceArgs),
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -125,6 +128,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     match &a.what {
         BenchWhat::Jitter(j) => jitter(j),
         BenchWhat::Rtt(r) => rtt(r),
+        BenchWhat::Tolerance(t) => crate::tolerance::run(t),
     }
 }
 

@@ -21,4 +21,5 @@ pub mod sim;
 pub mod sim_cmd;
 pub mod soak_cmd;
 pub mod telemetry;
+pub mod tolerance;
 pub mod watchdog;
