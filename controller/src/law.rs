@@ -504,7 +504,8 @@ impl Law {
     }
 
     /// The actuation residual r = (x_k − x_{k−1})/h − u_{k−1} of agent i (frequency, voltage),
-    /// limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
+    /// with u_{k−1−L} the rate the plant applied and the mean of the last two periods when
+    /// delay-aware, limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
     /// reset or when prediction is off. O(1).
     fn actuation_residual(&self, i: usize, m: &Measurement) -> (f64, f64) {
         let last = &self.agents[i].last;
@@ -529,10 +530,21 @@ impl Law {
                 0.0
             }
         };
-        (
+        let now = (
             r(m.omega_n, last.omega_n, u_f, self.cfg.frequency.rate_max),
             r(m.v_n, last.v_n, u_v, self.cfg.voltage.rate_max),
-        )
+        );
+        if self.delay_aware() {
+            // Averaged with the last estimate: a switch of rate inside the period (a fractional
+            // or jittered delay, invisible in the echo) adds δ(u_{k−2} − u_{k−1}) to r, of
+            // alternating sign; the two-period mean cancels it and lags μ by h/2 (docs/law.md).
+            (
+                0.5 * (now.0 + last.residual.0),
+                0.5 * (now.1 + last.residual.1),
+            )
+        } else {
+            now
+        }
     }
 
     /// ξ_i of eq 9 (frequency) or eq 11 (voltage) from the measurements. O(degree).
