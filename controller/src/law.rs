@@ -504,16 +504,16 @@ impl Law {
     }
 
     /// The actuation residual r = (x_k − x_{k−1})/h − u_{k−1} of agent i (frequency, voltage),
-    /// with u_{k−1−L} the rate the plant applied and the mean of the last two periods when
-    /// delay-aware, limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
+    /// with u_{k−1−L} the rate the plant applied and averaged with the last estimate when
+    /// delay-aware (returned first; the period's own value second), limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
     /// reset or when prediction is off. O(1).
-    fn actuation_residual(&self, i: usize, m: &Measurement) -> (f64, f64) {
+    fn actuation_residual(&self, i: usize, m: &Measurement) -> ((f64, f64), (f64, f64)) {
         let last = &self.agents[i].last;
         if !(self.cfg.predict_actuation && self.cfg.discretisation == Discretisation::Implicit) {
-            return (0.0, 0.0);
+            return ((0.0, 0.0), (0.0, 0.0));
         }
         if !last.valid {
-            return last.residual;
+            return (last.residual, last.residual);
         }
         // The rate the plant integrated over the last period: ours `lag` frames back
         // (delay-aware), else the last one we sent.
@@ -535,15 +535,17 @@ impl Law {
             r(m.v_n, last.v_n, u_v, self.cfg.voltage.rate_max),
         );
         if self.delay_aware() {
-            // Averaged with the last estimate: a switch of rate inside the period (a fractional
-            // or jittered delay, invisible in the echo) adds δ(u_{k−2} − u_{k−1}) to r, of
-            // alternating sign; the two-period mean cancels it and lags μ by h/2 (docs/law.md).
-            (
+            // Averaged with the last estimate, r̄_k = ½(r_k + r̄_{k−1}): a switch of rate inside
+            // the period (a fractional or jittered delay, invisible in the echo) adds
+            // δ(u_{k−2} − u_{k−1}) to r, of alternating sign, which the mean cancels; it lags
+            // a smooth μ by about h (docs/law.md).
+            let mean = (
                 0.5 * (now.0 + last.residual.0),
                 0.5 * (now.1 + last.residual.1),
-            )
+            );
+            (mean, now)
         } else {
-            now
+            (now, now)
         }
     }
 
@@ -591,13 +593,13 @@ impl Law {
         for i in 0..self.agents.len() {
             let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
             let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
-            let (r_f, r_v) = self.actuation_residual(i, &meas[i]);
+            let ((r_f, r_v), (raw_f, raw_v)) = self.actuation_residual(i, &meas[i]);
             if self.agents[i].last.valid && self.cfg.predict_actuation {
                 let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
                 let mon = &mut self.agents[i].authority;
                 for (which, r, lim, l) in [
-                    (0, r_f, lim.0, ActuatorLoop::Frequency),
-                    (1, r_v, lim.1, ActuatorLoop::Voltage),
+                    (0, raw_f, lim.0, ActuatorLoop::Frequency),
+                    (1, raw_v, lim.1, ActuatorLoop::Voltage),
                 ] {
                     if mon.observe(which, r, lim) && report.authority.is_none() {
                         report.authority = Some(AuthorityEvent {
