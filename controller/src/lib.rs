@@ -8,6 +8,8 @@
 
 #![deny(unsafe_code)]
 
+pub mod authority;
+pub mod delay;
 pub mod divergence;
 pub mod executor;
 pub mod firmware;

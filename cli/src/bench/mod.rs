@@ -40,6 +40,7 @@ mod probe;
 mod rtt;
 mod sil;
 mod stats;
+pub mod tolerance;
 
 pub use cyclictest::parse_cyclictest_json;
 pub use jitter::jitter;
@@ -61,6 +62,9 @@ pub enum BenchWhat {
     Jitter(JitterArgs),
     /// Controller ⇄ op5650-emu round trip through the echo slots, beside a bare UDP ping-pong
     Rtt(RttArgs),
+    /// The law's tolerance map: delay × loss × jitter through the deterministic actuation link,
+    /// heat maps of freq_dev_max and the worst v_od excursion, delay-aware and earlier law
+    Tolerance(tolerance::ToleranceArgs),
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -128,5 +132,6 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     match &a.what {
         BenchWhat::Jitter(j) => jitter(j),
         BenchWhat::Rtt(r) => rtt(r),
+        BenchWhat::Tolerance(t) => tolerance::run(t),
     }
 }
