@@ -136,7 +136,7 @@ pub fn run_faulty(
         if k > 0 {
             law.note_applied(controller::delay::lag(k as u32 - 1, line.echo(), k as u32));
         }
-        let r = law.step(t, h, &law_in, false, &mut rates);
+        let r = law.step(t, h, &law_in, &mut rates);
         summary.clamp_events += r.clamps as u64;
         if r.clamps > 0 {
             summary.last_clamp_s = Some(t);

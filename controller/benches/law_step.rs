@@ -149,12 +149,12 @@ fn bench(c: &mut Criterion) {
         let mut t = 0.0;
         for _ in 0..iters / 10 {
             t += dt;
-            black_box(law.step(t, dt, &meas, false, &mut rates));
+            black_box(law.step(t, dt, &meas, &mut rates));
         }
         let t0 = Instant::now();
         for _ in 0..iters {
             t += dt;
-            black_box(law.step(black_box(t), dt, black_box(&meas), false, &mut rates));
+            black_box(law.step(black_box(t), dt, black_box(&meas), &mut rates));
         }
         let ns = t0.elapsed().as_nanos() as f64 / iters as f64;
         println!(
@@ -183,7 +183,7 @@ fn bench(c: &mut Criterion) {
             |b, meas| {
                 b.iter(|| {
                     t += dt;
-                    black_box(law.step(black_box(t), dt, black_box(meas), false, &mut rates))
+                    black_box(law.step(black_box(t), dt, black_box(meas), &mut rates))
                 })
             },
         );

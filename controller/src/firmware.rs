@@ -519,7 +519,6 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                     t,
                     dt,
                     &self.meas[..self.n],
-                    false,
                     &mut self.rates[..self.n],
                 );
                 self.counts.clamp_events += r.clamps as u64;

@@ -17,227 +17,16 @@
 //! ([`AdaptiveGain::advance_exact`]); [`Discretisation::Explicit`] is forward Euler of eqs
 //! 20–21, kept so users can watch it fail at the paper's gains.
 
+mod config;
+mod terms;
+
+pub use config::{Discretisation, EtaForm, LawConfig, LawError, LawKind, LoopConfig};
+pub use terms::{compensation, eta, implicit_error, AdaptiveGain};
+
 use crate::authority::{ActuatorLoop, AuthorityEvent, AuthorityMonitor};
 use crate::delay::{RateHistory, HISTORY};
 use crate::graph::Graph;
-use serde::{Deserialize, Serialize};
-
-/// Which law runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LawKind {
-    /// Eqs 9 and 11.
-    Conventional,
-    /// Eqs 20–21.
-    Resilient,
-}
-
-/// How the continuous law is turned into a step.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Discretisation {
-    /// Own-agent implicit step (closed form) plus exact φ/φ̂ update. Default.
-    Implicit,
-    /// Forward Euler of eqs 9, 11, 20, 21 with measured ξ.
-    Explicit,
-}
-
-/// The form of η(t) in Γ = ξ·e^φ/(|ξ| + η). The paper's text says η = e^{−α}, a constant; its
-/// proof (after eq 25) uses η = e^{−αt²}, which decays as Theorem 1 needs (|μ|·η → 0).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum EtaForm {
-    /// η = e^{−α} (the case-study text).
-    Constant,
-    /// η = e^{−αt²} (the proof). Default.
-    Gaussian,
-    /// η = e^{−αt}.
-    Exponential,
-}
-
-/// Gains and engineering limits of one loop (frequency or voltage) — the same for every DG.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LoopConfig {
-    /// c_i of eqs 9/11 (paper: c_f = 20, c_v = 10).
-    pub c: f64,
-    /// Adaptation gain β_i of eqs 20–21 (paper: β_f = 350, β_v = 20).
-    pub beta: f64,
-    /// α_i of η(t) (paper: 0.01).
-    pub alpha: f64,
-    /// υ_i, the leakage of φ towards φ̂ in eqs 20–21 (open in the paper; default 0.3).
-    pub upsilon: f64,
-    /// κ_i, the rate at which φ̂ follows φ (open in the paper; default 5).
-    pub kappa: f64,
-    /// φ(0), positive as the paper asks (open; default 1).
-    pub phi0: f64,
-    /// φ̂(0) ≤ φ(0) so that φ̃(0) = φ(0) − φ̂(0) ≥ 0 as the proof asks (open; default 0).
-    pub phi_hat0: f64,
-    /// The form of η(t).
-    pub eta: EtaForm,
-    /// Floor on η(t), keeping Γ's boundary layer finite when e^{−αt²} underflows.
-    pub eta_min: f64,
-    /// Clamp φ ≤ φ_max so e^φ stays finite (engineering; counted).
-    pub phi_max: f64,
-    /// Clamp |u| ≤ rate_max (rad/s² or V/s; engineering; counted).
-    pub rate_max: f64,
-    /// Setpoint band [lo, hi] in Hz (frequency loop) or V (voltage loop): the law never asks
-    /// the setpoint to move further out of it (engineering; counted).
-    pub band: [f64; 2],
-}
-
-impl LoopConfig {
-    /// The paper's frequency loop (c_f = 20, β_f = 350, α = 0.01) with documented choices.
-    pub fn paper_frequency() -> Self {
-        LoopConfig {
-            c: 20.0,
-            beta: 350.0,
-            alpha: 0.01,
-            upsilon: 0.3,
-            kappa: 5.0,
-            phi0: 1.0,
-            phi_hat0: 0.0,
-            eta: EtaForm::Gaussian,
-            eta_min: 1e-6,
-            phi_max: 12.0,
-            rate_max: 2.0e3,
-            band: [57.0, 63.0],
-        }
-    }
-
-    /// The paper's voltage loop (c_v = 10, β_v = 20, α = 0.01) with documented choices.
-    pub fn paper_voltage() -> Self {
-        LoopConfig {
-            c: 10.0,
-            beta: 20.0,
-            band: [300.0, 380.0],
-            rate_max: 2.0e4,
-            ..Self::paper_frequency()
-        }
-    }
-
-    /// Refuses an unusable loop at load, naming `prefix.key` and the reason.
-    pub fn validate(&self, prefix: &str) -> Result<(), LawError> {
-        let positive = [
-            ("c", self.c),
-            ("beta", self.beta),
-            ("alpha", self.alpha),
-            ("kappa", self.kappa),
-            ("eta_min", self.eta_min),
-            ("rate_max", self.rate_max),
-        ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(LawError::new(prefix, key, v, "must be finite and > 0"));
-            }
-        }
-        if !(self.upsilon.is_finite() && self.upsilon >= 0.0) {
-            return Err(LawError::new(
-                prefix,
-                "upsilon",
-                self.upsilon,
-                "must be finite and ≥ 0",
-            ));
-        }
-        if !(self.phi0.is_finite() && self.phi0 > 0.0) {
-            return Err(LawError::new(
-                prefix,
-                "phi0",
-                self.phi0,
-                "must be > 0 (paper, after eq 21)",
-            ));
-        }
-        if !(self.phi_hat0.is_finite() && self.phi_hat0 <= self.phi0) {
-            return Err(LawError::new(
-                prefix,
-                "phi_hat0",
-                self.phi_hat0,
-                "must be finite and ≤ phi0 (φ̃(0) ≥ 0, appendix)",
-            ));
-        }
-        if !(self.phi_max.is_finite() && self.phi_max >= self.phi0 && self.phi_max <= 50.0) {
-            return Err(LawError::new(
-                prefix,
-                "phi_max",
-                self.phi_max,
-                "must lie in [phi0, 50] so e^φ stays finite",
-            ));
-        }
-        if !(self.band[0].is_finite() && self.band[1].is_finite() && self.band[0] < self.band[1]) {
-            return Err(LawError::new(
-                prefix,
-                "band",
-                self.band[0],
-                "needs finite lo < hi",
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// The law section of a scenario.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LawConfig {
-    pub kind: LawKind,
-    pub discretisation: Discretisation,
-    /// Implicit step only: predict the own setpoint at the end of the step with the actuation
-    /// residual observed in the last step, r = (x_k − x_{k−1})/h − u_{k−1} (whatever the
-    /// actuator added to our rate, eq 5+), so the one-step delay of a sampled controller does not
-    /// leave an offset of h·μ. The cancelling itself is still Γ's (|Γ| < e^φ). Default true.
-    pub predict_actuation: bool,
-    /// Implicit step only: the delay-aware discretisation (`docs/law.md`, beyond the paper).
-    /// The residual is attributed to the rate the plant applied (named by its `echo_seq`, see
-    /// [`Law::note_applied`]), the own setpoint is predicted over the rates still in flight,
-    /// φ/φ̂ are driven by the predicted post-step error and advance only on consistent
-    /// periods. `false` is the earlier scheme (residual against our last rate, adaptation by
-    /// the measured |ξ|). Default true.
-    #[serde(default = "default_true")]
-    pub delay_compensation: bool,
-    pub frequency: LoopConfig,
-    pub voltage: LoopConfig,
-}
-
-fn default_true() -> bool {
-    true
-}
-
-impl LawConfig {
-    pub fn paper(kind: LawKind) -> Self {
-        LawConfig {
-            kind,
-            discretisation: Discretisation::Implicit,
-            predict_actuation: true,
-            delay_compensation: true,
-            frequency: LoopConfig::paper_frequency(),
-            voltage: LoopConfig::paper_voltage(),
-        }
-    }
-
-    pub fn validate(&self) -> Result<(), LawError> {
-        self.frequency.validate("law.frequency")?;
-        self.voltage.validate("law.voltage")
-    }
-}
-
-/// A refused law configuration: the key, its value and the reason.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{key} = {value}: {reason}")]
-pub struct LawError {
-    pub key: String,
-    pub value: f64,
-    pub reason: &'static str,
-}
-
-impl LawError {
-    fn new(prefix: &str, key: &str, value: f64, reason: &'static str) -> Self {
-        LawError {
-            key: format!("{prefix}.{key}"),
-            value,
-            reason,
-        }
-    }
-}
+use serde::Serialize;
 
 /// What the law reads of one DG each step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -285,72 +74,6 @@ pub struct StepReport {
     pub authority: Option<AuthorityEvent>,
 }
 
-/// The adaptive pair (φ, φ̂) of one agent and one loop (eqs 20–21).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AdaptiveGain {
-    pub phi: f64,
-    pub phi_hat: f64,
-}
-
-impl AdaptiveGain {
-    /// Exact discretisation of the linear pair φ̇ = β(|ξ| − υ(φ − φ̂)), φ̂̇ = κ(φ − φ̂) with |ξ|
-    /// held over the step (zero-order hold). With φ̃ = φ − φ̂ and s = κφ + βυφ̂ the pair splits
-    /// into φ̃̇ = β|ξ| − λφ̃ (λ = βυ + κ) and ṡ = κβ|ξ| (the appendix's eq for φ̃), both solved in
-    /// closed form. O(1).
-    pub fn advance_exact(&mut self, abs_xi: f64, g: &LoopConfig, h: f64) {
-        let lambda = g.beta * g.upsilon + g.kappa;
-        let tilde = self.phi - self.phi_hat;
-        let decay = (-lambda * h).exp();
-        let tilde_next = tilde * decay + g.beta * abs_xi / lambda * (1.0 - decay);
-        let s_next =
-            g.kappa * self.phi + g.beta * g.upsilon * self.phi_hat + g.kappa * g.beta * abs_xi * h;
-        self.phi = (s_next + g.beta * g.upsilon * tilde_next) / lambda;
-        self.phi_hat = (s_next - g.kappa * tilde_next) / lambda;
-    }
-
-    /// Forward Euler of the same pair. O(1).
-    pub fn advance_euler(&mut self, abs_xi: f64, g: &LoopConfig, h: f64) {
-        let tilde = self.phi - self.phi_hat;
-        self.phi += h * g.beta * (abs_xi - g.upsilon * tilde);
-        self.phi_hat += h * g.kappa * tilde;
-    }
-}
-
-/// η(t) of eqs 20–21 in the configured form, floored at `eta_min`. O(1).
-pub fn eta(g: &LoopConfig, t: f64) -> f64 {
-    let e = match g.eta {
-        EtaForm::Constant => (-g.alpha).exp(),
-        EtaForm::Gaussian => (-g.alpha * t * t).exp(),
-        EtaForm::Exponential => (-g.alpha * t).exp(),
-    };
-    e.max(g.eta_min)
-}
-
-/// Γ = ξ·e^φ/(|ξ| + η) (eqs 20–21). O(1).
-#[inline]
-pub fn compensation(xi: f64, e_phi: f64, eta: f64) -> f64 {
-    xi * e_phi / (xi.abs() + eta)
-}
-
-/// The implicit own-agent step: the error ξ̃ at the end of the step that satisfies
-/// ξ̃ = ξ − a·(ξ̃ + Γ(ξ̃)), a = c_i·d_i·h, i.e. ξ̃(1 + a) + a·E·ξ̃/(|ξ̃| + η) = ξ with E = e^φ.
-/// ξ̃ has the sign of ξ and r = |ξ̃| is the positive root of
-/// (1 + a)r² + ((1 + a)η + aE − |ξ|)r − |ξ|η = 0, computed without cancellation. O(1).
-pub fn implicit_error(xi: f64, a: f64, e_phi: f64, eta: f64) -> f64 {
-    let m = xi.abs();
-    let b = (1.0 + a) * eta + a * e_phi - m;
-    let disc = (b * b + 4.0 * (1.0 + a) * m * eta).sqrt();
-    let r = if b >= 0.0 {
-        if m == 0.0 {
-            0.0
-        } else {
-            2.0 * m * eta / (b + disc)
-        }
-    } else {
-        (disc - b) / (2.0 * (1.0 + a))
-    };
-    r.copysign(xi)
-}
 
 /// What an agent remembers of its last step, for the actuation residual.
 #[derive(Clone, Copy, Debug, Default)]
@@ -577,7 +300,7 @@ impl Law {
 
     /// One control step for every agent: reads `meas` (one per DG, validated finite by the
     /// caller's watchdog), the law's time `t` (s) and step `dt` (s); writes the rates
-    /// (u_fi, u_vi) into `rates`. `freeze_adaptation` holds φ and φ̂ (the watchdog's *Holding*).
+    /// (u_fi, u_vi) into `rates`. (In Holding and FailSafe the law is not stepped at all.)
     /// The delay-aware step also reads the lag of [`Law::note_applied`]. O(N·(degree + lag)),
     /// lag < [`HISTORY`]; no allocation, no lock, no clock. A non-finite intermediate never
     /// leaves: that agent's rate is set to 0 and counted.
@@ -586,7 +309,6 @@ impl Law {
         t: f64,
         dt: f64,
         meas: &[Measurement],
-        freeze_adaptation: bool,
         rates: &mut [(f64, f64)],
     ) -> StepReport {
         let mut report = StepReport::default();
@@ -622,7 +344,7 @@ impl Law {
                 (0.0, 0.0)
             };
             // φ/φ̂ advance only on a period whose data are consistent (delay-aware).
-            let freeze = freeze_adaptation || (aware && !self.agents[i].last.valid);
+            let freeze = aware && !self.agents[i].last.valid;
             let (u_f, gamma_f) = self.loop_rate(
                 i,
                 Loop::Frequency,
@@ -828,7 +550,7 @@ mod tests {
     fn conventional_explicit_step_matches_hand_computation() {
         let mut law = two_agents(LawKind::Conventional, Discretisation::Explicit);
         let mut rates = [(0.0, 0.0); 2];
-        law.step(0.0, 1e-3, &meas(), false, &mut rates);
+        law.step(0.0, 1e-3, &meas(), &mut rates);
         // ξ_f1 = 20·[1·(ω_n2 − ω_n1) + 2·(ω_ref − ω_1)] = 20·[−0.5 + 2·1.0] = 30
         // ξ_f2 = 20·[1·(ω_n1 − ω_n2)] = 20·0.5 = 10
         // ξ_v1 = 10·[(348 − 345) + 2·(340 − 335)] = 130, ξ_v2 = 10·(345 − 348) = −30
@@ -843,7 +565,7 @@ mod tests {
         let mut law = two_agents(LawKind::Resilient, Discretisation::Explicit);
         let mut rates = [(0.0, 0.0); 2];
         let t = 2.0;
-        law.step(t, 1e-3, &meas(), false, &mut rates);
+        law.step(t, 1e-3, &meas(), &mut rates);
         // Γ = ξ e^φ0 /(|ξ| + e^{−α t²}), φ0 = 1, α = 0.01.
         let eta = (-0.01f64 * 4.0).exp();
         let e = 1f64.exp();
@@ -857,29 +579,10 @@ mod tests {
     }
 
     #[test]
-    fn implicit_error_solves_its_equation() {
-        for &(xi, a, e, eta) in &[
-            (30.0, 0.06, 2.7, 0.96),
-            (-5.0, 0.02, 8000.0, 0.02),
-            (1e-9, 0.04, 1e5, 1e-6),
-            (250.0, 0.004, 1.0, 0.5),
-        ] {
-            let x = implicit_error(xi, a, e, eta);
-            let residual = x * (1.0 + a) + a * e * x / (x.abs() + eta) - xi;
-            assert!(
-                residual.abs() <= 1e-9 * xi.abs().max(1.0),
-                "{xi} {a} {e} {eta}: {residual}"
-            );
-            assert_eq!(x.signum(), xi.signum());
-        }
-        assert_eq!(implicit_error(0.0, 0.1, 10.0, 0.1), 0.0);
-    }
-
-    #[test]
     fn implicit_conventional_is_backward_euler_on_own_state() {
         let mut law = two_agents(LawKind::Conventional, Discretisation::Implicit);
         let mut rates = [(0.0, 0.0); 2];
-        law.step(0.0, 1e-3, &meas(), false, &mut rates);
+        law.step(0.0, 1e-3, &meas(), &mut rates);
         // a = c·d·h: agent 1 has d = 1 + 2 = 3.
         assert_relative_eq!(
             rates[0].0,
@@ -894,30 +597,21 @@ mod tests {
     }
 
     #[test]
-    fn exact_adaptation_matches_fine_euler() {
-        let g = LoopConfig::paper_frequency();
-        let mut exact = AdaptiveGain {
-            phi: 1.0,
-            phi_hat: 0.0,
-        };
-        let mut fine = exact;
-        exact.advance_exact(0.3, &g, 1e-2);
-        for _ in 0..100_000 {
-            fine.advance_euler(0.3, &g, 1e-7);
-        }
-        assert_relative_eq!(exact.phi, fine.phi, epsilon = 1e-5);
-        assert_relative_eq!(exact.phi_hat, fine.phi_hat, epsilon = 1e-5);
-    }
-
-    #[test]
-    fn freeze_holds_adaptation() {
+    fn adaptation_holds_on_a_period_whose_data_are_not_consistent() {
         let mut law = two_agents(LawKind::Resilient, Discretisation::Implicit);
+        assert!(law.config().delay_compensation);
         let mut rates = [(0.0, 0.0); 2];
         let before = law.adaptive(0);
-        law.step(1.0, 1e-3, &meas(), true, &mut rates);
+        // The first step has no previous period to check: φ, φ̂ hold.
+        law.step(1.0, 1e-3, &meas(), &mut rates);
         assert_eq!(law.adaptive(0), before);
-        law.step(1.0, 1e-3, &meas(), false, &mut rates);
-        assert_ne!(law.adaptive(0), before);
+        law.step(1.001, 1e-3, &meas(), &mut rates);
+        let moved = law.adaptive(0);
+        assert_ne!(moved, before);
+        // A missed frame (or a lag the history cannot cover) distrusts the last period.
+        law.distrust_last_step();
+        law.step(1.002, 1e-3, &meas(), &mut rates);
+        assert_eq!(law.adaptive(0), moved);
     }
 
     #[test]
@@ -926,21 +620,10 @@ mod tests {
         let mut m = meas();
         m[1].v_n = f64::NAN;
         let mut rates = [(1.0, 1.0); 2];
-        let r = law.step(1.0, 1e-3, &m, false, &mut rates);
+        let r = law.step(1.0, 1e-3, &m, &mut rates);
         assert!(r.nonfinite >= 1);
         for (f, v) in rates {
             assert!(f.is_finite() && v.is_finite());
         }
-    }
-
-    #[test]
-    fn bad_configuration_names_key() {
-        let mut cfg = LawConfig::paper(LawKind::Resilient);
-        cfg.voltage.kappa = 0.0;
-        let e = cfg.validate().unwrap_err();
-        assert_eq!(e.key, "law.voltage.kappa");
-        cfg.voltage.kappa = 1.0;
-        cfg.frequency.phi_hat0 = 2.0;
-        assert_eq!(cfg.validate().unwrap_err().key, "law.frequency.phi_hat0");
     }
 }

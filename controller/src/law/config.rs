@@ -1,0 +1,237 @@
+//! The law's configuration (the scenario's `[law]` table): which law, its discretisation, and
+//! each loop's gains and engineering limits, validated at load with the key and the reason.
+
+use serde::{Deserialize, Serialize};
+
+/// Which law runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LawKind {
+    /// Eqs 9 and 11.
+    Conventional,
+    /// Eqs 20–21.
+    Resilient,
+}
+
+/// How the continuous law is turned into a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Discretisation {
+    /// Own-agent implicit step (closed form) plus exact φ/φ̂ update. Default.
+    Implicit,
+    /// Forward Euler of eqs 9, 11, 20, 21 with measured ξ.
+    Explicit,
+}
+
+/// The form of η(t) in Γ = ξ·e^φ/(|ξ| + η). The paper's text says η = e^{−α}, a constant; its
+/// proof (after eq 25) uses η = e^{−αt²}, which decays as Theorem 1 needs (|μ|·η → 0).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EtaForm {
+    /// η = e^{−α} (the case-study text).
+    Constant,
+    /// η = e^{−αt²} (the proof). Default.
+    Gaussian,
+    /// η = e^{−αt}.
+    Exponential,
+}
+
+/// Gains and engineering limits of one loop (frequency or voltage) — the same for every DG.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopConfig {
+    /// c_i of eqs 9/11 (paper: c_f = 20, c_v = 10).
+    pub c: f64,
+    /// Adaptation gain β_i of eqs 20–21 (paper: β_f = 350, β_v = 20).
+    pub beta: f64,
+    /// α_i of η(t) (paper: 0.01).
+    pub alpha: f64,
+    /// υ_i, the leakage of φ towards φ̂ in eqs 20–21 (open in the paper; default 0.3).
+    pub upsilon: f64,
+    /// κ_i, the rate at which φ̂ follows φ (open in the paper; default 5).
+    pub kappa: f64,
+    /// φ(0), positive as the paper asks (open; default 1).
+    pub phi0: f64,
+    /// φ̂(0) ≤ φ(0) so that φ̃(0) = φ(0) − φ̂(0) ≥ 0 as the proof asks (open; default 0).
+    pub phi_hat0: f64,
+    /// The form of η(t).
+    pub eta: EtaForm,
+    /// Floor on η(t), keeping Γ's boundary layer finite when e^{−αt²} underflows.
+    pub eta_min: f64,
+    /// Clamp φ ≤ φ_max so e^φ stays finite (engineering; counted).
+    pub phi_max: f64,
+    /// Clamp |u| ≤ rate_max (rad/s² or V/s; engineering; counted).
+    pub rate_max: f64,
+    /// Setpoint band [lo, hi] in Hz (frequency loop) or V (voltage loop): the law never asks
+    /// the setpoint to move further out of it (engineering; counted).
+    pub band: [f64; 2],
+}
+
+impl LoopConfig {
+    /// The paper's frequency loop (c_f = 20, β_f = 350, α = 0.01) with documented choices.
+    pub fn paper_frequency() -> Self {
+        LoopConfig {
+            c: 20.0,
+            beta: 350.0,
+            alpha: 0.01,
+            upsilon: 0.3,
+            kappa: 5.0,
+            phi0: 1.0,
+            phi_hat0: 0.0,
+            eta: EtaForm::Gaussian,
+            eta_min: 1e-6,
+            phi_max: 12.0,
+            rate_max: 2.0e3,
+            band: [57.0, 63.0],
+        }
+    }
+
+    /// The paper's voltage loop (c_v = 10, β_v = 20, α = 0.01) with documented choices.
+    pub fn paper_voltage() -> Self {
+        LoopConfig {
+            c: 10.0,
+            beta: 20.0,
+            band: [300.0, 380.0],
+            rate_max: 2.0e4,
+            ..Self::paper_frequency()
+        }
+    }
+
+    /// Refuses an unusable loop at load, naming `prefix.key` and the reason.
+    pub fn validate(&self, prefix: &str) -> Result<(), LawError> {
+        let positive = [
+            ("c", self.c),
+            ("beta", self.beta),
+            ("alpha", self.alpha),
+            ("kappa", self.kappa),
+            ("eta_min", self.eta_min),
+            ("rate_max", self.rate_max),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(LawError::new(prefix, key, v, "must be finite and > 0"));
+            }
+        }
+        if !(self.upsilon.is_finite() && self.upsilon >= 0.0) {
+            return Err(LawError::new(
+                prefix,
+                "upsilon",
+                self.upsilon,
+                "must be finite and ≥ 0",
+            ));
+        }
+        if !(self.phi0.is_finite() && self.phi0 > 0.0) {
+            return Err(LawError::new(
+                prefix,
+                "phi0",
+                self.phi0,
+                "must be > 0 (paper, after eq 21)",
+            ));
+        }
+        if !(self.phi_hat0.is_finite() && self.phi_hat0 <= self.phi0) {
+            return Err(LawError::new(
+                prefix,
+                "phi_hat0",
+                self.phi_hat0,
+                "must be finite and ≤ phi0 (φ̃(0) ≥ 0, appendix)",
+            ));
+        }
+        if !(self.phi_max.is_finite() && self.phi_max >= self.phi0 && self.phi_max <= 50.0) {
+            return Err(LawError::new(
+                prefix,
+                "phi_max",
+                self.phi_max,
+                "must lie in [phi0, 50] so e^φ stays finite",
+            ));
+        }
+        if !(self.band[0].is_finite() && self.band[1].is_finite() && self.band[0] < self.band[1]) {
+            return Err(LawError::new(
+                prefix,
+                "band",
+                self.band[0],
+                "needs finite lo < hi",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The law section of a scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawConfig {
+    pub kind: LawKind,
+    pub discretisation: Discretisation,
+    /// Implicit step only: predict the own setpoint at the end of the step with the actuation
+    /// residual observed in the last step, r = (x_k − x_{k−1})/h − u_{k−1} (whatever the
+    /// actuator added to our rate, eq 5+), so the one-step delay of a sampled controller does not
+    /// leave an offset of h·μ. The cancelling itself is still Γ's (|Γ| < e^φ). Default true.
+    pub predict_actuation: bool,
+    /// Implicit step only: the delay-aware discretisation (`docs/law.md`, beyond the paper).
+    /// The residual is attributed to the rate the plant applied (named by its `echo_seq`, see
+    /// [`Law::note_applied`]), the own setpoint is predicted over the rates still in flight,
+    /// φ/φ̂ are driven by the predicted post-step error and advance only on consistent
+    /// periods. `false` is the earlier scheme (residual against our last rate, adaptation by
+    /// the measured |ξ|). Default true.
+    #[serde(default = "default_true")]
+    pub delay_compensation: bool,
+    pub frequency: LoopConfig,
+    pub voltage: LoopConfig,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+impl LawConfig {
+    pub fn paper(kind: LawKind) -> Self {
+        LawConfig {
+            kind,
+            discretisation: Discretisation::Implicit,
+            predict_actuation: true,
+            delay_compensation: true,
+            frequency: LoopConfig::paper_frequency(),
+            voltage: LoopConfig::paper_voltage(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), LawError> {
+        self.frequency.validate("law.frequency")?;
+        self.voltage.validate("law.voltage")
+    }
+}
+
+/// A refused law configuration: the key, its value and the reason.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key} = {value}: {reason}")]
+pub struct LawError {
+    pub key: String,
+    pub value: f64,
+    pub reason: &'static str,
+}
+
+impl LawError {
+    fn new(prefix: &str, key: &str, value: f64, reason: &'static str) -> Self {
+        LawError {
+            key: format!("{prefix}.{key}"),
+            value,
+            reason,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_configuration_names_key() {
+        let mut cfg = LawConfig::paper(LawKind::Resilient);
+        cfg.voltage.kappa = 0.0;
+        let e = cfg.validate().unwrap_err();
+        assert_eq!(e.key, "law.voltage.kappa");
+        cfg.voltage.kappa = 1.0;
+        cfg.frequency.phi_hat0 = 2.0;
+        assert_eq!(cfg.validate().unwrap_err().key, "law.frequency.phi_hat0");
+    }
+}
