@@ -1,0 +1,146 @@
+//! One datagram's fate: the [`Draws`] it takes from its direction's random stream, and what
+//! they and the spec of its direction do to it (cut, lost, corrupted or truncated through the
+//! codec, delayed, reordered, duplicated), counted in its direction's [`DirStats`].
+
+use super::rng::{unit, Rng};
+use super::spec::DirFaults;
+use super::stats::DirStats;
+use crate::wire::{Format, Header};
+
+/// The draws of one datagram, taken all at once so each datagram consumes the same amount of
+/// the stream.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Draws {
+    loss: f64,
+    dup: f64,
+    reorder: f64,
+    corrupt: f64,
+    truncate: f64,
+    jitter: [u64; 2],
+    bits: u64,
+    cut_len: u64,
+}
+
+impl Draws {
+    /// The next datagram's draws from `r`: the same number of values whatever then happens
+    /// to the datagram.
+    pub(super) fn take(r: &mut Rng) -> Draws {
+        Draws {
+            loss: unit(r.next()),
+            dup: unit(r.next()),
+            reorder: unit(r.next()),
+            corrupt: unit(r.next()),
+            truncate: unit(r.next()),
+            jitter: [r.next(), r.next()],
+            bits: r.next(),
+            cut_len: r.next(),
+        }
+    }
+}
+
+/// What happened to one offered datagram before queueing.
+pub(super) enum Fate {
+    /// Dropped (already counted).
+    Dropped,
+    /// Travels on, with these copies' delays (the second only if duplicated).
+    Go { delays: [Option<u64>; 2] },
+}
+
+/// Decides a datagram's fate; damages `values` in place (through the codec) when it is
+/// corrupted or truncated, updating `seq`/`header`. O(values), no allocation.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn judge(
+    faults: &DirFaults,
+    st: &mut DirStats,
+    d: &Draws,
+    in_cut: bool,
+    format: Format,
+    bytes: &mut [u8],
+    values: &mut [f64],
+    header: &mut Header,
+) -> Fate {
+    st.offered += 1;
+    if in_cut {
+        st.cut += 1;
+        return Fate::Dropped;
+    }
+    if d.loss < faults.loss {
+        st.lost += 1;
+        return Fate::Dropped;
+    }
+    let corrupt = d.corrupt < faults.corrupt;
+    // Exclusive, so each damaged datagram is counted under one kind.
+    let truncate = !corrupt && d.truncate < faults.truncate;
+    if corrupt || truncate {
+        let n = format
+            .encode(
+                header.seq.unwrap_or(0),
+                header.source,
+                &values[..header.count],
+                bytes,
+            )
+            .unwrap_or_default();
+        let mut len = n;
+        if corrupt && n > 0 {
+            st.corrupted += 1;
+            let mut x = d.bits;
+            for _ in 0..faults.corrupt_bits {
+                let bit = (x % (8 * n as u64)) as usize;
+                bytes[bit / 8] ^= 1 << (bit % 8);
+                x = x.rotate_left(17).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (x >> 7);
+            }
+        }
+        if truncate {
+            st.truncated += 1;
+            len = if n == 0 {
+                0
+            } else {
+                (d.cut_len % n as u64) as usize
+            };
+        }
+        match format.decode(&bytes[..len], values) {
+            Ok(h) => {
+                *header = h;
+                if truncate {
+                    st.truncate_accepted += 1;
+                } else {
+                    st.corrupt_accepted += 1;
+                }
+            }
+            Err(_) => {
+                if truncate {
+                    st.truncate_refused += 1;
+                } else {
+                    st.corrupt_refused += 1;
+                }
+                return Fate::Dropped;
+            }
+        }
+    }
+    let delay = |j: u64| {
+        let jit = if faults.jitter_us == 0 {
+            0
+        } else {
+            j % (faults.jitter_us * 1000 + 1)
+        };
+        faults.delay_us * 1000 + jit
+    };
+    let mut first = delay(d.jitter[0]);
+    if d.reorder < faults.reorder {
+        st.reordered += 1;
+        first += faults.reorder_us * 1000;
+    }
+    let second = (d.dup < faults.dup).then(|| {
+        st.duplicated += 1;
+        delay(d.jitter[1])
+    });
+    for dl in [Some(first), second].into_iter().flatten() {
+        if dl > 0 {
+            st.delayed += 1;
+            st.max_delay_ns = st.max_delay_ns.max(dl);
+        }
+    }
+    Fate::Go {
+        delays: [Some(first), second],
+    }
+}
