@@ -132,7 +132,6 @@ impl std::error::Error for LinkError {
 
 /// Malformed datagrams by reason (one counter per [`crate::wire::ErrorKind`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-#[allow(missing_docs)]
 pub struct MalformedCounts {
     /// Datagrams refused as [`WireError::Truncated`].
     pub truncated: u64,
