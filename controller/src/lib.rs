@@ -7,6 +7,7 @@
 //! [`rtsys`] alone (the OS requests: scheduling, memory locking, signals).
 
 #![deny(unsafe_code)]
+#![warn(missing_docs)]
 
 pub mod authority;
 pub mod delay;
