@@ -17,7 +17,9 @@ pub const AUTHORITY_STREAK: u32 = 10;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ActuatorLoop {
+    /// The frequency loop (ω, index 0).
     Frequency,
+    /// The voltage loop (v, index 1).
     Voltage,
 }
 
@@ -28,6 +30,7 @@ pub struct AuthorityEvent {
     pub t_s: f64,
     /// DG number, from 1.
     pub dg: usize,
+    /// The loop that passed its authority.
     #[serde(rename = "loop")]
     pub which: ActuatorLoop,
     /// The rate limit the estimate reached (rad/s² or V/s).

@@ -37,7 +37,9 @@ pub mod mode {
 /// What the logger thread receives.
 #[derive(Clone, Copy, Debug)]
 pub enum Telemetry {
+    /// One law step's row for steps.csv (sent after the frame left).
     Step(StepRow),
+    /// A frame sent or received, for the record file.
     Datagram(Datagram),
     /// A watchdog state change, drained from the watchdog's ring every cycle so none is lost.
     Transition(watchdog::Transition),
@@ -57,21 +59,34 @@ pub enum Clocking {
     /// map has it (see [`FirmwareCycle::advance_plant_time`]): a lost frame or a Holding
     /// spell moves the law's time on as the plant's moved, and the run ends when the plant
     /// time covers the duration, not after a number of law steps.
-    OnFrame { resend: bool },
+    OnFrame {
+        /// Lockstep: resend our last frame on a timeout, and t = k·period.
+        resend: bool,
+    },
 }
 
 /// Counters the summary reports.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct CycleCounts {
+    /// Cycles run.
     pub cycles: u64,
+    /// Cycles in which the law stepped (a valid frame and [`Reaction::Run`]).
     pub law_steps: u64,
+    /// Plant frames accepted (new, answering us, finite and in range).
     pub frames_ok: u64,
+    /// Plant frames refused (non-finite, out of range, or a foreign echo).
     pub frames_rejected: u64,
+    /// Cycles with no new plant frame (outside lockstep, which resends instead).
     pub cycles_without_frame: u64,
+    /// Engineering clamps applied by the law (sum of [`crate::law::StepReport::clamps`]).
     pub clamp_events: u64,
+    /// Non-finite law values replaced (sum of [`crate::law::StepReport::nonfinite`]).
     pub nonfinite_events: u64,
+    /// Rates zeroed by the output guard ([`watchdog::sanitize_rates`]) before encoding.
     pub outputs_sanitized: u64,
+    /// Plant restarts the link saw (each resets the law's prediction).
     pub plant_restarts: u64,
+    /// Lockstep: frames sent again after a timeout.
     pub resends: u64,
     /// Plant frames that repeated the last one's sequence (ignored).
     pub repeated_frames: u64,
@@ -135,19 +150,31 @@ pub struct FirmwareCycle<L: Transport = Link> {
 
 /// Everything the cycle is built from.
 pub struct FirmwareParts<L: Transport = Link> {
+    /// The transport to the plant.
     pub link: L,
+    /// Slot layout of the plant frame (≤ [`MAX_VALUES`] values, ≤ `MAX_DG` DGs).
     pub plant: PlantFrameLayout,
+    /// Slot layout of the controller frame (≤ [`MAX_VALUES`] values).
     pub ctrl: ControllerFrameLayout,
+    /// How each plant slot is validated, by slot index (missing slots: finite only).
     pub kinds: Vec<SignalKind>,
+    /// Physical ranges the plant frame's values must lie in.
     pub ranges: InputRanges,
+    /// The control law, sized for the N DGs of the layouts.
     pub law: Law,
+    /// The link and overrun watchdog.
     pub watchdog: Watchdog,
+    /// How cycles start and the law's time is kept.
     pub clocking: Clocking,
+    /// Loop period, s.
     pub period_s: f64,
     /// Stop after this many law steps.
     pub steps_limit: u64,
+    /// The channel to the logger thread.
     pub telemetry: TelemetryTx<Telemetry>,
+    /// Bumped every cycle, for the [`crate::watchdog::Supervisor`].
     pub heartbeat: Heartbeat,
+    /// Our next sequence number, mirrored for the supervisor's fail-safe frame.
     pub seq_mirror: Arc<AtomicU32>,
     /// The divergence envelope (the same as `resync sim`'s).
     pub envelope: Envelope,
@@ -203,14 +230,17 @@ impl<L: Transport> FirmwareCycle<L> {
         }
     }
 
+    /// The counters so far.
     pub fn counts(&self) -> CycleCounts {
         self.counts
     }
 
+    /// The link and overrun watchdog.
     pub fn watchdog(&self) -> &Watchdog {
         &self.watchdog
     }
 
+    /// The transport to the plant (for its statistics).
     pub fn link(&self) -> &L {
         &self.link
     }

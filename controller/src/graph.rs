@@ -69,62 +69,105 @@ impl GraphConfig {
 /// Why a graph configuration was refused; each names the key and the reason.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GraphError {
+    /// No follower was listed.
     #[error("graph.followers: empty")]
     NoFollowers,
+    /// Two followers share the name given.
     #[error("graph.followers: duplicate name `{0}`")]
     DuplicateFollower(String),
+    /// The adjacency matrix is not N×N.
     #[error("graph.adjacency: expected {expected}×{expected}, found {rows} rows (row {row} has {cols} entries)")]
     AdjacencyShape {
+        /// N, the number of followers.
         expected: usize,
+        /// Rows found.
         rows: usize,
+        /// The first row of the wrong length (0-based; `rows` if the row count is wrong).
         row: usize,
+        /// Entries found in that row (0 if the row count is wrong).
         cols: usize,
     },
+    /// An a_ij that is negative or not finite.
     #[error("graph.adjacency[{row}][{col}]: {value} is not a finite non-negative weight")]
-    BadWeight { row: usize, col: usize, value: f64 },
-    #[error("graph.adjacency[{0}][{0}]: a follower cannot listen to itself")]
-    SelfLoop(usize),
-    #[error("graph.leader: none given; containment needs at least one leader")]
-    NoLeaders,
-    #[error("graph.leader `{leader}`.pins.{follower}: no follower of that name")]
-    UnknownPinned { leader: String, follower: String },
-    #[error("graph.leader `{leader}`.pins.{follower}: {gain} is not a finite positive gain")]
-    BadPin {
-        leader: String,
-        follower: String,
-        gain: f64,
-    },
-    #[error("graph.leader `{leader}`: reference {what} = {value} is not finite and positive")]
-    BadReference {
-        leader: String,
-        what: &'static str,
+    BadWeight {
+        /// i, 0-based.
+        row: usize,
+        /// j, 0-based.
+        col: usize,
+        /// The refused weight.
         value: f64,
     },
+    /// a_ii ≠ 0 for the 0-based follower given.
+    #[error("graph.adjacency[{0}][{0}]: a follower cannot listen to itself")]
+    SelfLoop(usize),
+    /// No leader was given.
+    #[error("graph.leader: none given; containment needs at least one leader")]
+    NoLeaders,
+    /// A leader pins a follower name that is not in `followers`.
+    #[error("graph.leader `{leader}`.pins.{follower}: no follower of that name")]
+    UnknownPinned {
+        /// The leader's name.
+        leader: String,
+        /// The unknown follower name.
+        follower: String,
+    },
+    /// A pinning gain g_ik that is not finite and positive.
+    #[error("graph.leader `{leader}`.pins.{follower}: {gain} is not a finite positive gain")]
+    BadPin {
+        /// The leader's name.
+        leader: String,
+        /// The pinned follower's name.
+        follower: String,
+        /// The refused gain.
+        gain: f64,
+    },
+    /// A leader reference (`f_hz` or `v`) that is not finite and positive.
+    #[error("graph.leader `{leader}`: reference {what} = {value} is not finite and positive")]
+    BadReference {
+        /// The leader's name.
+        leader: String,
+        /// The key: `f_hz` or `v`.
+        what: &'static str,
+        /// The refused value (Hz or V).
+        value: f64,
+    },
+    /// Assumption 1 fails for the follower named.
     #[error("graph: Assumption 1 fails: follower `{0}` has no directed path from any leader")]
     Unreachable(String),
+    /// ΣΦ_k (its symmetric part) is not positive definite, against Lemma 1.
     #[error("graph: ΣΦ_k is not positive definite (smallest eigenvalue {min_eigenvalue:.3e})")]
-    NotPositiveDefinite { min_eigenvalue: f64 },
+    NotPositiveDefinite {
+        /// Smallest eigenvalue of the symmetric part of ΣΦ_k.
+        min_eigenvalue: f64,
+    },
 }
 
 /// One incoming edge of the compressed neighbour list: follower `from` with weight a_ij.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Edge {
+    /// j, the 0-based index of the follower listened to.
     pub from: usize,
+    /// a_ij > 0.
     pub weight: f64,
 }
 
 /// One pinning: leader `leader` pins this follower with gain g_ik.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pin {
+    /// k, the 0-based index into [`Graph::leaders`].
     pub leader: usize,
+    /// g_ik > 0.
     pub gain: f64,
 }
 
 /// A validated leader: references in SI units (rad/s, V).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Leader {
+    /// Name used in messages, e.g. `leader5`.
     pub name: String,
+    /// ω_k, the frequency reference, rad/s.
     pub omega_ref: f64,
+    /// v_k, the voltage reference, V.
     pub v_ref: f64,
 }
 
@@ -335,10 +378,12 @@ impl Graph {
         self.edges.len()
     }
 
+    /// Follower names in order (DG i is index i − 1).
     pub fn follower_names(&self) -> &[String] {
         &self.names
     }
 
+    /// The validated leaders, in configuration order.
     pub fn leaders(&self) -> &[Leader] {
         &self.leaders
     }

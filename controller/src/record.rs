@@ -13,7 +13,9 @@
 use crate::time::Nanos;
 use std::io::{self, Read, Write};
 
+/// The first 8 bytes of every session record.
 pub const MAGIC: [u8; 8] = *b"RSYNREC1";
+/// The format version this build writes and reads.
 pub const VERSION: u16 = 1;
 /// Fixed part of the header, before the format name.
 pub const HEADER_FIXED: usize = 40;
@@ -28,7 +30,9 @@ pub const MAX_FORMAT: usize = 64;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum Direction {
+    /// A plant frame, received (byte 0).
     PlantToController = 0,
+    /// A controller frame, sent (byte 1).
     ControllerToPlant = 1,
 }
 
@@ -37,6 +41,7 @@ pub enum Direction {
 pub struct Datagram {
     /// CLOCK_MONOTONIC when it was received or sent.
     pub t: Nanos,
+    /// Received from the plant or sent to it.
     pub direction: Direction,
     len: u16,
     buf: [u8; MAX_DATAGRAM],
@@ -58,6 +63,7 @@ impl Datagram {
         }
     }
 
+    /// The copied bytes (at most [`MAX_DATAGRAM`]).
     pub fn bytes(&self) -> &[u8] {
         &self.buf[..usize::from(self.len)]
     }
@@ -78,7 +84,9 @@ impl std::fmt::Debug for Datagram {
 pub struct Header {
     /// The wire format name (`opal-asyncip`, `villas-binary`, `raw`, …).
     pub format: String,
+    /// Number of DGs N.
     pub n_dg: u16,
+    /// Loop period, ns.
     pub period_ns: u64,
     /// Wall clock at start, ns since the Unix epoch (informative).
     pub start_unix_ns: u64,
@@ -91,31 +99,59 @@ pub struct Header {
 pub struct Entry {
     /// ns since `start_mono_ns`.
     pub t_ns: u64,
+    /// Received from the plant or sent to it.
     pub direction: Direction,
+    /// The datagram as it went on the wire.
     pub bytes: Vec<u8>,
 }
 
 /// Why a file is not a readable session record.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    /// The underlying read failed.
     #[error("I/O: {0}")]
     Io(#[from] io::Error),
+    /// The first 8 bytes are not [`MAGIC`].
     #[error("not a session record: magic {found:02x?}, expected \"RSYNREC1\"")]
-    BadMagic { found: [u8; 8] },
+    BadMagic {
+        /// The bytes found.
+        found: [u8; 8],
+    },
+    /// A version other than [`VERSION`].
     #[error("session record version {found}; this build reads version {VERSION}")]
-    UnsupportedVersion { found: u16 },
+    UnsupportedVersion {
+        /// The version found.
+        found: u16,
+    },
+    /// The file ends inside the header.
     #[error("truncated header: {got} of {needed} bytes")]
-    TruncatedHeader { needed: usize, got: usize },
-    #[error("bad header: {0}")]
-    BadHeader(&'static str),
-    #[error("truncated record at byte {offset}: {got} of {needed} bytes")]
-    Truncated {
-        offset: u64,
+    TruncatedHeader {
+        /// Header bytes expected.
         needed: usize,
+        /// Header bytes present.
         got: usize,
     },
+    /// The header's lengths or format name are inconsistent (the reason given).
+    #[error("bad header: {0}")]
+    BadHeader(&'static str),
+    /// The file ends inside a record.
+    #[error("truncated record at byte {offset}: {got} of {needed} bytes")]
+    Truncated {
+        /// File offset of the record's start.
+        offset: u64,
+        /// Record bytes expected (fixed part and datagram).
+        needed: usize,
+        /// Record bytes present.
+        got: usize,
+    },
+    /// A direction byte other than 0 or 1.
     #[error("record at byte {offset}: direction {value} is neither 0 nor 1")]
-    BadDirection { offset: u64, value: u8 },
+    BadDirection {
+        /// File offset of the record's start.
+        offset: u64,
+        /// The byte found.
+        value: u8,
+    },
 }
 
 /// Writes a session record. Wrap the file in a `BufWriter`.
@@ -177,6 +213,7 @@ impl<W: Write> RecordWriter<W> {
         Ok(())
     }
 
+    /// Records written so far.
     pub fn records(&self) -> u64 {
         self.records
     }
@@ -212,6 +249,7 @@ fn read_full<R: Read>(r: &mut R, buf: &mut [u8]) -> io::Result<usize> {
 }
 
 impl<R: Read> RecordReader<R> {
+    /// Reads and checks the header (magic, version, lengths, UTF-8 format name).
     pub fn new(mut r: R) -> Result<Self, RecordError> {
         let mut head = [0u8; HEADER_FIXED];
         let got = read_full(&mut r, &mut head)?;
@@ -263,6 +301,7 @@ impl<R: Read> RecordReader<R> {
         })
     }
 
+    /// The session header.
     pub fn header(&self) -> &Header {
         &self.header
     }

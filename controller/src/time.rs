@@ -17,12 +17,15 @@ use std::sync::Arc;
 pub struct Nanos(pub u64);
 
 impl Nanos {
+    /// Time zero (also the zero duration).
     pub const ZERO: Nanos = Nanos(0);
 
+    /// `us` microseconds. O(1).
     pub const fn from_us(us: u64) -> Nanos {
         Nanos(us * 1_000)
     }
 
+    /// `ms` milliseconds. O(1).
     pub const fn from_ms(ms: u64) -> Nanos {
         Nanos(ms * 1_000_000)
     }
@@ -33,10 +36,12 @@ impl Nanos {
         Nanos(self.0.saturating_sub(earlier.0))
     }
 
+    /// In seconds, s (the law's unit). O(1).
     pub fn as_secs_f64(self) -> f64 {
         self.0 as f64 * 1e-9
     }
 
+    /// In microseconds, µs (for latency reports). O(1).
     pub fn as_us_f64(self) -> f64 {
         self.0 as f64 * 1e-3
     }
@@ -58,6 +63,7 @@ impl std::ops::Add for Nanos {
 
 /// The source of time and of waiting. O(1), no allocation, no lock in every method.
 pub trait Clock {
+    /// The current time.
     fn now(&self) -> Nanos;
     /// Blocks until at least `t` (may wake late).
     fn sleep_until(&mut self, t: Nanos);
@@ -102,6 +108,7 @@ pub struct MockClock {
 }
 
 impl MockClock {
+    /// A clock standing at `start`, waking on time, each [`relax`](Clock::relax) 1 µs.
     pub fn new(start: Nanos) -> MockClock {
         MockClock {
             now: Arc::new(AtomicU64::new(start.0)),
@@ -109,9 +116,11 @@ impl MockClock {
             relax_step: 1_000,
         }
     }
+    /// Moves time forward by `d` (for every clone).
     pub fn advance(&self, d: Nanos) {
         self.now.fetch_add(d.0, Ordering::SeqCst);
     }
+    /// Sets time to `t` (for every clone; may move it back).
     pub fn set(&self, t: Nanos) {
         self.now.store(t.0, Ordering::SeqCst);
     }
@@ -159,12 +168,14 @@ pub struct Tick {
     pub deadline: Nanos,
     /// When the cycle started.
     pub woke: Nanos,
+    /// The executor's nominal period.
     pub period: Nanos,
     /// Total overruns so far.
     pub overruns: u64,
     /// Deadlines skipped (or frame budgets missed) since the previous cycle; > 0 means the
     /// previous cycle overran.
     pub skipped: u64,
+    /// What started this cycle.
     pub trigger: Trigger,
 }
 

@@ -11,8 +11,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TimingMode {
+    /// A cycle at every deadline `start + k·period` of the executor's own clock.
     #[default]
     Periodic,
+    /// A cycle per arriving frame, or one per missed frame budget (`on-frame`).
     OnFrame,
 }
 
@@ -35,9 +37,11 @@ pub struct ExecutorConfig {
     pub priority: u8,
     /// Pin the RT thread to this CPU.
     pub cpu: Option<usize>,
+    /// Lock all current and future memory (`mlockall`) so the RT thread never page-faults.
     pub mlockall: bool,
     /// Any refused RT request is fatal (otherwise a warning).
     pub require_rt: bool,
+    /// Periodic or on-frame cycles.
     pub mode: TimingMode,
     /// On-frame: how long past the expected arrival to wait for a frame, µs. Default: period/2.
     pub frame_budget_us: Option<u32>,
@@ -61,11 +65,15 @@ impl Default for ExecutorConfig {
 /// [`ExecutorConfig`] checked and resolved to nanoseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Timing {
+    /// Loop period.
     pub period: Nanos,
+    /// Busy-wait window before each deadline (0: sleep all the way).
     pub spin: Nanos,
+    /// On-frame: how long past the expected arrival to wait for a frame.
     pub budget: Nanos,
     /// `spin` is the default rule, not a configured `spin_us`.
     pub spin_default: bool,
+    /// Periodic or on-frame cycles.
     pub mode: TimingMode,
 }
 
@@ -125,6 +133,7 @@ impl ExecutorConfig {
         })
     }
 
+    /// The real-time requests (priority, memory locking, CPU) to make of the OS.
     pub fn rt_request(&self) -> RtRequest {
         RtRequest {
             priority: self.priority,

@@ -59,13 +59,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// What the cycle asks of the executor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CycleControl {
+    /// Run the next cycle.
     Continue,
+    /// Return from [`Executor::run`] with [`RunEnd::CycleStopped`].
     Stop,
 }
 
 /// The work of one period. `run_cycle` must allocate nothing, lock nothing and log nothing;
 /// it reports through the telemetry channel.
 pub trait Cycle {
+    /// Runs one period's work at `tick`; on the real-time path.
     fn run_cycle(&mut self, tick: &Tick) -> CycleControl;
 }
 
@@ -78,6 +81,7 @@ impl<F: FnMut(&Tick) -> CycleControl> Cycle for F {
 /// On-frame mode's trigger: a non-blocking receive. `poll` returns true when a frame has been
 /// taken in (the implementor keeps it for the cycle). Must be O(1), non-blocking, no allocation.
 pub trait FrameSource {
+    /// Tries once to take in a frame at `now`; true if one was taken.
     fn poll(&mut self, now: Nanos) -> bool;
 }
 
@@ -118,6 +122,8 @@ impl<C: Clock> Executor<C> {
         Ok(Self::with_timing(cfg.validate()?, clock))
     }
 
+    /// An executor with already-resolved `timing` (see [`Timing::for_rt`]); pre-allocates the
+    /// statistics. Start-up work.
     pub fn with_timing(timing: Timing, clock: C) -> Self {
         Executor {
             clock,
@@ -127,14 +133,17 @@ impl<C: Clock> Executor<C> {
         }
     }
 
+    /// The timing it runs with.
     pub fn timing(&self) -> Timing {
         self.timing
     }
 
+    /// Timing statistics so far.
     pub fn stats(&self) -> &TimingStats {
         &self.stats
     }
 
+    /// The `timing` object of summary.json. Not for the hot path.
     pub fn summary(&self) -> TimingSummary {
         self.stats.summary()
     }

@@ -29,6 +29,7 @@ impl Default for TimingStats {
 }
 
 impl TimingStats {
+    /// Empty statistics; allocates the three histograms (wake, compute, jitter) once.
     pub fn new() -> TimingStats {
         let h = || {
             let mut h = Histogram::new_with_bounds(1, HIST_MAX_NS, 2).expect("static bounds");
@@ -60,28 +61,33 @@ impl TimingStats {
         self.cycles += 1;
     }
 
-    /// O(1), no allocation.
+    /// Counts `n` more overruns (deadlines skipped). O(1), no allocation.
     #[inline]
     pub fn add_overruns(&mut self, n: u64) {
         self.overruns += n;
     }
 
+    /// Cycles recorded.
     pub fn cycles(&self) -> u64 {
         self.cycles
     }
 
+    /// Overruns counted.
     pub fn overruns(&self) -> u64 {
         self.overruns
     }
 
+    /// Wake latencies (cycle start − deadline), ns.
     pub fn wake_histogram(&self) -> &Histogram<u64> {
         &self.wake
     }
 
+    /// Cycle compute times, ns.
     pub fn compute_histogram(&self) -> &Histogram<u64> {
         &self.compute
     }
 
+    /// Period jitter (|interval between starts − nominal interval|), ns.
     pub fn jitter_histogram(&self) -> &Histogram<u64> {
         &self.jitter
     }
@@ -113,17 +119,23 @@ impl TimingStats {
 /// maxima are exact.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimingSummary {
-    /// Wake latency: cycle start − deadline.
+    /// Wake latency (cycle start − deadline), median, µs.
     pub wake_p50_us: f64,
+    /// Wake latency, 99th percentile, µs.
     pub wake_p99_us: f64,
+    /// Wake latency, 99.9th percentile, µs.
     pub wake_p999_us: f64,
+    /// Wake latency, maximum, µs.
     pub wake_max_us: f64,
-    /// Cycle compute time (start to end of `run_cycle`).
+    /// Cycle compute time (start to end of `run_cycle`), 99th percentile, µs.
     pub cycle_p99_us: f64,
+    /// Cycle compute time, maximum, µs.
     pub cycle_max_us: f64,
-    /// |interval between starts − nominal interval|.
+    /// Period jitter (|interval between starts − nominal interval|), 99th percentile, µs.
     pub jitter_p99_us: f64,
+    /// Deadlines skipped over the run.
     pub overruns: u64,
+    /// Cycles run.
     pub cycles: u64,
 }
 

@@ -160,7 +160,9 @@ impl LoopConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LawConfig {
+    /// Conventional (eqs 9, 11) or resilient (eqs 20–21).
     pub kind: LawKind,
+    /// How the continuous law becomes a step.
     pub discretisation: Discretisation,
     /// Implicit step only: predict the own setpoint at the end of the step with the actuation
     /// residual observed in the last step, r = (x_k − x_{k−1})/h − u_{k−1} (whatever the
@@ -175,7 +177,9 @@ pub struct LawConfig {
     /// the measured |ξ|). Default true.
     #[serde(default = "default_true")]
     pub delay_compensation: bool,
+    /// Gains and limits of the frequency loop (u_f, ω_n).
     pub frequency: LoopConfig,
+    /// Gains and limits of the voltage loop (u_v, V_n).
     pub voltage: LoopConfig,
 }
 
@@ -184,6 +188,8 @@ fn default_true() -> bool {
 }
 
 impl LawConfig {
+    /// The paper's case-study law of `kind`: implicit, delay-aware, with the paper's gains
+    /// ([`LoopConfig::paper_frequency`], [`LoopConfig::paper_voltage`]).
     pub fn paper(kind: LawKind) -> Self {
         LawConfig {
             kind,
@@ -195,6 +201,7 @@ impl LawConfig {
         }
     }
 
+    /// Refuses an unusable configuration at load, naming `law.<loop>.<key>` and the reason.
     pub fn validate(&self) -> Result<(), LawError> {
         self.frequency.validate("law.frequency")?;
         self.voltage.validate("law.voltage")
@@ -205,8 +212,11 @@ impl LawConfig {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{key} = {value}: {reason}")]
 pub struct LawError {
+    /// The full key, e.g. `law.voltage.kappa`.
     pub key: String,
+    /// The refused value (for `band`, its lower end).
     pub value: f64,
+    /// Why it was refused.
     pub reason: &'static str,
 }
 

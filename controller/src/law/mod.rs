@@ -162,10 +162,12 @@ impl Law {
         })
     }
 
+    /// The validated configuration.
     pub fn config(&self) -> &LawConfig {
         &self.cfg
     }
 
+    /// The communication graph.
     pub fn graph(&self) -> &Graph {
         &self.graph
     }

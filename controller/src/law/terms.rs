@@ -7,7 +7,9 @@ use super::config::{EtaForm, LoopConfig};
 /// The adaptive pair (φ, φ̂) of one agent and one loop (eqs 20–21).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptiveGain {
+    /// φ, the adaptive exponent of Γ's amplitude e^φ (eqs 20–21).
     pub phi: f64,
+    /// φ̂, the filtered φ that φ leaks towards (eqs 20–21).
     pub phi_hat: f64,
 }
 
