@@ -1,0 +1,153 @@
+//! The frames on the wire, seen from the plant: a controller frame is received, validated
+//! (length, finite values, `mode` word) and counted, and its rates held (ZOH); the plant frame
+//! is filled from the measurement and sent, or the last one sent again for a duplicate.
+
+use crate::Emulator;
+
+/// Controller `mode` word: sync (lockstep: answer without advancing; realtime: zero rates).
+pub const MODE_SYNC: f64 = 0.0;
+/// Controller `mode` word: run (apply the rates).
+pub const MODE_RUN: f64 = 1.0;
+/// Controller `mode` word: fail-safe (the controller asks for zero rates).
+pub const MODE_FAILSAFE: f64 = 2.0;
+
+/// `echo_seq` sent before any controller frame was taken (the protocol's constant).
+pub use hil_bridge::signals::NO_ECHO;
+
+/// What a validated controller frame asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Cmd {
+    Sync,
+    Run,
+    FailSafe,
+}
+
+/// What one receive produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Taken {
+    Nothing,
+    Valid(u32, Cmd),
+    Rejected,
+}
+
+/// Why a controller frame was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Refusal {
+    Length,
+    NonFinite,
+    Mode,
+}
+
+impl Emulator {
+    /// Validate the frame in `buf.rx[..count]`. O(slots), no allocation.
+    fn validate(&self, count: usize) -> Result<(u32, Cmd), Refusal> {
+        let l = &self.ctrl_layout;
+        if count != l.len {
+            return Err(Refusal::Length);
+        }
+        let v = self.buf.rx.get(..count).ok_or(Refusal::Length)?;
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(Refusal::NonFinite);
+        }
+        let cmd = match l.mode.and_then(|s| v.get(s).copied()) {
+            None => Cmd::Run,
+            Some(m) if m == MODE_RUN => Cmd::Run,
+            Some(m) if m == MODE_SYNC => Cmd::Sync,
+            Some(m) if m == MODE_FAILSAFE => Cmd::FailSafe,
+            Some(_) => return Err(Refusal::Mode),
+        };
+        let seq = v.get(l.seq).copied().unwrap_or(0.0) as u32;
+        Ok((seq, cmd))
+    }
+
+    /// Receive the newest controller frame and validate it; count refusals. No allocation.
+    pub(crate) fn take_frame(&mut self, now_ns: u64) -> Taken {
+        let Some(h) = self.link.recv_latest(now_ns, &mut self.buf.rx) else {
+            return Taken::Nothing;
+        };
+        match self.validate(h.count) {
+            Ok((slot_seq, cmd)) => {
+                // The header's sequence when the format has one (the one the link tracked).
+                let seq = h.seq.unwrap_or(slot_seq);
+                let r = &mut self.report;
+                r.frames_received += 1;
+                match cmd {
+                    Cmd::Sync => r.sync_frames += 1,
+                    Cmd::Run => {}
+                    Cmd::FailSafe => r.failsafe_frames += 1,
+                }
+                Taken::Valid(seq, cmd)
+            }
+            Err(why) => {
+                let r = &mut self.report;
+                r.rejected += 1;
+                match why {
+                    Refusal::Length => r.rejected_length += 1,
+                    Refusal::NonFinite => r.rejected_nonfinite += 1,
+                    Refusal::Mode => r.rejected_mode += 1,
+                }
+                Taken::Rejected
+            }
+        }
+    }
+
+    /// Copy the rates of the frame in `buf.rx` into the held `buf.u`. O(DGs).
+    pub(crate) fn hold_rates(&mut self) {
+        for (u, s) in self.buf.u.iter_mut().zip(self.ctrl_layout.dg.iter()) {
+            let get = |i: usize| self.buf.rx.get(i).copied().unwrap_or(0.0);
+            *u = (get(s.u_f), get(s.u_v));
+        }
+    }
+
+    /// Measure, fill the plant frame, send it with the next plant `seq`. O(slots), no
+    /// allocation.
+    pub(crate) fn send_measurement(&mut self, now_ns: u64) {
+        self.plant.measure(&mut self.buf.meas);
+        let seq = self.sent as u32;
+        let l = &self.plant_layout;
+        let tx = &mut self.buf.tx;
+        let mut put = |slot: usize, v: f64| {
+            if let Some(d) = tx.get_mut(slot) {
+                *d = v;
+            }
+        };
+        put(l.seq, f64::from(seq));
+        if let Some(s) = l.t_sim {
+            put(s, self.k as f64 * self.cfg.period_s);
+        }
+        if let Some(s) = l.echo_seq {
+            // Through a delay line the echo names the frame acting now, not the last taken.
+            let echo = match &self.line {
+                Some(line) => line.echo(),
+                None => self.last_seq,
+            };
+            put(s, echo.map_or(NO_ECHO, f64::from));
+        }
+        for (slots, m) in l.dg.iter().zip(self.buf.meas.iter()) {
+            put(slots.omega, m.omega);
+            put(slots.v_od, m.v_od);
+            put(slots.p, m.p);
+            put(slots.q, m.q);
+            put(slots.omega_n, m.omega_n);
+            put(slots.v_n, m.v_n);
+        }
+        self.link.send_at(seq, &self.buf.tx, now_ns);
+        self.buf.last_tx.copy_from_slice(&self.buf.tx);
+        self.sent += 1;
+    }
+
+    /// Send the last reply again under a new plant `seq` (a duplicate controller frame).
+    pub(crate) fn resend_last(&mut self, now_ns: u64) {
+        if self.sent == 0 {
+            return;
+        }
+        let seq = self.sent as u32;
+        let slot = self.plant_layout.seq;
+        if let Some(d) = self.buf.last_tx.get_mut(slot) {
+            *d = f64::from(seq);
+        }
+        self.link.send_at(seq, &self.buf.last_tx, now_ns);
+        self.sent += 1;
+        self.report.duplicates_replied += 1;
+    }
+}
