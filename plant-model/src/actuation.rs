@@ -135,12 +135,15 @@ impl SplitMix64 {
 /// Counters of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ActuationStats {
+    /// Frames offered to the line ([`DelayLine::offer`]).
     pub offered: u64,
+    /// Frames lost by the `loss` draw (never queued).
     pub lost: u64,
     /// Arrived after a newer frame (never applied).
     pub overtaken: u64,
     /// Dropped because the line was full.
     pub overflow: u64,
+    /// Frames whose rates reached the plant (newest sequence at their arrival).
     pub applied: u64,
 }
 
@@ -195,10 +198,12 @@ impl DelayLine {
         })
     }
 
+    /// The faults this line injects.
     pub fn faults(&self) -> &ActuationFaults {
         &self.faults
     }
 
+    /// The counters so far.
     pub fn stats(&self) -> ActuationStats {
         self.stats
     }
@@ -271,7 +276,7 @@ impl DelayLine {
     }
 
     /// Integrates period `k` (plant steps [k·n, (k+1)·n)): the applied rates plus `mu`
-    /// (μ(t_k), eq 5+), switching to each frame at its arrival step. Without a switch inside
+    /// (μ(t_k), eq 5+, one (μ_f [rad/s²], μ_v [V/s]) pair per DG), switching to each frame at its arrival step. Without a switch inside
     /// the period this is one `set_rates` + `advance(period)`, bit for bit `resync sim`'s
     /// step. O(period steps + Q·DGs), no allocation.
     pub fn advance(
@@ -292,9 +297,10 @@ impl DelayLine {
                 .filter(|&d| d > cursor && d < end)
                 .min()
                 .unwrap_or(end);
-            for i in 0..self.n_dg {
-                self.u_f[i] = self.applied[i].0 + mu[i].0;
-                self.u_v[i] = self.applied[i].1 + mu[i].1;
+            let rates = self.applied.iter().zip(mu);
+            for ((uf, uv), (a, m)) in self.u_f.iter_mut().zip(self.u_v.iter_mut()).zip(rates) {
+                *uf = a.0 + m.0;
+                *uv = a.1 + m.1;
             }
             plant.set_rates(&self.u_f, &self.u_v);
             plant.advance((next - cursor) as f64 * self.step_s)?;

@@ -23,11 +23,24 @@ pub enum Channel {
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Shape {
     /// μ = b.
-    Constant { b: f64 },
+    Constant {
+        /// Offset b, in the channel's unit (rad/s² or V/s).
+        b: f64,
+    },
     /// μ = (a·t)³ + b.
-    Polynomial { a: f64, b: f64 },
+    Polynomial {
+        /// Rate a [1/s] (t in s; the cube is taken in the channel's unit).
+        a: f64,
+        /// Offset b, in the channel's unit (rad/s² or V/s).
+        b: f64,
+    },
     /// μ = e^{ρt} + b.
-    Exponential { rho: f64, b: f64 },
+    Exponential {
+        /// Growth rate ρ [1/s] (t in s; the exponential is taken in the channel's unit).
+        rho: f64,
+        /// Offset b, in the channel's unit (rad/s² or V/s).
+        b: f64,
+    },
 }
 
 impl Shape {
@@ -47,9 +60,11 @@ impl Shape {
 pub struct Signal {
     /// DG number, from 1.
     pub dg: usize,
+    /// The control input attacked (u_fi or u_vi).
     pub channel: Channel,
+    /// Start of the window, absolute plant time [s].
     pub from: f64,
-    /// End of the window; absent means "until the end of the run".
+    /// End of the window [s] (excluded); absent means "until the end of the run".
     #[serde(default = "forever")]
     pub to: f64,
     /// e.g. `shape = { kind = "exponential", rho = 0.25, b = 0.8 }`.
@@ -76,14 +91,19 @@ pub enum Preset {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AttackConfig {
+    /// A built-in set of signals (`preset = "table1"`); `None` for none.
     #[serde(default)]
     pub preset: Option<Preset>,
+    /// Explicit signals (the `[[signal]]` tables), added to the preset's.
     #[serde(default, rename = "signal")]
     pub signals: Vec<Signal>,
 }
 
-/// Table 1 rows: (b of 5–8 s, a and b of 8–12 s, ρ and b of 12–20 s) for μ_f1..μ_f4 then μ_v1..μ_v4.
-const TABLE1: [(Channel, usize, f64, (f64, f64), (f64, f64)); 8] = [
+/// One row of Table 1: channel, DG (from 1), b of 5–8 s, (a, b) of 8–12 s, (ρ, b) of 12–20 s.
+type Table1Row = (Channel, usize, f64, (f64, f64), (f64, f64));
+
+/// Table 1 rows for μ_f1..μ_f4 then μ_v1..μ_v4.
+const TABLE1: [Table1Row; 8] = [
     (Channel::F, 1, 0.5, (0.15, 0.7), (0.25, 0.8)),
     (Channel::F, 2, 0.5, (0.25, 0.6), (0.2, 1.0)),
     (Channel::F, 3, 0.23, (0.35, 0.3), (0.15, 1.4)),
@@ -165,12 +185,32 @@ impl Preset {
 /// A refused attack configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AttackError {
+    /// A signal names a DG the plant does not have.
     #[error("attack.signal[{index}].dg = {dg}: the scenario has DGs 1..={n}")]
-    NoSuchDg { index: usize, dg: usize, n: usize },
+    NoSuchDg {
+        /// The signal, 0-based (presets' signals first).
+        index: usize,
+        /// The DG it names (from 1).
+        dg: usize,
+        /// DGs in the plant.
+        n: usize,
+    },
+    /// A window is empty (`from ≥ to`) or `from` is not finite.
     #[error("attack.signal[{index}]: window from = {from} to = {to} is empty or not a number")]
-    BadWindow { index: usize, from: f64, to: f64 },
+    BadWindow {
+        /// The signal, 0-based (presets' signals first).
+        index: usize,
+        /// Start of the window [s].
+        from: f64,
+        /// End of the window [s].
+        to: f64,
+    },
+    /// A shape parameter (a, b or ρ) is NaN or infinite.
     #[error("attack.signal[{index}]: a shape parameter is not finite")]
-    NonFinite { index: usize },
+    NonFinite {
+        /// The signal, 0-based (presets' signals first).
+        index: usize,
+    },
 }
 
 /// The validated attack: evaluated once per step.

@@ -13,20 +13,36 @@ pub const STATES: usize = 13;
 /// States per DG in the plant vector: the 13 model states + ω_n + V_n.
 pub const BLOCK: usize = 15;
 
+// Indices into one DG's block (the state order of Pogaku 2007; `docs/plant.md`, "Model").
+/// Index of δ [rad]: the angle of this DG's frame against the common frame (δ̇ = ω_i − ω_com).
 pub const DELTA: usize = 0;
+/// Index of P [W]: the low-pass filtered active power (cut-off ω_c).
 pub const P: usize = 1;
+/// Index of Q [var]: the low-pass filtered reactive power (cut-off ω_c).
 pub const Q: usize = 2;
+/// Index of φd [V·s]: the integral of the voltage-loop error v_od* − v_od.
 pub const PHI_D: usize = 3;
+/// Index of φq [V·s]: the integral of the voltage-loop error v_oq* − v_oq.
 pub const PHI_Q: usize = 4;
+/// Index of γd [A·s]: the integral of the current-loop error i_ld* − i_ld.
 pub const GAMMA_D: usize = 5;
+/// Index of γq [A·s]: the integral of the current-loop error i_lq* − i_lq.
 pub const GAMMA_Q: usize = 6;
+/// Index of ild [A]: the filter-inductor current, d axis.
 pub const IL_D: usize = 7;
+/// Index of ilq [A]: the filter-inductor current, q axis.
 pub const IL_Q: usize = 8;
+/// Index of vod [V]: the filter-capacitor (output) voltage, d axis.
 pub const VO_D: usize = 9;
+/// Index of voq [V]: the filter-capacitor (output) voltage, q axis.
 pub const VO_Q: usize = 10;
+/// Index of iod [A]: the coupling-inductor (output) current, d axis.
 pub const IO_D: usize = 11;
+/// Index of ioq [A]: the coupling-inductor (output) current, q axis.
 pub const IO_Q: usize = 12;
+/// Index of ω_n [rad/s]: the frequency setpoint, integrated from ū_f (paper eq 3).
 pub const OMEGA_N: usize = 13;
+/// Index of V_n [V]: the voltage setpoint, integrated from ū_v (paper eq 4).
 pub const V_N: usize = 14;
 
 /// Names of the block's states, for error messages.
@@ -38,26 +54,43 @@ pub const NAMES: [&str; BLOCK] = [
 /// One DG's constants, with the reciprocals the right-hand side needs precomputed.
 #[derive(Clone, Debug)]
 pub struct Dg {
-    pub bus: usize, // 0-based
+    /// Bus the coupling inductor ends at, 0-based (`DgParams::bus` − 1).
+    pub bus: usize,
+    /// P–ω droop gain m_P [rad/(s·W)] (paper eq 1).
     pub m_p: f64,
+    /// Q–v droop gain n_Q [V/var] (paper eq 2).
     pub n_q: f64,
+    /// Power-filter cut-off ω_c [rad/s].
     pub omega_c: f64,
+    /// Output-current feed-forward gain F of the voltage loop [1].
     pub f_ff: f64,
+    /// Voltage-loop proportional gain K_pv [A/V].
     pub kpv: f64,
+    /// Voltage-loop integral gain K_iv [A/(V·s)].
     pub kiv: f64,
+    /// Current-loop proportional gain K_pc [V/A].
     pub kpc: f64,
+    /// Current-loop integral gain K_ic [V/(A·s)].
     pub kic: f64,
+    /// Filter-inductor resistance r_Lf [Ω].
     pub rlf: f64,
+    /// 1/L_f [1/H].
     pub inv_lf: f64,
+    /// 1/C_f [1/F].
     pub inv_cf: f64,
+    /// Coupling-inductor resistance r_Lc [Ω].
     pub rlc: f64,
+    /// 1/L_c [1/H].
     pub inv_lc: f64,
-    /// ω_b·C_f and ω_b·L_f: the cross-coupling terms of the inner loops use the nominal ω_b.
+    /// ω_b·C_f [S]: the voltage loop's cross-coupling term uses the nominal ω_b, not ω_i.
     pub wb_cf: f64,
+    /// ω_b·L_f [Ω]: the current loop's cross-coupling term uses the nominal ω_b, not ω_i.
     pub wb_lf: f64,
 }
 
 impl Dg {
+    /// The constants of one DG from its parameters; `omega_b` = 2π·f_nominal [rad/s] (the
+    /// decoupling terms' ω_b).
     pub fn new(p: &DgParams, omega_b: f64) -> Self {
         Dg {
             bus: p.bus - 1,

@@ -10,6 +10,9 @@
 //!
 //! See `docs/plant.md` for the equations, the step-size argument and the measured figures.
 
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
 pub mod actuation;
 pub mod attack;
 pub mod dg;

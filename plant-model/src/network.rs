@@ -45,13 +45,16 @@ pub struct Branch {
     pub from: usize,
     /// 0-based bus the current enters; `None` for a load (to ground).
     pub to: Option<usize>,
+    /// Series resistance R [Ω].
     pub r: f64,
+    /// 1/L [1/H].
     pub inv_l: f64,
 }
 
 /// Lines and loads (their currents are states, 2 per branch), and the inverse bus matrix.
 #[derive(Clone, Debug)]
 pub struct Network {
+    /// Number of buses.
     pub n_bus: usize,
     /// Lines first, then loads, in parameter order.
     pub branches: Vec<Branch>,

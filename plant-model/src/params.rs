@@ -54,8 +54,11 @@ pub struct DgParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LineParams {
+    /// Free-form label (e.g. `"line12"`).
     pub name: String,
+    /// Bus (1-based) the positive current leaves.
     pub from_bus: usize,
+    /// Bus (1-based) the positive current enters.
     pub to_bus: usize,
     /// Series resistance [Ω].
     pub r_ohm: f64,
@@ -67,7 +70,9 @@ pub struct LineParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoadParams {
+    /// Free-form label (e.g. `"load1"`).
     pub name: String,
+    /// Bus (1-based) the load hangs from.
     pub bus: usize,
     /// Load resistance [Ω].
     pub r_ohm: f64,

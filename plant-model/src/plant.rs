@@ -21,6 +21,7 @@ pub struct DgMeasurement {
     pub f_hz: f64,
     /// Capacitor (terminal) voltage in the DG's frame [V, peak phase]; the droop sets v_od* (eq 2).
     pub v_od: f64,
+    /// Capacitor voltage, q axis, in the DG's frame [V] (the droop's v_oq* = 0).
     pub v_oq: f64,
     /// Low-pass filtered active power P_i [W] (the droop's P).
     pub p: f64,
@@ -231,6 +232,7 @@ impl Plant {
         &self.params
     }
 
+    /// Number of DGs.
     pub fn n_dg(&self) -> usize {
         self.model.n_dg()
     }

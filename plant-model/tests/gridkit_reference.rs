@@ -27,6 +27,8 @@ fn gridkit_params() -> PlantParams {
 }
 
 #[test]
+// The reference values are GridKit's published output, kept digit for digit as it prints them.
+#[allow(clippy::excessive_precision)]
 fn matches_gridkit_reference_state_at_1_s() {
     let plant = Plant::new(&gridkit_params()).unwrap();
     let mut m = [DgMeasurement::default(); 4];

@@ -115,8 +115,8 @@ pub struct EmuConfig {
     /// all the time: a SCHED_FIFO thread that keeps a core busy is stopped by the kernel for
     /// ≈ 50 ms of every second, and a frame arriving then waits that long. Default false.
     pub paced_controller: bool,
-    /// Lockstep: the deterministic actuation link (`crate::actuation`): run frame k's rates
-    /// reach the plant through a [`DelayLine`] (delay in plant periods and µs, jitter, loss by
+    /// Lockstep: the deterministic actuation link (`plant_model::actuation`): run frame k's
+    /// rates reach the plant through a [`DelayLine`](plant_model::actuation::DelayLine) (delay in plant periods and µs, jitter, loss by
     /// seed) and `echo_seq` names the frame acting at the end of each period — the same model
     /// as `resync sim --faults`, so the two stay equal bit for bit. Default clean (the frame
     /// acts at once, as before).
@@ -187,7 +187,7 @@ impl EmuConfig {
 }
 
 /// A configuration the emulator refuses, or a failure to set it up. Found in
-/// [`Emulator::open`], never in the loop.
+/// [`Emulator::open`](crate::Emulator::open), never in the loop.
 #[derive(Debug, thiserror::Error)]
 pub enum EmuError {
     /// Plant parameters refused or the plant could not be built.

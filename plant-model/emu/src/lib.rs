@@ -34,6 +34,9 @@
 //! one `Instant` taken at the start of [`Emulator::run`]; the plant, the attack and the link are
 //! handed the time, as everywhere in resync. See `docs/emulator.md`.
 
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;

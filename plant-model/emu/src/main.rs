@@ -11,6 +11,8 @@
 //! ends (duration done, lockstep idle, or SIGINT/SIGTERM). Exit status: 0 after a clean end,
 //! 1 if the plant diverged, 2 for a configuration error.
 
+#![deny(unsafe_code)]
+
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,8 +22,8 @@ use std::sync::Arc;
 use clap::Parser;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
-use plant_model::attack::{AttackConfig, Preset};
 use op5650_emu::{EmuConfig, EmuMode, Emulator, ExitReason, Reply};
+use plant_model::attack::{AttackConfig, Preset};
 use plant_model::PlantParams;
 
 /// A flag set on SIGINT/SIGTERM (signal-hook's handler only stores to it); the emulator loop

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use crate::config::EmuMode;
 
-/// Why [`run`] / [`Emulator::run`] returned.
+/// Why [`run`](crate::run) / [`Emulator::run`](crate::Emulator::run) returned.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ExitReason {

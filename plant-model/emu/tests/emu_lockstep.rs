@@ -6,8 +6,8 @@ mod emu_common;
 use std::time::Duration;
 
 use emu_common::{assert_bits, start};
-use plant_model::attack::{Attack, AttackConfig, Channel, Shape, Signal};
 use op5650_emu::{EmuMode, ExitReason, MODE_FAILSAFE, MODE_RUN, MODE_SYNC};
+use plant_model::attack::{Attack, AttackConfig, Channel, Shape, Signal};
 use plant_model::{DgMeasurement, Plant, PlantParams};
 
 const H: f64 = 1e-3;
