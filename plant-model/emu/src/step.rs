@@ -9,32 +9,25 @@ impl Emulator {
     pub(crate) fn step(&mut self, zero: bool) -> bool {
         let t = self.time();
         self.attack.eval(t, &mut self.buf.mu);
-        if let Some(line) = self.line.as_mut() {
+        let advanced = if let Some(line) = self.line.as_mut() {
             // Lockstep through the delay line: this frame (zero rates for fail-safe) joins
             // the line, which integrates the period with whatever has arrived.
             if zero {
                 self.buf.u.iter_mut().for_each(|u| *u = (0.0, 0.0));
             }
             line.offer(self.k, self.last_seq.unwrap_or(0), &self.buf.u);
-            return match line.advance(&mut self.plant, self.k, &self.buf.mu) {
-                Ok(()) => {
-                    self.k += 1;
-                    true
-                }
-                Err(e) => {
-                    self.report.plant_error = Some(format!("at t = {t} s: {e}"));
-                    false
-                }
-            };
-        }
-        let b = &mut self.buf;
-        for i in 0..b.u.len() {
-            let (uf, uv) = if zero { (0.0, 0.0) } else { b.u[i] };
-            b.u_f[i] = uf + b.mu[i].0;
-            b.u_v[i] = uv + b.mu[i].1;
-        }
-        self.plant.set_rates(&b.u_f, &b.u_v);
-        match self.plant.advance(self.cfg.period_s) {
+            line.advance(&mut self.plant, self.k, &self.buf.mu)
+        } else {
+            let b = &mut self.buf;
+            for i in 0..b.u.len() {
+                let (uf, uv) = if zero { (0.0, 0.0) } else { b.u[i] };
+                b.u_f[i] = uf + b.mu[i].0;
+                b.u_v[i] = uv + b.mu[i].1;
+            }
+            self.plant.set_rates(&b.u_f, &b.u_v);
+            self.plant.advance(self.cfg.period_s)
+        };
+        match advanced {
             Ok(()) => {
                 self.k += 1;
                 true
