@@ -52,9 +52,11 @@ pub fn sleep_until_ns(t_ns: u64) {
 pub enum Grant {
     /// The configuration did not ask for it.
     NotRequested,
+    /// The kernel did it.
     Granted,
     /// The kernel said no; the `errno` value.
     Refused {
+        /// The `errno` of the refusal (e.g. `EPERM`).
         errno: i32,
     },
 }
@@ -78,6 +80,7 @@ impl Grant {
         }
     }
 
+    /// Whether the kernel refused the request.
     pub fn is_refused(&self) -> bool {
         matches!(self, Grant::Refused { .. })
     }
@@ -115,10 +118,15 @@ pub struct RtRequest {
 /// What the kernel granted. Printed by the binary at start and written into the summary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct RtReport {
+    /// The SCHED_FIFO priority asked for (0: none).
     pub priority: u8,
+    /// SCHED_FIFO at `priority`.
     pub sched_fifo: Grant,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
     pub mlockall: Grant,
+    /// The CPU the thread was to be pinned to.
     pub cpu: Option<usize>,
+    /// Pinning to `cpu`.
     pub affinity: Grant,
     /// Timer slack set to 1 ns (`PR_SET_TIMERSLACK`; always asked — a SCHED_OTHER thread's
     /// default 50 µs slack delays every absolute-deadline wake by up to 50 µs).

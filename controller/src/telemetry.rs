@@ -131,12 +131,14 @@ impl<T: Copy + Send> TelemetryTx<T> {
 pub struct DropCounter(Arc<AtomicU64>);
 
 impl DropCounter {
+    /// Records dropped so far.
     pub fn get(&self) -> u64 {
         self.0.load(Ordering::Relaxed)
     }
 }
 
 impl<T> TelemetryRx<T> {
+    /// A handle that reads the senders' drop counter.
     pub fn drop_counter(&self) -> DropCounter {
         DropCounter(self.dropped.clone())
     }
@@ -145,6 +147,7 @@ impl<T> TelemetryRx<T> {
 /// Where the logger puts records. Any `FnMut(T)` is a sink; a struct implementing it can be
 /// recovered from [`Logger::join`] to flush its files.
 pub trait Sink<T> {
+    /// Takes one record (on the logger thread, never the RT one).
     fn put(&mut self, item: T);
 }
 
@@ -157,6 +160,7 @@ impl<T, F: FnMut(T)> Sink<T> for F {
 /// What [`Logger::join`] hands back.
 #[derive(Debug)]
 pub struct LoggerEnd<S> {
+    /// The sink, for the caller to flush and close.
     pub sink: S,
     /// Records handed to the sink.
     pub received: u64,

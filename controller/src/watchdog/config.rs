@@ -9,11 +9,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{key}: {reason}")]
 pub struct ConfigError {
+    /// The full key, e.g. `executor.spin_us`.
     pub key: &'static str,
+    /// Why its value is refused.
     pub reason: String,
 }
 
 impl ConfigError {
+    /// The refusal of `key` for `reason`.
     pub fn new(key: &'static str, reason: impl Into<String>) -> ConfigError {
         ConfigError {
             key,
@@ -39,6 +42,7 @@ pub struct WatchdogConfig {
     pub degraded_clear_cycles: u32,
     /// RT heartbeat still this long → the supervisor sends the fail-safe frame, ms.
     pub stall_after_ms: f64,
+    /// Physical ranges a plant frame's values must lie in.
     pub ranges: InputRanges,
 }
 
@@ -59,11 +63,17 @@ impl Default for WatchdogConfig {
 /// [`WatchdogConfig`] checked and resolved to nanoseconds for one loop period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timeouts {
+    /// Link silent this long → Holding (`hold_after_periods` × period).
     pub hold_after: Nanos,
+    /// Link silent this long → FailSafe (> `hold_after`).
     pub failsafe_after: Nanos,
+    /// Healthy frames for this long → leave FailSafe.
     pub recover_after: Nanos,
+    /// RT heartbeat still this long → the supervisor's fail-safe frame (≥ 2 periods).
     pub stall_after: Nanos,
+    /// Consecutive overrunning cycles → Degraded.
     pub overrun_streak: u32,
+    /// Consecutive on-time cycles → Degraded cleared.
     pub degraded_clear_cycles: u32,
 }
 

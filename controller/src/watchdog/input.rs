@@ -9,11 +9,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Band {
+    /// Lower end, inclusive (SI units of the kind).
     pub min: f64,
+    /// Upper end, inclusive.
     pub max: f64,
 }
 
 impl Band {
+    /// The band `[min, max]`; checked only by [`crate::watchdog::WatchdogConfig::validate`].
     pub const fn new(min: f64, max: f64) -> Band {
         Band { min, max }
     }
@@ -29,11 +32,17 @@ impl Band {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InputRanges {
+    /// ω_i, rad/s (eq 1).
     pub omega: Band,
+    /// v_odi, V (eq 2).
     pub v_od: Band,
+    /// P_i, W (eq 1).
     pub p: Band,
+    /// Q_i, var (eq 2).
     pub q: Band,
+    /// ω_ni, rad/s (eq 3).
     pub omega_n: Band,
+    /// V_ni, V (eq 4).
     pub v_n: Band,
 }
 
@@ -61,11 +70,17 @@ impl Default for InputRanges {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SignalKind {
+    /// ω_i, rad/s: [`InputRanges::omega`].
     Omega,
+    /// v_odi, V: [`InputRanges::v_od`].
     VOd,
+    /// P_i, W: [`InputRanges::p`].
     P,
+    /// Q_i, var: [`InputRanges::q`].
     Q,
+    /// ω_ni, rad/s: [`InputRanges::omega_n`].
     OmegaN,
+    /// V_ni, V: [`InputRanges::v_n`].
     VN,
     /// Any finite value (sequence numbers, simulation time, …).
     Finite,
@@ -127,7 +142,9 @@ impl InputRanges {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 #[error("slot {slot}: {value} is non-finite or outside its range")]
 pub struct Rejected {
+    /// The first failing slot, 0-based.
     pub slot: usize,
+    /// Its value.
     pub value: f64,
 }
 

@@ -38,6 +38,7 @@ use std::fmt;
 pub enum LinkState {
     /// No valid frame yet: zero rates, adaptation frozen.
     Starting,
+    /// Valid frames within `hold_after`: the law runs.
     Normal,
     /// Briefly silent: zero rates, adaptation frozen.
     Holding,
@@ -50,11 +51,17 @@ pub enum LinkState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum State {
+    /// [`LinkState::Starting`].
     Starting,
+    /// [`LinkState::Normal`].
     Normal,
+    /// [`LinkState::Holding`].
     Holding,
+    /// [`LinkState::FailSafe`].
     FailSafe,
+    /// Fewer than `overrun_streak` consecutive overruns (or cleared since).
     OnTime,
+    /// `overrun_streak` consecutive overruns: the loop is late.
     Degraded,
     /// The law's estimated attack is within what the rate clamps let it cancel.
     WithinAuthority,
@@ -74,6 +81,7 @@ impl From<LinkState> for State {
 }
 
 impl State {
+    /// The snake_case name used in summary.json and the logs.
     pub fn name(self) -> &'static str {
         match self {
             State::Starting => "starting",
@@ -91,22 +99,31 @@ impl State {
 /// Why a transition happened, with its numbers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reason {
+    /// The first valid frame (Starting → Normal).
     FirstFrame,
     /// A valid frame after `silent` of silence (Holding → Normal).
     LinkBack {
+        /// Time since the last valid frame.
         silent: Nanos,
     },
+    /// No valid frame for `silent` (→ Holding or → FailSafe).
     LinkSilent {
+        /// Time since the last valid frame (or the first cycle).
         silent: Nanos,
     },
     /// Healthy frames for `healthy` (FailSafe → Normal).
     Recovered {
+        /// Time since the healthy run began.
         healthy: Nanos,
     },
+    /// `cycles` consecutive overruns (OnTime → Degraded).
     OverrunStreak {
+        /// Length of the streak.
         cycles: u32,
     },
+    /// `cycles` consecutive on-time cycles (Degraded → OnTime).
     OnTimeAgain {
+        /// Length of the on-time run.
         cycles: u32,
     },
     /// SIGINT/SIGTERM.
@@ -114,7 +131,9 @@ pub enum Reason {
     /// DG `dg` (from 1): the estimated attack on its frequency (or voltage) loop passed the
     /// rate limit (`crate::authority`).
     BeyondAuthority {
+        /// DG number, from 1 (saturated at 255).
         dg: u8,
+        /// The frequency loop; false for the voltage loop.
         frequency: bool,
     },
 }
@@ -146,9 +165,13 @@ impl fmt::Display for Reason {
 /// One logged state change. Serialises as `{t, from, to, reason}`, `t` in seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Transition {
+    /// When it happened (the cycle's time).
     pub t: Nanos,
+    /// The state left.
     pub from: State,
+    /// The state entered.
     pub to: State,
+    /// Why, with its numbers.
     pub reason: Reason,
 }
 
@@ -170,7 +193,10 @@ pub enum Reaction {
     /// Run the law and send its rates.
     Run,
     /// Send zero rates; do not advance the adaptive states φ, φ̂.
-    HoldZeroRates { freeze_adaptation: bool },
+    HoldZeroRates {
+        /// Whether φ, φ̂ must be held (always true from [`Watchdog::reaction`]).
+        freeze_adaptation: bool,
+    },
     /// Send the fail-safe frame: zero rates, `mode` 2, the plant holds its setpoints
     /// (adaptation frozen too).
     FailSafe,
@@ -193,9 +219,13 @@ pub const TRANSITION_LOG: usize = 64;
 /// Counters for the summary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub struct WatchdogCounts {
+    /// Frames rejected ([`FrameStatus::Rejected`]).
     pub rejected_frames: u64,
+    /// Entries into Holding.
     pub holds: u64,
+    /// Entries into FailSafe.
     pub failsafes: u64,
+    /// Entries into Degraded.
     pub degraded: u64,
     /// Transitions overwritten in the ring before being drained.
     pub lost_transitions: u64,
@@ -217,6 +247,7 @@ pub struct Watchdog {
 }
 
 impl Watchdog {
+    /// A watchdog in Starting and OnTime, with an empty transition ring.
     pub fn new(t: Timeouts) -> Watchdog {
         Watchdog {
             t,
@@ -232,18 +263,22 @@ impl Watchdog {
         }
     }
 
+    /// The current link state.
     pub fn link(&self) -> LinkState {
         self.link
     }
 
+    /// Whether the loop is Degraded (late).
     pub fn degraded(&self) -> bool {
         self.degraded
     }
 
+    /// The counters so far.
     pub fn counts(&self) -> WatchdogCounts {
         self.counts
     }
 
+    /// The resolved timeouts it runs with.
     pub fn timeouts(&self) -> &Timeouts {
         &self.t
     }

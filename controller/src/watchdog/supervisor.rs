@@ -13,6 +13,7 @@ use std::sync::Arc;
 pub struct Heartbeat(Arc<AtomicU64>);
 
 impl Heartbeat {
+    /// A counter at 0 (no beat yet).
     pub fn new() -> Heartbeat {
         Heartbeat::default()
     }
@@ -23,6 +24,7 @@ impl Heartbeat {
         self.0.fetch_add(1, Ordering::Relaxed);
     }
 
+    /// Beats so far (relaxed load). O(1).
     pub fn value(&self) -> u64 {
         self.0.load(Ordering::Relaxed)
     }
@@ -62,6 +64,8 @@ pub struct StallDetector {
 }
 
 impl StallDetector {
+    /// A detector that saw heartbeat value `beat` at `now`; unarmed until the first beat if
+    /// `beat` is 0.
     pub fn new(stall_after: Nanos, now: Nanos, beat: u64) -> StallDetector {
         StallDetector {
             stall_after,
