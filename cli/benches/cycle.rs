@@ -10,16 +10,16 @@
 //! telemetry to a null sink, as in `resync run`.
 
 use controller::executor::{Cycle, FrameSource};
-use controller::time::{Nanos, Tick, Trigger};
 use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use resync::scenario::Scenario;
 use controller::telemetry::{self, Logger};
+use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use criterion::{criterion_group, criterion_main, Criterion};
 use hil_bridge::link::{LinkStats, SendOutcome, Transport};
 use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::{Format, Header};
 use plant_model::{DgMeasurement, Plant};
+use resync::scenario::Scenario;
 use std::hint::black_box;
 use std::sync::atomic::AtomicU32;
 use std::sync::Arc;

@@ -498,7 +498,10 @@ mod tests {
         assert_eq!(lab.name, "lab");
         assert_eq!((lab.law, lab.graph), (paper.law, paper.graph));
         assert_eq!((lab.attack, lab.report), (paper.attack, paper.report));
-        assert_eq!((lab.rate_hz, lab.duration_s), (paper.rate_hz, paper.duration_s));
+        assert_eq!(
+            (lab.rate_hz, lab.duration_s),
+            (paper.rate_hz, paper.duration_s)
+        );
         let link = lab.link.expect("[link]");
         assert_eq!(link.dev_id, 1);
         let e = lab.executor.expect("[executor]");
@@ -516,16 +519,25 @@ mod tests {
     fn a_lab_file_is_refused_with_the_key_and_the_reason() {
         let dir = tempfile::tempdir().unwrap();
         // The period set twice, differently.
-        let e = lab_in(dir.path(), "scenario = \"paper\"\n[executor]\nperiod_us = 500\n")
-            .unwrap_err();
+        let e = lab_in(
+            dir.path(),
+            "scenario = \"paper\"\n[executor]\nperiod_us = 500\n",
+        )
+        .unwrap_err();
         assert_eq!(e.key, "executor.period_us", "{e}");
         assert!(e.reason.contains("set twice"), "{e}");
         // … set twice, the same: accepted, and the period follows rate_hz.
-        let ok = lab_in(dir.path(), "scenario = \"paper\"\n[executor]\nperiod_us = 1000\n");
+        let ok = lab_in(
+            dir.path(),
+            "scenario = \"paper\"\n[executor]\nperiod_us = 1000\n",
+        );
         assert_eq!(ok.unwrap().executor.unwrap().period_us, 1000);
         // Only the lab's own keys: the law belongs to the scenario.
-        let e = lab_in(dir.path(), "scenario = \"paper\"\n[law]\nkind = \"resilient\"\n")
-            .unwrap_err();
+        let e = lab_in(
+            dir.path(),
+            "scenario = \"paper\"\n[law]\nkind = \"resilient\"\n",
+        )
+        .unwrap_err();
         assert!(e.reason.contains("law"), "{e}");
         // A lab file naming a lab file.
         std::fs::write(dir.path().join("inner.toml"), "scenario = \"paper\"\n").unwrap();
@@ -542,13 +554,16 @@ mod tests {
     #[test]
     fn a_rate_override_moves_the_executor_period_with_it() {
         let dir = tempfile::tempdir().unwrap();
-        let lab = lab_in(dir.path(), "scenario = \"paper\"\n[executor]\nmode = \"on-frame\"\n")
-            .unwrap()
-            .with(&Overrides {
-                rate_hz: Some(10_000.0),
-                ..Default::default()
-            })
-            .unwrap();
+        let lab = lab_in(
+            dir.path(),
+            "scenario = \"paper\"\n[executor]\nmode = \"on-frame\"\n",
+        )
+        .unwrap()
+        .with(&Overrides {
+            rate_hz: Some(10_000.0),
+            ..Default::default()
+        })
+        .unwrap();
         assert_eq!(lab.executor.unwrap().period_us, 100);
     }
 }

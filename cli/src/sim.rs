@@ -124,7 +124,11 @@ pub fn run_faulty(
     for k in 0..steps {
         let t = k as f64 * h;
         plant.measure(&mut meas);
-        if let Some(d) = s.report.envelope().check(meas.iter().map(|m| (m.f_hz, m.v_od))) {
+        if let Some(d) = s
+            .report
+            .envelope()
+            .check(meas.iter().map(|m| (m.f_hz, m.v_od)))
+        {
             summary.diverged = true;
             summary.diverged_reason = Some(d.to_string());
             summary.diverged_at_s = Some(t);

@@ -3,10 +3,10 @@
 //! `plant_model::actuation`, in `resync sim` (which lockstep SIL equals byte for byte with the
 //! same faults: `tests/tests/delay_lockstep.rs`). Nothing here reads a clock.
 
+use plant_model::actuation::ActuationFaults;
 use resync::report::Summary;
 use resync::scenario::{Overrides, Scenario};
 use resync::sim;
-use plant_model::actuation::ActuationFaults;
 
 /// The link specs of the issue.
 const SPECS: [&str; 4] = [

@@ -2,9 +2,9 @@
 //! paper scenario, its bands, the conventional failure and the explicit discretisation's.
 
 use controller::law::{Discretisation, LawKind};
+use plant_model::attack::Preset;
 use resync::scenario::{Overrides, Scenario};
 use resync::sim;
-use plant_model::attack::Preset;
 use std::path::Path;
 
 fn run(o: Overrides, dir: &Path) -> resync::report::Summary {

@@ -3,9 +3,9 @@
 //! same spec byte for byte, and holds issue 11's bands: so the sim tests of
 //! `controller/tests/delay_bands.rs` stand for lockstep too.
 
+use plant_model::actuation::ActuationFaults;
 use resync::cmd::hil::run_sil_lockstep_actuation;
 use resync::scenario::Scenario;
-use plant_model::actuation::ActuationFaults;
 use std::path::Path;
 
 /// The delayed, lossy and fractional specs of the issue, 20 s each (one SIL at a time: SIL

@@ -21,17 +21,17 @@
 //!
 //! DIR2 receives `session.rec` (the replay's own record, with the original's header: equal to
 //! the original byte for byte when the replay matches), `timeseries.csv` and `replay.json`.
-use controller::executor::{Cycle, CycleControl, FrameSource};
-use controller::time::{Nanos, Tick, Trigger};
-use controller::firmware::{mode, Clocking, FirmwareCycle, FirmwareParts, Telemetry};
 use crate::cmd::hil::RunSink;
-use controller::record::{Direction, Entry, RecordReader, RecordWriter};
+use crate::cmd::sim::ScenarioArgs;
 use crate::report::{Recorder, Summary};
 use crate::scenario::Scenario;
-use crate::cmd::sim::ScenarioArgs;
-use controller::telemetry;
-use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use anyhow::Context;
+use controller::executor::{Cycle, CycleControl, FrameSource};
+use controller::firmware::{mode, Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use controller::record::{Direction, Entry, RecordReader, RecordWriter};
+use controller::telemetry;
+use controller::time::{Nanos, Tick, Trigger};
+use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use hil_bridge::link::{LinkStats, SendOutcome, Transport, DEFAULT_CONFIRM_RESTART};
 use hil_bridge::seq::DEFAULT_RESTART_AFTER;
 use hil_bridge::signals::SignalMap;
@@ -481,7 +481,8 @@ pub fn replay(
         }
     }
     let counts = cycle.counts();
-    let late: Vec<controller::watchdog::Transition> = cycle.watchdog().transitions().copied().collect();
+    let late: Vec<controller::watchdog::Transition> =
+        cycle.watchdog().transitions().copied().collect();
     let mut report = cycle.link().report();
     let read_error = cycle.link().read_error();
     drop(cycle);

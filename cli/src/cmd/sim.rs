@@ -1,9 +1,9 @@
 //! `resync sim`: the paper's case study (or any scenario) faster than real time, no sockets.
 
-use controller::law::{Discretisation, LawKind};
 use crate::plot;
 use crate::scenario::{Overrides, Scenario};
 use crate::sim;
+use controller::law::{Discretisation, LawKind};
 use plant_model::actuation::ActuationFaults;
 use plant_model::attack::Preset;
 use std::io::IsTerminal;
