@@ -14,9 +14,7 @@ use crate::telemetry::{DgSample, StepRow, TelemetryTx};
 use crate::time::{Nanos, Tick, Trigger};
 use crate::watchdog::{self, FrameStatus, Heartbeat, InputRanges, Reaction, SignalKind, Watchdog};
 use hil_bridge::link::{Link, SendOutcome, Transport};
-use hil_bridge::signals::{
-    echoed_seq, ControllerFrameLayout, PlantFrameLayout, MAX_DG, NO_ECHO,
-};
+use hil_bridge::signals::{echoed_seq, ControllerFrameLayout, PlantFrameLayout, MAX_DG, NO_ECHO};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
@@ -545,12 +543,9 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                     self.send_failsafe(now);
                     return CycleControl::Stop;
                 }
-                let r = self.law.step(
-                    t,
-                    dt,
-                    &self.meas[..self.n],
-                    &mut self.rates[..self.n],
-                );
+                let r = self
+                    .law
+                    .step(t, dt, &self.meas[..self.n], &mut self.rates[..self.n]);
                 self.counts.clamp_events += r.clamps as u64;
                 self.counts.nonfinite_events += r.nonfinite as u64;
                 if let Some(e) = r.authority {

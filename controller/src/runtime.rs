@@ -125,10 +125,7 @@ where
         .iter()
         .map(|sg| SignalKind::from(sg.quantity))
         .collect();
-    let timeouts = setup
-        .watchdog
-        .validate(period)
-        .map_err(|e| config(&e))?;
+    let timeouts = setup.watchdog.validate(period).map_err(|e| config(&e))?;
     let mut link_cfg = setup.link.clone();
     link_cfg.echo_slot = plant_map.slot_of("echo_seq");
     let opened = Link::open(&link_cfg).map_err(|e| {
@@ -218,7 +215,9 @@ where
     let diverged = cycle.diverged();
     let watchdog_counts = cycle.watchdog().counts();
     drop(cycle); // drops the telemetry sender: the logger drains and stops
-    let end = logger.join().map_err(|_| RuntimeError::Panicked("logger"))?;
+    let end = logger
+        .join()
+        .map_err(|_| RuntimeError::Panicked("logger"))?;
     Ok(RunOutcome {
         sink: end.sink,
         telemetry_dropped: end.dropped,

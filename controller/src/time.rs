@@ -192,4 +192,3 @@ impl Tick {
         self.skipped > 0
     }
 }
-

@@ -26,6 +26,8 @@ fn allocated() -> (u64, u64) {
 /// What the lead's per-step row will look like: fixed arrays, `Copy`.
 #[derive(Clone, Copy)]
 #[allow(dead_code)]
+// Not boxed: telemetry carries `Copy` values by value so the RT thread never allocates.
+#[allow(clippy::large_enum_variant)]
 enum Rec {
     Row { t: Nanos, u: [f64; 8] },
     Gram(Datagram),
@@ -101,7 +103,6 @@ fn ten_thousand_cycles_allocate_nothing() {
         end_alloc = allocated();
     }
     let s = ex.summary();
-    drop(cycle);
     drop(tx);
     let end = logger.join().unwrap();
     assert_ne!(at_warmup, (0, 0), "warm-up point reached");

@@ -1,7 +1,9 @@
 //! Executor logic on a mock clock: deadline arithmetic, skip-ahead on overrun, the overrun
 //! streak reaching the watchdog's Degraded, and on-frame mode. Deterministic: time moves only
 //! when the test moves it.
-use controller::executor::{CycleControl, Executor, ExecutorConfig, FrameSource, RunEnd, TimingMode};
+use controller::executor::{
+    CycleControl, Executor, ExecutorConfig, FrameSource, RunEnd, TimingMode,
+};
 use controller::time::{Clock, MockClock, Nanos, Tick, Trigger};
 use controller::watchdog::{FrameStatus, State, Watchdog, WatchdogConfig};
 use std::sync::atomic::AtomicBool;

@@ -2,8 +2,8 @@
 //! `StopFlag` before its next cycle, and the caller's last act is one fail-safe reaction.
 //! Its own test binary: the flag and the signal handlers are process-wide.
 use controller::executor::{CycleControl, Executor, ExecutorConfig, RunEnd};
-use controller::time::{MonotonicClock, Tick};
 use controller::rtsys;
+use controller::time::{MonotonicClock, Tick};
 use controller::watchdog::{FrameStatus, Reaction, Watchdog, WatchdogConfig};
 use std::time::{Duration, Instant};
 

@@ -2,9 +2,9 @@
 //! into `Datagram`s and `try_send`s them; the logger thread writes `session.rec` in a temp dir
 //! with `RecordWriter`; reading it back gives every queued datagram, in order, with its time.
 use controller::executor::{CycleControl, Executor, ExecutorConfig};
-use controller::time::{MonotonicClock, Nanos, Tick};
 use controller::record::{Datagram, Direction, Header, RecordReader, RecordWriter};
 use controller::telemetry::{self, Logger, Sink};
+use controller::time::{MonotonicClock, Nanos, Tick};
 use std::fs::File;
 use std::io::{BufReader, BufWriter};
 use std::sync::atomic::AtomicBool;
@@ -61,7 +61,6 @@ fn cycles_record_every_queued_datagram() {
         }
     };
     ex.run_periodic(&mut cycle, &AtomicBool::new(false));
-    drop(cycle);
     drop(tx);
     let end = logger.join().unwrap();
     assert_eq!(end.received as usize, queued.len());

@@ -1,9 +1,9 @@
 //! session.rec: write → read round trip, and clear errors for truncated and foreign files.
-use controller::time::Nanos;
 use controller::record::{
     Datagram, Direction, Header, RecordError, RecordReader, RecordWriter, HEADER_FIXED, MAGIC,
     RECORD_FIXED,
 };
+use controller::time::Nanos;
 use std::io::Cursor;
 
 fn header() -> Header {

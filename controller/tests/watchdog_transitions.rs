@@ -3,8 +3,8 @@
 //! the transition log; and the supervisor thread firing once per stall.
 use controller::time::Nanos;
 use controller::watchdog::{
-    FrameStatus, Heartbeat, LinkState, Reaction, Reason, State, Supervisor,
-    Transition, Watchdog, WatchdogConfig,
+    FrameStatus, Heartbeat, LinkState, Reaction, Reason, State, Supervisor, Transition, Watchdog,
+    WatchdogConfig,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -69,7 +69,7 @@ fn exact_transitions_hold_failsafe_recover() {
     let mut wd = watchdog(WatchdogConfig::default());
     // Frames 0..=9 ms; silence 10..=150 ms; healthy frames from 151 ms on.
     let r = feed(&mut wd, 0, 260, |ms| {
-        if ms < 10 || ms > 150 {
+        if !(10..=150).contains(&ms) {
             FrameStatus::Ok
         } else {
             FrameStatus::Missing

@@ -98,7 +98,6 @@ pub fn spawn_rt<R: Send + 'static>(
         .spawn(move || f(rtsys::apply(&req)))
 }
 
-
 /// Why [`Executor::run`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RunEnd {

@@ -74,7 +74,6 @@ pub struct StepReport {
     pub authority: Option<AuthorityEvent>,
 }
 
-
 /// What an agent remembers of its last step, for the actuation residual.
 #[derive(Clone, Copy, Debug, Default)]
 struct LastStep {

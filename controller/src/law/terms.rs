@@ -73,7 +73,6 @@ pub fn implicit_error(xi: f64, a: f64, e_phi: f64, eta: f64) -> f64 {
     r.copysign(xi)
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,7 +25,6 @@ impl ConfigError {
     }
 }
 
-
 /// `[watchdog]` configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -141,7 +140,6 @@ impl WatchdogConfig {
         })
     }
 }
-
 
 #[cfg(test)]
 mod tests {
