@@ -59,7 +59,7 @@ pub enum State {
     Holding,
     /// [`LinkState::FailSafe`].
     FailSafe,
-    /// Fewer than `overrun_streak` consecutive overruns (or cleared since).
+    /// Not Degraded: the loop keeps its deadlines.
     OnTime,
     /// `overrun_streak` consecutive overruns: the loop is late.
     Degraded,
