@@ -139,82 +139,10 @@ fn non_negative(key: &str, v: f64) -> Result<(), PlantError> {
 
 impl PlantParams {
     /// The 4-DG microgrid of Bidram et al. (values as carried by GridKit's
-    /// `Examples/Microgrid`), at 60 Hz, with the paper's droop gains. Equal to parsing
-    /// [`PAPER_PLANT_TOML`] (tested); see that file for the source of every value.
+    /// `Examples/Microgrid`), at 60 Hz, with the paper's droop gains: the embedded
+    /// [`PAPER_PLANT_TOML`], parsed. The values exist there only, each with its source.
     pub fn paper_4dg() -> Self {
-        // Two inverter types (GridKit `parms1` / `parms2`; Bidram et al. Table/Appendix).
-        let dg = |name: &str, bus: usize, fast: bool| DgParams {
-            name: name.to_string(),
-            bus,
-            lf_h: 1.35e-3,
-            rlf_ohm: 0.1,
-            cf_f: 50.0e-6,
-            lc_h: 0.35e-3,
-            rlc_ohm: 0.03,
-            omega_c_rad_s: 31.41,
-            f_ff: 0.75,
-            kpv: if fast { 0.1 } else { 0.05 },
-            kiv: if fast { 420.0 } else { 390.0 },
-            kpc: if fast { 15.0 } else { 10.5 },
-            kic: if fast { 20000.0 } else { 16000.0 },
-            m_p: if fast { 9.4e-5 } else { 18.8e-5 },
-            n_q: if fast { 1.3e-3 } else { 2.6e-3 },
-            f_n0_hz: 60.0,
-            v_n0_v: if fast { 352.0 } else { 376.0 },
-        };
-        PlantParams {
-            step_s: 50.0e-6,
-            settle_s: 1.5,
-            f_nominal_hz: 60.0,
-            n_bus: 4,
-            f_n_min_hz: 57.0,
-            f_n_max_hz: 63.0,
-            v_n_min_v: 250.0,
-            v_n_max_v: 450.0,
-            dg: vec![
-                dg("DG1", 1, true),
-                dg("DG2", 2, true),
-                dg("DG3", 3, false),
-                dg("DG4", 4, false),
-            ],
-            line: vec![
-                LineParams {
-                    name: "line12".into(),
-                    from_bus: 1,
-                    to_bus: 2,
-                    r_ohm: 0.23,
-                    l_h: 0.0003183098861837907,
-                },
-                LineParams {
-                    name: "line23".into(),
-                    from_bus: 2,
-                    to_bus: 3,
-                    r_ohm: 0.35,
-                    l_h: 0.0018461973398659858,
-                },
-                LineParams {
-                    name: "line34".into(),
-                    from_bus: 3,
-                    to_bus: 4,
-                    r_ohm: 0.23,
-                    l_h: 0.0003183098861837907,
-                },
-            ],
-            load: vec![
-                LoadParams {
-                    name: "load1".into(),
-                    bus: 1,
-                    r_ohm: 3.0,
-                    l_h: 0.006366197723675813,
-                },
-                LoadParams {
-                    name: "load3".into(),
-                    bus: 3,
-                    r_ohm: 2.0,
-                    l_h: 0.0031830988618379067,
-                },
-            ],
-        }
+        Self::from_toml_str(PAPER_PLANT_TOML).expect("the embedded paper plant is valid")
     }
 
     /// Parse and validate. Unknown keys are rejected (a typo is an error, not a default).
