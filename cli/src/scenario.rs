@@ -446,8 +446,8 @@ mod tests {
         let s = Scenario::paper();
         assert_eq!(s.graph.followers.len(), 4);
         assert_eq!(s.plant, PlantParams::paper_4dg());
-        assert_eq!(s.law, LawConfig::paper(LawKind::Resilient));
-        assert_eq!(s.graph, GraphConfig::paper());
+        assert_eq!(s.law.kind, LawKind::Resilient);
+        assert_eq!(s.graph.leaders.len(), 2);
         assert_eq!(s.steps(), 20_000);
     }
 

@@ -12,7 +12,7 @@
 //! 350 V and 330 V) pin DG1 and DG(N/2 + 1), as in the paper.
 
 use controller::graph::{Graph, GraphConfig, LeaderConfig};
-use controller::law::{Law, LawConfig, LawKind, Measurement};
+use controller::law::{Law, Measurement};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::collections::BTreeMap;
 use std::hint::black_box;
@@ -106,7 +106,7 @@ fn cases() -> Vec<Case> {
     vec![
         Case {
             name: "paper",
-            cfg: GraphConfig::paper(),
+            cfg: paper_table("graph"),
         },
         Case {
             name: "ring",
@@ -129,7 +129,17 @@ fn cases() -> Vec<Case> {
 
 fn law_of(cfg: &GraphConfig) -> Law {
     let graph = Graph::new(cfg).expect("a valid benchmark graph");
-    Law::new(LawConfig::paper(LawKind::Resilient), graph).expect("the paper's law")
+    Law::new(paper_table("law"), graph).expect("the paper's law")
+}
+
+/// A table of the embedded paper scenario (the one place the paper's values live).
+fn paper_table<T: serde::de::DeserializeOwned>(key: &str) -> T {
+    let doc: toml::Table =
+        toml::from_str(include_str!("../../scenarios/paper.toml")).expect("paper.toml parses");
+    doc[key]
+        .clone()
+        .try_into()
+        .expect("a table of the paper scenario")
 }
 
 fn bench(c: &mut Criterion) {

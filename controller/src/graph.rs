@@ -39,33 +39,6 @@ pub struct GraphConfig {
     pub leaders: Vec<LeaderConfig>,
 }
 
-impl GraphConfig {
-    /// The paper's case study: 𝒜 = [0 1 0 1; 1 0 1 0; 0 1 0 1; 1 0 1 0], leader 5 (60 Hz,
-    /// 350 V) pinned to DG1 and leader 6 (60 Hz, 330 V) pinned to DG3, g₁₅ = g₃₆ = 1.
-    pub fn paper() -> Self {
-        let names: Vec<String> = (1..=4).map(|i| format!("dg{i}")).collect();
-        let leader = |name: &str, v: f64, dg: &str| LeaderConfig {
-            name: name.into(),
-            f_hz: 60.0,
-            v,
-            pins: BTreeMap::from([(dg.to_string(), 1.0)]),
-        };
-        GraphConfig {
-            followers: names,
-            adjacency: vec![
-                vec![0.0, 1.0, 0.0, 1.0],
-                vec![1.0, 0.0, 1.0, 0.0],
-                vec![0.0, 1.0, 0.0, 1.0],
-                vec![1.0, 0.0, 1.0, 0.0],
-            ],
-            leaders: vec![
-                leader("leader5", 350.0, "dg1"),
-                leader("leader6", 330.0, "dg3"),
-            ],
-        }
-    }
-}
-
 /// Why a graph configuration was refused; each names the key and the reason.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GraphError {
@@ -448,7 +421,7 @@ mod tests {
 
     #[test]
     fn paper_graph_is_valid_and_matches_the_matrices() {
-        let g = Graph::new(&GraphConfig::paper()).unwrap();
+        let g = Graph::new(&crate::paper::graph()).unwrap();
         assert_eq!(g.len(), 4);
         assert_eq!(g.edge_count(), 8);
         assert_eq!(g.laplacian()[(0, 0)], 2.0);
@@ -470,7 +443,7 @@ mod tests {
 
     #[test]
     fn unreachable_follower_is_refused_by_name() {
-        let mut cfg = GraphConfig::paper();
+        let mut cfg = crate::paper::graph();
         // dg4 hears nobody: drop its row (it still talks to others, but no path reaches it).
         cfg.adjacency[3] = vec![0.0; 4];
         let err = Graph::new(&cfg).unwrap_err();
@@ -480,29 +453,29 @@ mod tests {
 
     #[test]
     fn bad_configurations_name_their_key() {
-        let mut cfg = GraphConfig::paper();
+        let mut cfg = crate::paper::graph();
         cfg.leaders[0].pins.insert("dg9".into(), 1.0);
         assert!(matches!(
             Graph::new(&cfg),
             Err(GraphError::UnknownPinned { .. })
         ));
-        let mut cfg = GraphConfig::paper();
+        let mut cfg = crate::paper::graph();
         cfg.adjacency[1][1] = 1.0;
         assert_eq!(Graph::new(&cfg).unwrap_err(), GraphError::SelfLoop(1));
-        let mut cfg = GraphConfig::paper();
+        let mut cfg = crate::paper::graph();
         cfg.adjacency[0][1] = f64::NAN;
         assert!(matches!(
             Graph::new(&cfg),
             Err(GraphError::BadWeight { row: 0, col: 1, .. })
         ));
-        let mut cfg = GraphConfig::paper();
+        let mut cfg = crate::paper::graph();
         cfg.leaders.clear();
         assert_eq!(Graph::new(&cfg).unwrap_err(), GraphError::NoLeaders);
     }
 
     #[test]
     fn containment_target_lies_between_the_leaders() {
-        let g = Graph::new(&GraphConfig::paper()).unwrap();
+        let g = Graph::new(&crate::paper::graph()).unwrap();
         let t = g.containment_target(&[vec![350.0; 4], vec![330.0; 4]]);
         for v in t.iter() {
             assert!(*v > 330.0 && *v < 350.0, "{v}");

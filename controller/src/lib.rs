@@ -22,3 +22,6 @@ pub mod runtime;
 pub mod telemetry;
 pub mod time;
 pub mod watchdog;
+
+#[cfg(test)]
+mod paper;

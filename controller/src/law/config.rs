@@ -68,35 +68,6 @@ pub struct LoopConfig {
 }
 
 impl LoopConfig {
-    /// The paper's frequency loop (c_f = 20, β_f = 350, α = 0.01) with documented choices.
-    pub fn paper_frequency() -> Self {
-        LoopConfig {
-            c: 20.0,
-            beta: 350.0,
-            alpha: 0.01,
-            upsilon: 0.3,
-            kappa: 5.0,
-            phi0: 1.0,
-            phi_hat0: 0.0,
-            eta: EtaForm::Gaussian,
-            eta_min: 1e-6,
-            phi_max: 12.0,
-            rate_max: 2.0e3,
-            band: [57.0, 63.0],
-        }
-    }
-
-    /// The paper's voltage loop (c_v = 10, β_v = 20, α = 0.01) with documented choices.
-    pub fn paper_voltage() -> Self {
-        LoopConfig {
-            c: 10.0,
-            beta: 20.0,
-            band: [300.0, 380.0],
-            rate_max: 2.0e4,
-            ..Self::paper_frequency()
-        }
-    }
-
     /// Refuses an unusable loop at load, naming `prefix.key` and the reason.
     pub fn validate(&self, prefix: &str) -> Result<(), LawError> {
         let positive = [
@@ -188,19 +159,6 @@ fn default_true() -> bool {
 }
 
 impl LawConfig {
-    /// The paper's case-study law of `kind`: implicit, delay-aware, with the paper's gains
-    /// ([`LoopConfig::paper_frequency`], [`LoopConfig::paper_voltage`]).
-    pub fn paper(kind: LawKind) -> Self {
-        LawConfig {
-            kind,
-            discretisation: Discretisation::Implicit,
-            predict_actuation: true,
-            delay_compensation: true,
-            frequency: LoopConfig::paper_frequency(),
-            voltage: LoopConfig::paper_voltage(),
-        }
-    }
-
     /// Refuses an unusable configuration at load, naming `law.<loop>.<key>` and the reason.
     pub fn validate(&self) -> Result<(), LawError> {
         self.frequency.validate("law.frequency")?;
@@ -232,11 +190,9 @@ impl LawError {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-
     #[test]
     fn bad_configuration_names_key() {
-        let mut cfg = LawConfig::paper(LawKind::Resilient);
+        let mut cfg = crate::paper::law();
         cfg.voltage.kappa = 0.0;
         let e = cfg.validate().unwrap_err();
         assert_eq!(e.key, "law.voltage.kappa");

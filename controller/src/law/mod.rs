@@ -524,7 +524,8 @@ mod tests {
             }],
         })
         .unwrap();
-        let mut cfg = LawConfig::paper(kind);
+        let mut cfg = crate::paper::law();
+        cfg.kind = kind;
         cfg.discretisation = disc;
         Law::new(cfg, graph).unwrap()
     }

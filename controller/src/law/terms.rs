@@ -99,7 +99,7 @@ mod tests {
 
     #[test]
     fn exact_adaptation_matches_fine_euler() {
-        let g = LoopConfig::paper_frequency();
+        let g = crate::paper::law().frequency;
         let mut exact = AdaptiveGain {
             phi: 1.0,
             phi_hat: 0.0,
