@@ -117,6 +117,16 @@ pub struct ScenarioError {
     pub reason: String,
 }
 
+impl ScenarioError {
+    fn new(source_name: &str, key: &str, reason: String) -> ScenarioError {
+        ScenarioError {
+            source_name: source_name.into(),
+            key: key.into(),
+            reason,
+        }
+    }
+}
+
 /// Overrides from the command line, applied before validation.
 #[derive(Clone, Debug, Default)]
 pub struct Overrides {
@@ -157,11 +167,7 @@ impl Scenario {
         source_name: &str,
         base_dir: Option<&Path>,
     ) -> Result<Self, ScenarioError> {
-        let err = |key: &str, reason: String| ScenarioError {
-            source_name: source_name.into(),
-            key: key.into(),
-            reason,
-        };
+        let err = |key: &str, reason: String| ScenarioError::new(source_name, key, reason);
         let doc: toml::Table = toml::from_str(text).map_err(|e| err("(toml)", toml_error(&e)))?;
         if doc.contains_key("scenario") {
             return Self::from_lab(doc, source_name, base_dir);
@@ -222,11 +228,7 @@ impl Scenario {
         source_name: &str,
         base_dir: Option<&Path>,
     ) -> Result<Self, ScenarioError> {
-        let err = |key: &str, reason: String| ScenarioError {
-            source_name: source_name.into(),
-            key: key.into(),
-            reason,
-        };
+        let err = |key: &str, reason: String| ScenarioError::new(source_name, key, reason);
         let lab: LabFile = toml::Value::Table(doc)
             .try_into()
             .map_err(|e: toml::de::Error| err("(toml)", toml_error(&e)))?;
