@@ -120,8 +120,15 @@ fn lockstep_under_loss_dup_reorder_jitter_keeps_the_bands_and_counts_every_fault
     assert_eq!(u(&f["tx"]["released"]), u(&stats["sent"]));
     assert_eq!(u(&stats["sent"]), u(&emu["link"]["datagrams"]));
     // rx: every datagram the emulator sent reached the link (loopback), and each one the link
-    // handed over went into the injector.
-    assert_eq!(u(&emu["frames_sent"]), u(&stats["datagrams"]));
+    // handed over went into the injector — but for the emulator's answer to the final
+    // fail-safe frame, which lands after the cycle stopped reading. Whether that frame left at
+    // all is the injector's draw for it (lost, or held by the jitter queue past the end), and
+    // which draw it gets depends on how many resends the run took, so both counts occur.
+    let (sent, got) = (u(&emu["frames_sent"]), u(&stats["datagrams"]));
+    assert!(
+        got <= sent && sent - got <= 1,
+        "the emulator sent {sent} frames, the link read {got}"
+    );
     assert_eq!(
         u(&f["rx"]["offered"]),
         u(&stats["received_ok"]) - u(&stats["superseded"])
