@@ -137,9 +137,12 @@ pub fn run_faulty(
         for (dst, m) in law_in.iter_mut().zip(&meas) {
             *dst = law_measurement(m);
         }
-        if k > 0 {
-            law.note_applied(controller::delay::lag(k as u32 - 1, line.echo(), k as u32));
-        }
+        // As the firmware does on every plant frame, the first included (no echo yet: L = 0).
+        law.note_applied(controller::delay::lag(
+            (k as u32).wrapping_sub(1),
+            line.echo(),
+            k as u32,
+        ));
         let r = law.step(t, h, &law_in, &mut rates);
         summary.clamp_events += r.clamps as u64;
         if r.clamps > 0 {

@@ -16,14 +16,30 @@ const SPECS: [&str; 4] = [
     "delay-periods=1,loss=0.1",
 ];
 
+/// Jittered links (a per-frame delay, uniform in [0, J]), alone, on top of whole periods, and
+/// heavier loss: the step horizon's cases (`law.horizon_min_s`, `docs/law.md`).
+const JITTER_SPECS: [&str; 5] = [
+    "jitter-us=500",
+    "jitter-us=1000",
+    "delay-periods=1,jitter-us=500",
+    "delay-periods=2,jitter-us=1000",
+    "delay-periods=1,loss=0.2",
+];
+
 fn run(rate_hz: f64, spec: &str, delay_compensation: bool) -> Summary {
+    run_with(rate_hz, spec, |s| {
+        s.law.delay_compensation = delay_compensation
+    })
+}
+
+fn run_with(rate_hz: f64, spec: &str, edit: impl FnOnce(&mut Scenario)) -> Summary {
     let mut s = Scenario::paper()
         .with(&Overrides {
             rate_hz: Some(rate_hz),
             ..Default::default()
         })
         .unwrap();
-    s.law.delay_compensation = delay_compensation;
+    edit(&mut s);
     let faults: ActuationFaults = spec.parse().unwrap();
     let dir = tempfile::tempdir().unwrap();
     sim::run_faulty(&s, dir.path(), false, faults)
@@ -67,6 +83,31 @@ fn delay_aware_law_holds_the_bands_at_10khz() {
     }
 }
 
+#[test]
+fn delay_aware_law_holds_the_bands_on_a_jittered_link() {
+    for spec in JITTER_SPECS {
+        assert_bands(&run(1000.0, spec, true), &format!("1 kHz {spec}"));
+    }
+}
+
+/// The same law with a dead-beat step (a horizon of one period whatever the link:
+/// `horizon_min_s = 0`, `horizon_lag_window = 0`) oscillates on a millisecond of jitter: the
+/// bands above are the horizon's doing.
+#[test]
+fn dead_beat_step_loses_the_band_on_a_jittered_link() {
+    let s = run_with(1000.0, "jitter-us=1000", |s| {
+        s.law.horizon_min_s = 0.0;
+        s.law.horizon_lag_window = 0;
+    });
+    assert!(
+        s.freq_dev_max_hz > 0.05 || s.vod_max_v > 353.0 || s.vod_min_v < 327.0,
+        "freq_dev_max {} Hz, v_od [{}, {}] V",
+        s.freq_dev_max_hz,
+        s.vod_min_v,
+        s.vod_max_v
+    );
+}
+
 /// The earlier scheme (`delay_compensation = false`) loses the band with one period of delay:
 /// the bands above are the new discretisation's doing.
 #[test]
@@ -83,7 +124,7 @@ fn earlier_scheme_loses_the_band_with_one_period_of_delay() {
 
 /// On a clean link the delay-aware law is no worse than the earlier scheme's figures
 /// (issue 11: 1 kHz ≤ 0.0104 Hz, spread ≤ 0.1 %, 10 kHz ≤ 0.0063 Hz), and touches no clamp at
-/// 1 kHz, start-up included.
+/// 1 kHz or 10 kHz, start-up included.
 #[test]
 fn clean_link_figures_are_no_worse() {
     let s1 = run(1000.0, "", true);
@@ -95,6 +136,7 @@ fn clean_link_figures_are_no_worse() {
     assert_eq!(s1.clamp_events, 0, "clamps at {:?}", s1.last_clamp_s);
     let s10 = run(10_000.0, "", true);
     assert!(s10.freq_dev_max_hz <= 0.0063, "{}", s10.freq_dev_max_hz);
+    assert_eq!(s10.clamp_events, 0, "clamps at {:?}", s10.last_clamp_s);
 }
 
 /// Past the actuator's authority: Table 1's μ_v4 = e^{0.45t} passes rate_max = 2·10⁴ V/s at

@@ -3,6 +3,12 @@
 
 usage: peer.py BIND_PORT CONTROLLER_PORT FRAMES
 
+It starts once the controller has gone to FailSafe for want of a plant (its first mode-2
+frame, waited for up to 60 s), so the test sees that transition without guessing how long
+start-up takes. Each period it sends a frame, waits for a reply and then takes the newest of
+the replies queued (as an OP5650 applies the newest frame it holds): a reply the controller
+sent on its own (a cycle that timed out on a busy machine) does not shift the rest.
+
 Each frame: i16 dev_id, i32 msg_id (= seq), i16 msg_len, then 27 little-endian f64 in the
 default plant→controller order (seq, t_sim, echo_seq, then per DG omega, v_od, p, q, omega_n,
 v_n). A toy plant integrates the rates it receives into the setpoints. Along the way it sends
@@ -34,7 +40,28 @@ def frame(seq, echo, poison=False):
         vals += [w_n[i] - m_p[i] * p[i], float("nan") if poison and i == 1 else v_od, p[i], q[i], w_n[i], v_n[i]]
     return struct.pack("<hih", 1, seq, 8 * len(vals)) + struct.pack("<%dd" % len(vals), *vals)
 
-report = {"replies": 0, "finite": True, "bad_length": 0, "modes": {}, "echo_ok": 0, "max_abs_rate": 0.0}
+def drain():
+    """The replies waiting in the socket, oldest first (non-blocking)."""
+    out = []
+    sock.setblocking(False)
+    try:
+        while True:
+            out.append(sock.recvfrom(2048)[0])
+    except BlockingIOError:
+        pass
+    sock.settimeout(0.2)
+    return out
+
+sock.settimeout(60.0)
+while True:
+    first, _ = sock.recvfrom(2048)
+    if len(first) == 8 + 8 * 11 and struct.unpack_from("<11d", first, 8)[10] == 2.0:
+        break
+drain()
+sock.settimeout(0.2)
+
+report = {"replies": 0, "finite": True, "bad_length": 0, "modes": {}, "echo_ok": 0, "max_abs_rate": 0.0,
+          "mode_runs": []}
 echo = -1
 seq = 0
 for k in range(frames):
@@ -45,7 +72,7 @@ for k in range(frames):
     sock.sendto(frame(seq, echo, poison=(k == 200)), ctrl)
     seq += 1
     try:
-        data, _ = sock.recvfrom(2048)
+        data = ([sock.recvfrom(2048)[0]] + drain())[-1]
     except socket.timeout:
         if report["replies"] > 0:
             break
@@ -62,6 +89,11 @@ for k in range(frames):
         report["echo_ok"] += 1
     mode = str(int(vals[10]))
     report["modes"][mode] = report["modes"].get(mode, 0) + 1
+    runs = report["mode_runs"]
+    if runs and runs[-1][0] == mode:
+        runs[-1][1] += 1
+    else:
+        runs.append([mode, 1])
     echo = int(vals[0])
     for i in range(4):
         u_f, u_v = vals[2 + 2 * i], vals[3 + 2 * i]

@@ -35,7 +35,6 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         .arg(&out)
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(300));
     let peer = Command::new("python3")
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer.py"))
         .args([peer_port.to_string(), ctrl_port.to_string(), "700".into()])
@@ -59,7 +58,24 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         report["echo_ok"].as_u64().unwrap() >= replies - 20,
         "{report}"
     );
-    assert!(report["modes"]["1"].as_u64().unwrap() >= 450, "{report}");
+    // FailSafe frames (mode 2) only until the recovery, then normal ones (mode 1), and the one
+    // fail-safe frame the controller sends when it stops, if the peer was still reading.
+    let runs: Vec<(String, u64)> = report["mode_runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r[0].as_str().unwrap().to_owned(), r[1].as_u64().unwrap()))
+        .collect();
+    assert!(
+        runs.len() == 2 || runs[2..] == [("2".to_owned(), 1)],
+        "{report}"
+    );
+    assert_eq!(
+        (runs[0].0.as_str(), runs[1].0.as_str()),
+        ("2", "1"),
+        "{report}"
+    );
+    assert!(runs[1].1 >= 400, "{report}");
 
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
@@ -80,8 +96,8 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
     // of it have passed; the law does not step while FailSafe recovers (50 ms of frames).
     let steps = s["steps"].as_u64().unwrap();
     assert!((440..500).contains(&steps), "{steps} law steps");
-    // The peer starts 300 ms after the controller: the watchdog goes to FailSafe at 100 ms of
-    // silence, and back to Normal once frames have been healthy for 50 ms.
+    // The peer starts on the controller's first fail-safe frame (100 ms of silence), and the
+    // watchdog returns to Normal once frames have been healthy for 50 ms.
     let tr = s["watchdog"]["transitions"].as_array().unwrap();
     assert!(
         tr.iter()

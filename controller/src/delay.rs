@@ -59,6 +59,64 @@ impl RateHistory {
     }
 }
 
+/// The longest step horizon, periods.
+pub const MAX_HORIZON: usize = 32;
+
+/// The longest lag window `law.horizon_lag_window` may ask for, frames.
+pub const MAX_LAG_WINDOW: usize = 256;
+
+/// The plant's lag L over the last frames, for the step horizon (`law.horizon_lag_window`):
+/// a link whose lag changes from frame to frame is one a dead-beat step cannot predict. Fixed
+/// capacity, no allocation.
+#[derive(Clone, Copy, Debug)]
+pub struct LagWindow {
+    buf: [u8; MAX_LAG_WINDOW],
+    /// Frames watched (0: none; the spread is then 0).
+    len: usize,
+    /// Entries written so far, up to `len`.
+    filled: usize,
+    /// Where the next lag goes.
+    next: usize,
+}
+
+impl LagWindow {
+    /// A window over the last `len` frames (at most [`MAX_LAG_WINDOW`]).
+    pub fn new(len: usize) -> Self {
+        LagWindow {
+            buf: [0; MAX_LAG_WINDOW],
+            len: len.min(MAX_LAG_WINDOW),
+            filled: 0,
+            next: 0,
+        }
+    }
+
+    /// Records one frame's lag (saturated at 255). O(1).
+    pub fn push(&mut self, lag: usize) {
+        if self.len == 0 {
+            return;
+        }
+        self.buf[self.next] = lag.min(u8::MAX as usize) as u8;
+        self.next = (self.next + 1) % self.len;
+        self.filled = (self.filled + 1).min(self.len);
+    }
+
+    /// max L − min L over the frames in the window (0 while it is empty). O(len).
+    pub fn spread(&self) -> usize {
+        let seen = &self.buf[..self.filled];
+        match (seen.iter().max(), seen.iter().min()) {
+            (Some(hi), Some(lo)) => (hi - lo) as usize,
+            _ => 0,
+        }
+    }
+}
+
+/// The step horizon M, periods: at least ⌈horizon_min_s/h⌉ (and one), and at least
+/// 1 + L + the lag's spread, at most [`MAX_HORIZON`]. O(1).
+pub fn horizon(horizon_min_s: f64, dt: f64, lag: usize, lag_spread: usize) -> usize {
+    let min = (horizon_min_s / dt - 1e-9).ceil().max(1.0) as usize;
+    min.max(1 + lag + lag_spread).min(MAX_HORIZON)
+}
+
 /// The lag L of a plant frame: how many of our frames were sent after the one its `echo_seq`
 /// names. `last_sent` is our newest seq, `sent` how many we sent; `None` for no echo yet gives
 /// L = `sent` (the plant has applied none of ours: it integrates zero, which
@@ -136,6 +194,35 @@ mod tests {
         assert_eq!(h.in_flight(2), (9.0, -9.0));
         h.clear();
         assert_eq!(h.get(0), (0.0, 0.0));
+    }
+
+    #[test]
+    fn lag_window_spread_forgets_old_frames() {
+        let mut w = LagWindow::new(4);
+        assert_eq!(w.spread(), 0);
+        for l in [1, 1, 3, 1] {
+            w.push(l);
+        }
+        assert_eq!(w.spread(), 2);
+        for _ in 0..4 {
+            w.push(2);
+        }
+        assert_eq!(w.spread(), 0, "the 3 left the window");
+        let mut off = LagWindow::new(0);
+        off.push(1);
+        off.push(9);
+        assert_eq!(off.spread(), 0);
+    }
+
+    #[test]
+    fn horizon_is_the_longer_of_time_and_lag_spread() {
+        assert_eq!(horizon(3e-4, 1e-3, 0, 0), 1);
+        assert_eq!(horizon(3e-4, 1e-4, 0, 0), 3);
+        assert_eq!(horizon(3e-4, 1e-3, 0, 2), 3);
+        assert_eq!(horizon(3e-4, 1e-3, 2, 1), 4);
+        assert_eq!(horizon(0.0, 1e-3, 0, 0), 1);
+        assert_eq!(horizon(3e-4, 1e-3, 0, 200), MAX_HORIZON);
+        assert_eq!(horizon(3e-4, 2e-4, 0, 0), 2, "1.5 periods round up");
     }
 
     #[test]

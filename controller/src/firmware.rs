@@ -557,12 +557,11 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 stepped = true;
             }
             (Reaction::Run, _) => {
-                // Normal link, but nothing usable this cycle: hold the last rates one period.
-                self.law.distrust_last_step();
+                // Normal link, but nothing usable this cycle: the last rates go out again.
+                self.law.repeat(&self.rates[..self.n]);
             }
-            (Reaction::HoldZeroRates { .. }, _) => {
-                self.rates = [(0.0, 0.0); MAX_DG];
-                self.law.reset_prediction();
+            (Reaction::Hold, _) => {
+                self.law.hold(&mut self.rates[..self.n]);
             }
             (Reaction::FailSafe, _) => {
                 self.rates = [(0.0, 0.0); MAX_DG];

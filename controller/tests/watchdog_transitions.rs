@@ -33,9 +33,7 @@ fn at(ms: u64) -> Nanos {
     Nanos(T0 + ms * MS)
 }
 
-const HOLD: Reaction = Reaction::HoldZeroRates {
-    freeze_adaptation: true,
-};
+const HOLD: Reaction = Reaction::Hold;
 const FS: Reaction = Reaction::FailSafe;
 
 #[test]

@@ -8,7 +8,7 @@ use resync::cmd::hil::run_sil_lockstep_actuation;
 use resync::scenario::Scenario;
 use std::path::Path;
 
-/// The delayed, lossy and fractional specs of the issue, 20 s each (one SIL at a time: SIL
+/// The delayed, lossy, fractional and jittered specs of the issue, 20 s each (one SIL at a time: SIL
 /// runs pin SCHED_FIFO threads to CPUs 0 and 1).
 #[test]
 fn lockstep_with_actuation_faults_equals_sim_byte_for_byte() {
@@ -17,6 +17,7 @@ fn lockstep_with_actuation_faults_equals_sim_byte_for_byte() {
         "delay-periods=1,loss=0.1",
         "delay-us=200",
         "delay-periods=2",
+        "delay-periods=1,jitter-us=500",
     ] {
         let faults: ActuationFaults = spec.parse().unwrap();
         let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());

@@ -136,7 +136,14 @@ fn lockstep_under_loss_dup_reorder_jitter_keeps_the_bands_and_counts_every_fault
     // Lost controller frames were made good by resends the emulator answered unadvanced.
     assert!(u(&cycles["resends"]) > 1000);
     assert!(u(&emu["duplicates_replied"]) > 1000);
-    assert_eq!(u(&emu["frames_applied"]), 19_999);
+    // Every period's frame was applied, up to the run's last one: whether that one reaches the
+    // emulator before it stops is the injector's draw (lost with no resend after the end, or
+    // held by the jitter queue) and the machine's timing, so 19 999 ± 1 occur.
+    let applied = u(&emu["frames_applied"]);
+    assert!(
+        (19_998..=20_000).contains(&applied),
+        "{applied} frames applied"
+    );
     assert_eq!(u(&cycles["frames_rejected"]), 0);
     assert_eq!(u(&cycles["outputs_sanitized"]), 0);
 }

@@ -148,6 +148,21 @@ pub struct LawConfig {
     /// the measured |ξ|). Default true.
     #[serde(default = "default_true")]
     pub delay_compensation: bool,
+    /// Delay-aware step only: the implicit step looks at least this far ahead, s (rounded up
+    /// to whole periods). The step closes the predicted error over a horizon of M periods,
+    /// M = max(⌈horizon_min_s/h⌉, 1 + L + spread of L) ([`crate::delay::horizon`];
+    /// `docs/law.md`, "step horizon"), instead of the dead-beat single period: a switch of
+    /// rate that lands at a varying point of the period (jitter) or a lag that varies makes a
+    /// dead-beat step oscillate. Default 2·10⁻³ (two periods at 1 kHz, twenty at 10 kHz).
+    #[serde(default = "default_horizon_min_s")]
+    pub horizon_min_s: f64,
+    /// Delay-aware step only: the frames over which the spread of the plant's lag is watched.
+    /// The horizon is lengthened to 1 + (max L − min L) over the last `horizon_lag_window`
+    /// frames (a jittered link changes L from frame to frame, and a dead-beat step on a lag it
+    /// cannot predict oscillates), at most [`crate::delay::MAX_HORIZON`] periods; 0 keeps the
+    /// horizon fixed. Default 64.
+    #[serde(default = "default_horizon_lag_window")]
+    pub horizon_lag_window: usize,
     /// Gains and limits of the frequency loop (u_f, ω_n).
     pub frequency: LoopConfig,
     /// Gains and limits of the voltage loop (u_v, V_n).
@@ -158,11 +173,36 @@ fn default_true() -> bool {
     true
 }
 
+fn default_horizon_min_s() -> f64 {
+    2e-3
+}
+
+fn default_horizon_lag_window() -> usize {
+    64
+}
+
 impl LawConfig {
     /// Refuses an unusable configuration at load, naming `law.<loop>.<key>` and the reason.
     pub fn validate(&self) -> Result<(), LawError> {
         self.frequency.validate("law.frequency")?;
-        self.voltage.validate("law.voltage")
+        self.voltage.validate("law.voltage")?;
+        if !(self.horizon_min_s.is_finite() && (0.0..=1.0).contains(&self.horizon_min_s)) {
+            return Err(LawError::new(
+                "law",
+                "horizon_min_s",
+                self.horizon_min_s,
+                "must be finite, in [0, 1] s",
+            ));
+        }
+        if self.horizon_lag_window > crate::delay::MAX_LAG_WINDOW {
+            return Err(LawError::new(
+                "law",
+                "horizon_lag_window",
+                self.horizon_lag_window as f64,
+                "must be at most 256 frames",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -199,5 +239,11 @@ mod tests {
         cfg.voltage.kappa = 1.0;
         cfg.frequency.phi_hat0 = 2.0;
         assert_eq!(cfg.validate().unwrap_err().key, "law.frequency.phi_hat0");
+        cfg.frequency.phi_hat0 = 0.0;
+        cfg.horizon_min_s = f64::NAN;
+        assert_eq!(cfg.validate().unwrap_err().key, "law.horizon_min_s");
+        cfg.horizon_min_s = 3e-4;
+        cfg.horizon_lag_window = 1000;
+        assert_eq!(cfg.validate().unwrap_err().key, "law.horizon_lag_window");
     }
 }

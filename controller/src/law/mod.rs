@@ -24,7 +24,7 @@ pub use config::{Discretisation, EtaForm, LawConfig, LawError, LawKind, LoopConf
 pub use terms::{compensation, eta, implicit_error, AdaptiveGain};
 
 use crate::authority::{ActuatorLoop, AuthorityEvent, AuthorityMonitor};
-use crate::delay::{RateHistory, HISTORY};
+use crate::delay::{LagWindow, RateHistory, HISTORY};
 use crate::graph::Graph;
 use serde::Serialize;
 
@@ -112,6 +112,10 @@ pub struct Law {
     /// Frames sent after the one the plant applied over the last period (delay-aware step;
     /// [`Law::note_applied`]).
     lag: usize,
+    /// The lags of the last frames, whose spread lengthens the step horizon.
+    lags: LagWindow,
+    /// Their spread, max L − min L (updated by [`Law::note_applied`]).
+    lag_spread: usize,
     /// Setpoint bands in SI (rad/s, V).
     band_f: [f64; 2],
     band_v: [f64; 2],
@@ -153,6 +157,8 @@ impl Law {
                 cfg.frequency.band[1] * two_pi,
             ],
             band_v: cfg.voltage.band,
+            lags: LagWindow::new(cfg.horizon_lag_window),
+            lag_spread: 0,
             cfg,
             graph,
             self_weight,
@@ -201,11 +207,49 @@ impl Law {
         });
     }
 
+    /// Holding (the watchdog's reaction to a silent link, [`crate::watchdog::Reaction::Hold`]):
+    /// writes into `rates` the rates that hold each setpoint still against the attack last
+    /// estimated, u = −r̄ (the actuation residual of part 3, `docs/law.md`; limited to
+    /// ±rate_max, and zero without the prediction or after a reset), and remembers them as
+    /// sent. φ/φ̂ do not advance and the residual estimate is held: the step after Holding
+    /// keeps r̄ instead of computing one across the gap. Zero rates instead would hand the
+    /// plant the whole attack for as long as the link is silent, and a reset would leave it
+    /// uncancelled until r̄ is learnt again. O(N), no allocation.
+    pub fn hold(&mut self, rates: &mut [(f64, f64)]) {
+        let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
+        for (a, r) in self.agents.iter_mut().zip(rates.iter_mut()) {
+            let u = |res: f64, lim: f64| {
+                if res.is_finite() {
+                    (-res).clamp(-lim, lim)
+                } else {
+                    0.0
+                }
+            };
+            *r = (u(a.last.residual.0, lim.0), u(a.last.residual.1, lim.1));
+            a.last.valid = false;
+            a.sent.push(*r);
+        }
+    }
+
+    /// A cycle with no usable frame on a normal link: the last rates go out again (`rates`,
+    /// as the law left them), remembered as sent so the lag of later frames still names the
+    /// right rate, and the next step holds the residual estimate. O(N), no allocation.
+    pub fn repeat(&mut self, rates: &[(f64, f64)]) {
+        for (a, r) in self.agents.iter_mut().zip(rates) {
+            a.last.valid = false;
+            a.sent.push(*r);
+        }
+    }
+
     /// Names the rate the plant applied over the last period, for the next [`Law::step`]:
     /// `lag` frames were sent after it (0: our newest; see [`crate::delay::lag`]). A lag the
-    /// history cannot cover distrusts the last step. Only the delay-aware step reads it. O(N).
+    /// history cannot cover distrusts the last step. The lag also enters the window whose
+    /// spread sets the step horizon (`law.horizon_lag_window`). Only the delay-aware step
+    /// reads it. O(N + horizon_lag_window).
     pub fn note_applied(&mut self, lag: u32) {
         let lag = lag as usize;
+        self.lags.push(lag);
+        self.lag_spread = self.lags.spread();
         if lag >= HISTORY {
             self.lag = HISTORY - 1;
             self.distrust_last_step();
@@ -438,6 +482,14 @@ impl Law {
         // The error the step would end with if we sent no rate: ξ − a·(s + r), s the in-flight
         // move (0 unless delay-aware), r the residual (0 when explicit).
         let xi_free = xi - a * (in_flight + residual);
+        // Delay-aware: the error at the end of the step horizon of M periods
+        // (crate::delay::horizon) if we sent no rate, ξ − a·s − M·a·r; the implicit step over
+        // that horizon has a_M = M·a (M = 1: the line above).
+        let (xi_free_m, a_m) =
+            match crate::delay::horizon(self.cfg.horizon_min_s, dt, self.lag, self.lag_spread) {
+                1 => (xi_free, a),
+                m => (xi - a * in_flight - m as f64 * a * residual, m as f64 * a),
+            };
         let setpoint = setpoint + dt * in_flight;
         let (mut u, gamma) = match self.cfg.kind {
             LawKind::Conventional if implicit => (xi_free / (1.0 + a), 0.0),
@@ -450,9 +502,10 @@ impl Law {
                 let mut one = *gain;
                 one.advance_exact(1.0, g, dt);
                 let k_phi = one.phi - zero.phi;
-                let (p, clamped) =
-                    crate::delay::implicit_adaptation(xi_free, a, eta, zero.phi, k_phi, g.phi_max);
-                let x = implicit_error(xi_free, a, p.exp(), eta);
+                let (p, clamped) = crate::delay::implicit_adaptation(
+                    xi_free_m, a_m, eta, zero.phi, k_phi, g.phi_max,
+                );
+                let x = implicit_error(xi_free_m, a_m, p.exp(), eta);
                 gain.advance_exact(((p - zero.phi) / k_phi).max(0.0), g, dt);
                 if clamped || gain.phi > g.phi_max {
                     gain.phi = g.phi_max;

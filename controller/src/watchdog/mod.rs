@@ -192,11 +192,11 @@ impl Serialize for Transition {
 pub enum Reaction {
     /// Run the law and send its rates.
     Run,
-    /// Send zero rates; do not advance the adaptive states φ, φ̂.
-    HoldZeroRates {
-        /// Whether φ, φ̂ must be held (always true from [`Watchdog::reaction`]).
-        freeze_adaptation: bool,
-    },
+    /// Hold the setpoints: do not step the law (φ, φ̂ do not advance) and send the rates that
+    /// cancel the attack the law last estimated, so the setpoints the plant integrates stand
+    /// still ([`crate::law::Law::hold`]; zero rates when nothing is estimated: before the
+    /// first frame, after FailSafe, or without the actuation-residual prediction).
+    Hold,
     /// Send the fail-safe frame: zero rates, `mode` 2, the plant holds its setpoints
     /// (adaptation frozen too).
     FailSafe,
@@ -288,9 +288,7 @@ impl Watchdog {
     pub fn reaction(&self) -> Reaction {
         match self.link {
             LinkState::Normal => Reaction::Run,
-            LinkState::Starting | LinkState::Holding => Reaction::HoldZeroRates {
-                freeze_adaptation: true,
-            },
+            LinkState::Starting | LinkState::Holding => Reaction::Hold,
             LinkState::FailSafe => Reaction::FailSafe,
         }
     }
