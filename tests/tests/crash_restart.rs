@@ -131,8 +131,15 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     assert_eq!(restarts.len(), 1, "{restarts:?}");
     let (t_restart, seq, t_sim, prev) = restarts[0];
     assert!(prev > 1000, "the first plant had run ({prev} frames)");
-    assert!(seq <= 2, "a fresh plant counts from 0 (got {seq})");
-    assert!(t_sim < 0.01, "fresh plant time {t_sim}");
+    // The first frame of the fresh plant the controller read: a busy machine may have let a
+    // few go by in one drain, but its seq and its time agree, and both are near 0.
+    assert!(seq <= 10, "a fresh plant counts from 0 (got {seq})");
+    assert!(t_sim < 0.0115, "fresh plant time {t_sim}");
+    // (The plant stamps each frame with the time after its step: t_sim = (seq + 1)·h.)
+    assert!(
+        (t_sim - f64::from(seq + 1) * 1e-3).abs() < 1e-9,
+        "seq {seq}, t_sim {t_sim}"
+    );
     assert!(gap >= 0.3, "the outage is in the record ({gap} s)");
     assert!(
         fail < t_restart && t_restart < back,

@@ -12,6 +12,12 @@
 //!
 //! Nothing may crash the controller, stall its cycle (no Degraded), or reach the law: every row
 //! the law ran on holds exactly the script's values, and every hostile datagram is counted.
+//!
+//! Counted exactly, on a busy machine too: the script sends a period's datagrams only once the
+//! controller has answered the last period's valid frame (so the socket never overflows,
+//! whatever the scheduler does), and after the hostile part it sends valid frames only until
+//! one of those has been answered, which the controller reads after every hostile datagram
+//! (one socket, in order); only then does the script stop the run (the run's stop flag).
 
 mod common;
 
@@ -80,8 +86,22 @@ fn enc(seq: u32, v: &[f64], buf: &mut [u8]) -> usize {
     Format::OpalAsyncIp.encode(seq, 0, v, buf).unwrap()
 }
 
-/// The plant script: runs until `done`, one period per millisecond.
-fn script(sock: UdpSocket, ctrl: SocketAddr, done: Arc<AtomicBool>) -> Sent {
+/// Periods of hostile traffic; the flood is periods 1000–1499.
+const HOSTILE_PERIODS: u64 = 2000;
+
+/// How long the script waits for the answer to its last valid frame before it sends on (a
+/// frame the range check refused, or the cycle's own drain order, may leave it unanswered).
+const ANSWER_WAIT: Duration = Duration::from_millis(100);
+
+/// The plant script: one period per millisecond at most, each period once the controller
+/// answered the last; hostile for [`HOSTILE_PERIODS`], then valid frames only until one is
+/// answered, when it sets `stop` (the run's stop flag); then valid frames until `done`.
+fn script(
+    sock: UdpSocket,
+    ctrl: SocketAddr,
+    stop: &'static AtomicBool,
+    done: Arc<AtomicBool>,
+) -> Sent {
     let foreign_port = UdpSocket::bind("127.0.0.1:0").unwrap();
     // Another loopback address (all of 127/8 is local on Linux); fall back to a third port.
     let foreign_addr = UdpSocket::bind("127.0.0.2:0").unwrap_or_else(|_| {
@@ -110,21 +130,46 @@ fn script(sock: UdpSocket, ctrl: SocketAddr, done: Arc<AtomicBool>) -> Sent {
     let start = Instant::now();
     let mut next = start;
     let mut k: u64 = 0;
-    while !done.load(Ordering::SeqCst) && start.elapsed() < Duration::from_secs(60) {
+    // The controller's echo_seq: the newest plant frame it took.
+    let mut answered: i64 = -1;
+    // The first valid frame sent after the last hostile datagram.
+    let mut first_quiet: Option<u32> = None;
+    let mut read_answers = |answered: &mut i64, echo: &mut f64| {
         while let Ok((n, _)) = sock.recv_from(&mut rx) {
             if let Ok(h) = Format::OpalAsyncIp.decode(&rx[..n], &mut vals) {
-                echo = f64::from(h.seq.unwrap());
+                *echo = f64::from(h.seq.unwrap());
+                if vals[1] >= 0.0 {
+                    *answered = (*answered).max(vals[1] as i64);
+                }
             }
         }
+    };
+    while !done.load(Ordering::SeqCst) && start.elapsed() < Duration::from_secs(60) {
+        read_answers(&mut answered, &mut echo);
         let send = |b: &[u8]| {
             let _ = sock.send_to(b, ctrl);
         };
         // The period's valid frame.
+        let valid_seq = seq;
         let n = enc(seq, &frame(seq, echo, V), &mut buf);
         send(&buf[..n]);
         history.push(buf[..n].to_vec());
         s.valid += 1;
         seq += 1;
+        if k >= HOSTILE_PERIODS {
+            // The quiet tail: once a frame sent after every hostile datagram is answered, the
+            // controller has read them all.
+            let first_quiet = *first_quiet.get_or_insert(valid_seq);
+            if answered >= i64::from(first_quiet) {
+                stop.store(true, Ordering::SeqCst);
+            }
+            k += 1;
+            next += Duration::from_millis(1);
+            if let Some(d) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+            continue;
+        }
         match k % 10 {
             0 => {
                 send(&[]);
@@ -217,13 +262,28 @@ fn script(sock: UdpSocket, ctrl: SocketAddr, done: Arc<AtomicBool>) -> Sent {
         if let Some(d) = next.checked_duration_since(Instant::now()) {
             std::thread::sleep(d);
         }
+        // Flow control: the next period waits for the answer to this one's valid frame — but
+        // for the period whose absurd frame supersedes it (that one is answered by the next
+        // period's, which the controller reads after the absurd one).
+        let wait_for = if k % 10 == 3 {
+            -1
+        } else {
+            i64::from(valid_seq)
+        };
+        let asked = Instant::now();
+        while answered < wait_for && asked.elapsed() < ANSWER_WAIT {
+            std::thread::sleep(Duration::from_micros(200));
+            read_answers(&mut answered, &mut echo);
+        }
+        next = next.max(Instant::now());
     }
     s
 }
 
 fn hostile_run(clocking: Clocking) {
     let _one = one_at_a_time();
-    let s = paper_for(3.0);
+    // Long enough never to end before the script stops it.
+    let s = paper_for(60.0);
     let peer_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let peer = peer_sock.local_addr().unwrap();
     let ctrl = free_port();
@@ -239,38 +299,35 @@ fn hostile_run(clocking: Clocking) {
     };
     let done = Arc::new(AtomicBool::new(false));
     let done2 = done.clone();
-    let peer_thread = std::thread::spawn(move || script(peer_sock, ctrl, done2));
     let stop = stop_flag();
+    let peer_thread = std::thread::spawn(move || script(peer_sock, ctrl, stop, done2));
     let result = run_firmware(&s, setup, stop);
     done.store(true, Ordering::SeqCst);
     let sent = peer_thread.join().unwrap();
     let result = result.unwrap();
     eprintln!("{sent:?}");
-    match clocking {
-        Clocking::Periodic => assert_eq!(result.summary.steps, 3000, "the run completed"),
-        // On-frame, the law's time is the plant's t_sim, which the script moves on with every
-        // number it uses (absurd and forward frames too): the run covers 3 s of it in fewer
-        // law steps.
-        Clocking::OnFrame { .. } => {
-            let t = resync_tests::last_row_t(dir.path());
-            assert!(t >= 2.99, "the run ended at t = {t} s");
-            assert!((2000..3000).contains(&result.summary.steps));
-        }
-    }
+    // The script stopped the run after its hostile part and the answer to its first quiet frame.
+    assert!(
+        stop.load(Ordering::SeqCst),
+        "the script never saw its quiet frame answered"
+    );
     assert!(!result.summary.diverged);
 
     let j = summary_json(dir.path());
     let st = &j["link"]["stats"];
     let cy = &j["link"]["cycles"];
     eprintln!("stats {st}\ncycles {cy}");
-    // Counted exactly, but for what the script sent after the controller's last drain (it
-    // stops when the run has returned, which on a loaded machine can be a few periods later):
-    // never more than was sent, and at most 20 short of it.
+    // Every frame the controller took ran the law, and it took most of the script's periods
+    // (periodic cycles can find the newest frame of a drain superseded or refused).
+    assert_eq!(result.summary.steps, u(&cy["frames_ok"]), "{cy}");
+    assert!(
+        result.summary.steps >= HOSTILE_PERIODS / 2,
+        "{} law steps",
+        result.summary.steps
+    );
+    // Counted exactly: the run ended after the controller had read every hostile datagram.
     let about = |counted: u64, sent: u64, what: &str| {
-        assert!(
-            counted <= sent && counted + 20 >= sent,
-            "{what}: counted {counted}, sent {sent}"
-        );
+        assert_eq!(counted, sent, "{what}: counted {counted}, sent {sent}");
     };
     // Foreign: every datagram from another address or port, and only those.
     about(
@@ -308,11 +365,11 @@ fn hostile_run(clocking: Clocking) {
     let seq = &st["seq"];
     assert_eq!(u(&seq["restarts"]), 0, "{seq}");
     assert!(
-        u(&seq["stale"]) + 20 >= sent.back_stale + sent.replay_stale,
+        u(&seq["stale"]) >= sent.back_stale + sent.replay_stale,
         "{seq}"
     );
     assert!(
-        u(&seq["duplicated"]) + 20 >= sent.back_dup + sent.replay_dup + sent.flood_dup,
+        u(&seq["duplicated"]) >= sent.back_dup + sent.replay_dup + sent.flood_dup,
         "{seq}"
     );
     // Every datagram read is accounted for.
