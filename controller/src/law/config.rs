@@ -163,6 +163,15 @@ pub struct LawConfig {
     /// horizon fixed. Default 64.
     #[serde(default = "default_horizon_lag_window")]
     pub horizon_lag_window: usize,
+    /// Delay-aware step only: the horizon right after a reset of the prediction (start-up,
+    /// leaving FailSafe, a plant restart), s. It falls linearly to `horizon_min_s` over
+    /// `horizon_recovery_ramp_s`: a large error is then closed without the overshoot a
+    /// two-period horizon gives it (`docs/law.md`, "step horizon"). Default 10⁻².
+    #[serde(default = "default_horizon_recovery_s")]
+    pub horizon_recovery_s: f64,
+    /// The time over which the recovery horizon falls back to `horizon_min_s`, s. Default 0.3.
+    #[serde(default = "default_horizon_recovery_ramp_s")]
+    pub horizon_recovery_ramp_s: f64,
     /// Gains and limits of the frequency loop (u_f, ω_n).
     pub frequency: LoopConfig,
     /// Gains and limits of the voltage loop (u_v, V_n).
@@ -181,18 +190,27 @@ fn default_horizon_lag_window() -> usize {
     64
 }
 
+fn default_horizon_recovery_s() -> f64 {
+    1e-2
+}
+
+fn default_horizon_recovery_ramp_s() -> f64 {
+    0.3
+}
+
 impl LawConfig {
     /// Refuses an unusable configuration at load, naming `law.<loop>.<key>` and the reason.
     pub fn validate(&self) -> Result<(), LawError> {
         self.frequency.validate("law.frequency")?;
         self.voltage.validate("law.voltage")?;
-        if !(self.horizon_min_s.is_finite() && (0.0..=1.0).contains(&self.horizon_min_s)) {
-            return Err(LawError::new(
-                "law",
-                "horizon_min_s",
-                self.horizon_min_s,
-                "must be finite, in [0, 1] s",
-            ));
+        for (key, v) in [
+            ("horizon_min_s", self.horizon_min_s),
+            ("horizon_recovery_s", self.horizon_recovery_s),
+            ("horizon_recovery_ramp_s", self.horizon_recovery_ramp_s),
+        ] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return Err(LawError::new("law", key, v, "must be finite, in [0, 1] s"));
+            }
         }
         if self.horizon_lag_window > crate::delay::MAX_LAG_WINDOW {
             return Err(LawError::new(

@@ -116,6 +116,8 @@ pub struct Law {
     lags: LagWindow,
     /// Their spread, max L − min L (updated by [`Law::note_applied`]).
     lag_spread: usize,
+    /// Law time stepped since the last reset of the prediction (the recovery horizon).
+    since_reset_s: f64,
     /// Setpoint bands in SI (rad/s, V).
     band_f: [f64; 2],
     band_v: [f64; 2],
@@ -159,6 +161,7 @@ impl Law {
             band_v: cfg.voltage.band,
             lags: LagWindow::new(cfg.horizon_lag_window),
             lag_spread: 0,
+            since_reset_s: 0.0,
             cfg,
             graph,
             self_weight,
@@ -197,9 +200,11 @@ impl Law {
         (self.agents[i].f, self.agents[i].v)
     }
 
-    /// Forgets the actuation residual entirely: the next step predicts none. Call it when the
-    /// plant restarted or the rates were held at zero (Holding, FailSafe). O(N).
+    /// Forgets the actuation residual entirely: the next step predicts none, and the step
+    /// horizon starts again from `horizon_recovery_s`. Call it when the plant restarted or the
+    /// rates were held at zero (FailSafe). O(N).
     pub fn reset_prediction(&mut self) {
+        self.since_reset_s = 0.0;
         self.agents.iter_mut().for_each(|a| {
             a.last.valid = false;
             a.last.residual = (0.0, 0.0);
@@ -256,6 +261,18 @@ impl Law {
         } else {
             self.lag = lag;
         }
+    }
+
+    /// The shortest step horizon now, s: `horizon_recovery_s` right after a reset, falling
+    /// linearly over `horizon_recovery_ramp_s` to `horizon_min_s`. O(1).
+    fn horizon_floor_s(&self) -> f64 {
+        let c = &self.cfg;
+        let left = if c.horizon_recovery_ramp_s > 0.0 {
+            (1.0 - self.since_reset_s / c.horizon_recovery_ramp_s).max(0.0)
+        } else {
+            0.0
+        };
+        c.horizon_min_s.max(c.horizon_recovery_s * left)
     }
 
     /// Whether the delay-aware step runs (implicit, `delay_compensation`). O(1).
@@ -437,6 +454,7 @@ impl Law {
             };
             rates[i] = (u_f, u_v);
         }
+        self.since_reset_s += dt;
         report
     }
 
@@ -458,6 +476,7 @@ impl Law {
         meas: &[Measurement],
         report: &mut StepReport,
     ) -> (f64, f64) {
+        let horizon_floor_s = self.horizon_floor_s();
         let (g, gain, band, setpoint) = match which {
             Loop::Frequency => (
                 &self.cfg.frequency,
@@ -486,7 +505,7 @@ impl Law {
         // (crate::delay::horizon) if we sent no rate, ξ − a·s − M·a·r; the implicit step over
         // that horizon has a_M = M·a (M = 1: the line above).
         let (xi_free_m, a_m) =
-            match crate::delay::horizon(self.cfg.horizon_min_s, dt, self.lag, self.lag_spread) {
+            match crate::delay::horizon(horizon_floor_s, dt, self.lag, self.lag_spread) {
                 1 => (xi_free, a),
                 m => (xi - a * in_flight - m as f64 * a * residual, m as f64 * a),
             };
@@ -680,5 +699,27 @@ mod tests {
         for (f, v) in rates {
             assert!(f.is_finite() && v.is_finite());
         }
+    }
+    #[test]
+    fn the_horizon_starts_long_after_a_reset_and_falls_to_its_floor() {
+        let mut law = two_agents(LawKind::Resilient, Discretisation::Implicit);
+        let c = law.config().clone();
+        assert!(c.horizon_recovery_s > c.horizon_min_s);
+        let mut rates = [(0.0, 0.0); 2];
+        let h = 1e-3;
+        assert_relative_eq!(law.horizon_floor_s(), c.horizon_recovery_s);
+        let half = (c.horizon_recovery_ramp_s / 2.0 / h).round() as usize;
+        for k in 0..half {
+            law.step(k as f64 * h, h, &meas(), &mut rates);
+        }
+        let mid = law.horizon_floor_s();
+        assert!(mid < c.horizon_recovery_s && mid > c.horizon_min_s, "{mid}");
+        for k in half..3 * half {
+            law.step(k as f64 * h, h, &meas(), &mut rates);
+        }
+        assert_relative_eq!(law.horizon_floor_s(), c.horizon_min_s);
+        // FailSafe or a plant restart starts the ramp again.
+        law.reset_prediction();
+        assert_relative_eq!(law.horizon_floor_s(), c.horizon_recovery_s);
     }
 }
