@@ -65,11 +65,12 @@ pub const MAX_HORIZON: usize = 32;
 /// The longest lag window `law.horizon_lag_window` may ask for, frames.
 pub const MAX_LAG_WINDOW: usize = 256;
 
-/// The plant's lag L over the last frames, for the step horizon (`law.horizon_lag_window`):
-/// a link whose lag changes from frame to frame is one a dead-beat step cannot predict. Fixed
+/// One small count per law step over the last steps (`law.horizon_lag_window`): the plant's
+/// lag L, whose changes from frame to frame a dead-beat step cannot predict, and the number
+/// of periods between law steps, for which a rate may be held before it is corrected. Fixed
 /// capacity, no allocation.
 #[derive(Clone, Copy, Debug)]
-pub struct LagWindow {
+pub struct FrameWindow {
     buf: [u8; MAX_LAG_WINDOW],
     /// Frames watched (0: none; the spread is then 0).
     len: usize,
@@ -79,10 +80,10 @@ pub struct LagWindow {
     next: usize,
 }
 
-impl LagWindow {
-    /// A window over the last `len` frames (at most [`MAX_LAG_WINDOW`]).
+impl FrameWindow {
+    /// A window over the last `len` steps (at most [`MAX_LAG_WINDOW`]).
     pub fn new(len: usize) -> Self {
-        LagWindow {
+        FrameWindow {
             buf: [0; MAX_LAG_WINDOW],
             len: len.min(MAX_LAG_WINDOW),
             filled: 0,
@@ -90,7 +91,7 @@ impl LagWindow {
         }
     }
 
-    /// Records one frame's lag (saturated at 255). O(1).
+    /// Records one step's count (saturated at 255). O(1).
     pub fn push(&mut self, lag: usize) {
         if self.len == 0 {
             return;
@@ -100,7 +101,12 @@ impl LagWindow {
         self.filled = (self.filled + 1).min(self.len);
     }
 
-    /// max L − min L over the frames in the window (0 while it is empty). O(len).
+    /// The largest count in the window (0 while it is empty). O(len).
+    pub fn max(&self) -> usize {
+        self.buf[..self.filled].iter().copied().max().unwrap_or(0) as usize
+    }
+
+    /// max − min over the window (0 while it is empty). O(len).
     pub fn spread(&self) -> usize {
         let seen = &self.buf[..self.filled];
         match (seen.iter().max(), seen.iter().min()) {
@@ -111,10 +117,12 @@ impl LagWindow {
 }
 
 /// The step horizon M, periods: at least ⌈horizon_min_s/h⌉ (and one), and at least
-/// 1 + L + the lag's spread, at most [`MAX_HORIZON`]. O(1).
-pub fn horizon(horizon_min_s: f64, dt: f64, lag: usize, lag_spread: usize) -> usize {
+/// G + L + the lag's spread, with G ≥ 1 the longest run of periods between two law steps in
+/// the window (a rate sent now may be held that long before the next step corrects it); at
+/// most [`MAX_HORIZON`]. O(1).
+pub fn horizon(horizon_min_s: f64, dt: f64, lag: usize, lag_spread: usize, gap: usize) -> usize {
     let min = (horizon_min_s / dt - 1e-9).ceil().max(1.0) as usize;
-    min.max(1 + lag + lag_spread).min(MAX_HORIZON)
+    min.max(gap.max(1) + lag + lag_spread).min(MAX_HORIZON)
 }
 
 /// The lag L of a plant frame: how many of our frames were sent after the one its `echo_seq`
@@ -197,32 +205,35 @@ mod tests {
     }
 
     #[test]
-    fn lag_window_spread_forgets_old_frames() {
-        let mut w = LagWindow::new(4);
+    fn frame_window_spread_and_max_forget_old_steps() {
+        let mut w = FrameWindow::new(4);
         assert_eq!(w.spread(), 0);
         for l in [1, 1, 3, 1] {
             w.push(l);
         }
-        assert_eq!(w.spread(), 2);
+        assert_eq!((w.spread(), w.max()), (2, 3));
         for _ in 0..4 {
             w.push(2);
         }
-        assert_eq!(w.spread(), 0, "the 3 left the window");
-        let mut off = LagWindow::new(0);
+        assert_eq!((w.spread(), w.max()), (0, 2), "the 3 left the window");
+        let mut off = FrameWindow::new(0);
         off.push(1);
         off.push(9);
         assert_eq!(off.spread(), 0);
     }
 
     #[test]
-    fn horizon_is_the_longer_of_time_and_lag_spread() {
-        assert_eq!(horizon(3e-4, 1e-3, 0, 0), 1);
-        assert_eq!(horizon(3e-4, 1e-4, 0, 0), 3);
-        assert_eq!(horizon(3e-4, 1e-3, 0, 2), 3);
-        assert_eq!(horizon(3e-4, 1e-3, 2, 1), 4);
-        assert_eq!(horizon(0.0, 1e-3, 0, 0), 1);
-        assert_eq!(horizon(3e-4, 1e-3, 0, 200), MAX_HORIZON);
-        assert_eq!(horizon(3e-4, 2e-4, 0, 0), 2, "1.5 periods round up");
+    fn horizon_is_the_longer_of_time_and_lag_gap_and_spread() {
+        assert_eq!(horizon(3e-4, 1e-3, 0, 0, 1), 1);
+        assert_eq!(horizon(3e-4, 1e-4, 0, 0, 1), 3);
+        assert_eq!(horizon(3e-4, 1e-3, 0, 2, 1), 3);
+        assert_eq!(horizon(3e-4, 1e-3, 2, 1, 1), 4);
+        assert_eq!(horizon(0.0, 1e-3, 0, 0, 0), 1);
+        assert_eq!(horizon(3e-4, 1e-3, 0, 200, 1), MAX_HORIZON);
+        assert_eq!(horizon(3e-4, 2e-4, 0, 0, 1), 2, "1.5 periods round up");
+        // Steps 4 periods apart: a rate is held 4 periods, the horizon covers them.
+        assert_eq!(horizon(2e-3, 1e-3, 0, 0, 4), 4);
+        assert_eq!(horizon(2e-3, 1e-3, 1, 1, 4), 6);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The firmware cycle: one period of the controller against an OP5650 (or `op5650-emu`).
 //!
 //! Per cycle: take the newest plant frame → validate it (finite, in range) → watchdog →
-//! the law (eqs 9/11 or 20–21), or zero rates when Holding / FailSafe → output guard → encode
+//! the law (eqs 9/11 or 20–21), the held rates when Holding, zero rates in FailSafe → output guard → encode
 //! and send the controller frame → hand a [`StepRow`] and the datagrams to the logger thread.
 //! The cycle allocates nothing, takes no lock, reads no clock (the executor's [`Tick`] carries
 //! the time) and logs nothing itself. Bound: O(N + edges + slots) per cycle.

@@ -156,11 +156,12 @@ pub struct LawConfig {
     /// dead-beat step oscillate. Default 2·10⁻³ (two periods at 1 kHz, twenty at 10 kHz).
     #[serde(default = "default_horizon_min_s")]
     pub horizon_min_s: f64,
-    /// Delay-aware step only: the frames over which the spread of the plant's lag is watched.
-    /// The horizon is lengthened to 1 + (max L − min L) over the last `horizon_lag_window`
-    /// frames (a jittered link changes L from frame to frame, and a dead-beat step on a lag it
-    /// cannot predict oscillates), at most [`crate::delay::MAX_HORIZON`] periods; 0 keeps the
-    /// horizon fixed. Default 64.
+    /// Delay-aware step only: the law steps over which the spread of the plant's lag and the
+    /// longest gap between steps are watched. The horizon is lengthened to G_max + L +
+    /// (max L − min L) over the last `horizon_lag_window` steps (a jittered link changes L
+    /// from frame to frame, a late step leaves a rate held G periods, and a dead-beat step on
+    /// either oscillates), at most [`crate::delay::MAX_HORIZON`] periods; 0 keeps the horizon
+    /// at 1 + L. Default 64.
     #[serde(default = "default_horizon_lag_window")]
     pub horizon_lag_window: usize,
     /// Delay-aware step only: the horizon right after a reset of the prediction (start-up,

@@ -24,7 +24,7 @@ pub use config::{Discretisation, EtaForm, LawConfig, LawError, LawKind, LoopConf
 pub use terms::{compensation, eta, implicit_error, AdaptiveGain};
 
 use crate::authority::{ActuatorLoop, AuthorityEvent, AuthorityMonitor};
-use crate::delay::{LagWindow, RateHistory, HISTORY};
+use crate::delay::{FrameWindow, RateHistory, HISTORY, MAX_HORIZON};
 use crate::graph::Graph;
 use serde::Serialize;
 
@@ -113,11 +113,18 @@ pub struct Law {
     /// [`Law::note_applied`]).
     lag: usize,
     /// The lags of the last frames, whose spread lengthens the step horizon.
-    lags: LagWindow,
+    lags: FrameWindow,
     /// Their spread, max L − min L (updated by [`Law::note_applied`]).
     lag_spread: usize,
     /// Law time stepped since the last reset of the prediction (the recovery horizon).
     since_reset_s: f64,
+    /// The law time `t` of the last step; `None` after a hold or a reset.
+    last_t: Option<f64>,
+    /// Periods between the last law steps (1 on a controller that steps every period; more
+    /// when it got the CPU late, or the plant ran several periods on our last rate).
+    gaps: FrameWindow,
+    /// Their largest value, for the step horizon.
+    gap_max: usize,
     /// Setpoint bands in SI (rad/s, V).
     band_f: [f64; 2],
     band_v: [f64; 2],
@@ -159,9 +166,12 @@ impl Law {
                 cfg.frequency.band[1] * two_pi,
             ],
             band_v: cfg.voltage.band,
-            lags: LagWindow::new(cfg.horizon_lag_window),
+            lags: FrameWindow::new(cfg.horizon_lag_window),
             lag_spread: 0,
             since_reset_s: 0.0,
+            last_t: None,
+            gaps: FrameWindow::new(cfg.horizon_lag_window),
+            gap_max: 1,
             cfg,
             graph,
             self_weight,
@@ -205,6 +215,7 @@ impl Law {
     /// rates were held at zero (FailSafe). O(N).
     pub fn reset_prediction(&mut self) {
         self.since_reset_s = 0.0;
+        self.last_t = None;
         self.agents.iter_mut().for_each(|a| {
             a.last.valid = false;
             a.last.residual = (0.0, 0.0);
@@ -221,6 +232,7 @@ impl Law {
     /// plant the whole attack for as long as the link is silent, and a reset would leave it
     /// uncancelled until r̄ is learnt again. O(N), no allocation.
     pub fn hold(&mut self, rates: &mut [(f64, f64)]) {
+        self.last_t = None;
         let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
         for (a, r) in self.agents.iter_mut().zip(rates.iter_mut()) {
             let u = |res: f64, lim: f64| {
@@ -292,7 +304,12 @@ impl Law {
     /// with u_{k−1−L} the rate the plant applied and averaged with the last estimate when
     /// delay-aware (returned first; the period's own value second), limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
     /// reset or when prediction is off. O(1).
-    fn actuation_residual(&self, i: usize, m: &Measurement) -> ((f64, f64), (f64, f64)) {
+    fn actuation_residual(
+        &self,
+        i: usize,
+        m: &Measurement,
+        gap: usize,
+    ) -> ((f64, f64), (f64, f64)) {
         let last = &self.agents[i].last;
         if !(self.cfg.predict_actuation && self.cfg.discretisation == Discretisation::Implicit) {
             return ((0.0, 0.0), (0.0, 0.0));
@@ -300,15 +317,17 @@ impl Law {
         if !last.valid {
             return (last.residual, last.residual);
         }
-        // The rate the plant integrated over the last period: ours `lag` frames back
+        // The rate the plant integrated since the last step — `gap` periods, each of the last
+        // step's dt, over which no other rate of ours was sent: ours `lag` frames back
         // (delay-aware), else the last one we sent.
+        let elapsed = gap as f64 * last.dt;
         let (u_f, u_v) = if self.delay_aware() {
             self.agents[i].sent.get(self.lag)
         } else {
             (last.u_f, last.u_v)
         };
         let r = |x: f64, x0: f64, u0: f64, lim: f64| {
-            let r = (x - x0) / last.dt - u0;
+            let r = (x - x0) / elapsed - u0;
             if r.is_finite() {
                 r.clamp(-lim, lim)
             } else {
@@ -361,10 +380,13 @@ impl Law {
     }
 
     /// One control step for every agent: reads `meas` (one per DG, validated finite by the
-    /// caller's watchdog), the law's time `t` (s) and step `dt` (s); writes the rates
+    /// caller's watchdog), the law's time `t` (s) and its period `dt` (s); writes the rates
     /// (u_fi, u_vi) into `rates`. (In Holding and FailSafe the law is not stepped at all.)
-    /// The delay-aware step also reads the lag of [`Law::note_applied`]. O(N·(degree + lag)),
-    /// lag < [`HISTORY`]; no allocation, no lock, no clock. A non-finite intermediate never
+    /// A step that comes G periods after the last (t − t_last = G·dt: the controller got the
+    /// CPU late, or the plant ran G periods on our last rate) takes the residual over those
+    /// G periods. The delay-aware step also reads the lag of [`Law::note_applied`].
+    /// O(N·(degree + lag) + horizon_lag_window), lag < [`HISTORY`]; no allocation, no lock,
+    /// no clock. A non-finite intermediate never
     /// leaves: that agent's rate is set to 0 and counted.
     pub fn step(
         &mut self,
@@ -374,10 +396,27 @@ impl Law {
         rates: &mut [(f64, f64)],
     ) -> StepReport {
         let mut report = StepReport::default();
+        // Periods since the last step (1 unless this step comes late, or the plant ran several
+        // periods on our last rate): the residual is taken over them, and the horizon covers
+        // the longest such run in the window.
+        let gap = match self.last_t {
+            Some(t0) => {
+                let g = ((t - t0) / dt).round();
+                let g = if g.is_finite() {
+                    g.clamp(1.0, MAX_HORIZON as f64)
+                } else {
+                    1.0
+                };
+                self.gaps.push(g as usize);
+                self.gap_max = self.gaps.max().max(1);
+                g as usize
+            }
+            None => 1,
+        };
         for i in 0..self.agents.len() {
             let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
             let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
-            let ((r_f, r_v), (raw_f, raw_v)) = self.actuation_residual(i, &meas[i]);
+            let ((r_f, r_v), (raw_f, raw_v)) = self.actuation_residual(i, &meas[i], gap);
             if self.agents[i].last.valid && self.cfg.predict_actuation {
                 let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
                 let mon = &mut self.agents[i].authority;
@@ -454,7 +493,8 @@ impl Law {
             };
             rates[i] = (u_f, u_v);
         }
-        self.since_reset_s += dt;
+        self.since_reset_s += gap as f64 * dt;
+        self.last_t = Some(t);
         report
     }
 
@@ -504,11 +544,16 @@ impl Law {
         // Delay-aware: the error at the end of the step horizon of M periods
         // (crate::delay::horizon) if we sent no rate, ξ − a·s − M·a·r; the implicit step over
         // that horizon has a_M = M·a (M = 1: the line above).
-        let (xi_free_m, a_m) =
-            match crate::delay::horizon(horizon_floor_s, dt, self.lag, self.lag_spread) {
-                1 => (xi_free, a),
-                m => (xi - a * in_flight - m as f64 * a * residual, m as f64 * a),
-            };
+        let (xi_free_m, a_m) = match crate::delay::horizon(
+            horizon_floor_s,
+            dt,
+            self.lag,
+            self.lag_spread,
+            self.gap_max,
+        ) {
+            1 => (xi_free, a),
+            m => (xi - a * in_flight - m as f64 * a * residual, m as f64 * a),
+        };
         let setpoint = setpoint + dt * in_flight;
         let (mut u, gamma) = match self.cfg.kind {
             LawKind::Conventional if implicit => (xi_free / (1.0 + a), 0.0),
@@ -721,5 +766,55 @@ mod tests {
         // FailSafe or a plant restart starts the ramp again.
         law.reset_prediction();
         assert_relative_eq!(law.horizon_floor_s(), c.horizon_recovery_s);
+    }
+    /// A toy plant for two agents: the setpoints integrate u + μ over however long the rate
+    /// was held; ω = ω_n − 1 rad/s, v_od = v_n − 5 V (a constant droop). Runs the law with
+    /// one law step every `gap` periods of 1 ms and returns the largest change of u_v between
+    /// consecutive steps over the last second of 3 s, and the last error of agent 1's v_od.
+    fn toy_loop_with_gap(gap: usize) -> (f64, f64) {
+        let mut law = two_agents(LawKind::Resilient, Discretisation::Implicit);
+        let h = 1e-3;
+        let mu = [(3.0, 40.0), (-2.0, -30.0)];
+        let mut x = [(2.0 * std::f64::consts::PI * 60.0 + 1.0, 344.0); 2];
+        let mut rates = [(0.0, 0.0); 2];
+        let (mut worst, mut last_uv) = (0.0f64, None::<f64>);
+        let steps = 3000 / gap;
+        for k in 0..steps {
+            let t = (k * gap) as f64 * h;
+            let m = x.map(|(w, v)| Measurement {
+                omega: w - 1.0,
+                v_od: v - 5.0,
+                omega_n: w,
+                v_n: v,
+            });
+            law.note_applied(0);
+            law.step(t, h, &m, &mut rates);
+            if t >= 2.0 {
+                if let Some(prev) = last_uv {
+                    worst = worst.max((rates[0].1 - prev).abs());
+                }
+            }
+            last_uv = Some(rates[0].1);
+            for (xi, (u, m)) in x.iter_mut().zip(rates.iter().zip(mu)) {
+                xi.0 += gap as f64 * h * (u.0 + m.0);
+                xi.1 += gap as f64 * h * (u.1 + m.1);
+            }
+        }
+        (worst, (x[0].1 - 5.0 - 340.0).abs())
+    }
+
+    #[test]
+    fn a_law_step_that_comes_late_closes_the_error_without_oscillating() {
+        // One step per period: the reference.
+        let (du1, e1) = toy_loop_with_gap(1);
+        assert!(e1 < 0.05, "{e1}");
+        // A controller that gets the CPU only every 4th period (a loaded machine), or a plant
+        // that ran 4 periods on our last rate: the step must see the 4 periods that passed.
+        let (du4, e4) = toy_loop_with_gap(4);
+        assert!(e4 < 0.05, "v_od error {e4} V");
+        assert!(
+            du4 < 10.0 * du1.max(1.0),
+            "u_v moves by {du4} V/s per step (gap 1: {du1})"
+        );
     }
 }

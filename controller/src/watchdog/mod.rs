@@ -4,7 +4,7 @@
 //!
 //! | watchdog | trigger (default) | reaction |
 //! | --- | --- | --- |
-//! | `hold_after_periods` | link silent 3 periods | [`LinkState::Holding`]: zero rates, adaptation (φ, φ̂) frozen |
+//! | `hold_after_periods` | link silent 3 periods | [`LinkState::Holding`]: [`Reaction::Hold`], the setpoints held against the estimated attack, adaptation (φ, φ̂) frozen |
 //! | `failsafe_after_ms` | link silent 100 ms | [`LinkState::FailSafe`]: zero rates, `mode` 2 (the plant holds its setpoints) |
 //! | `recover_after_ms` | 50 ms of healthy frames | leave FailSafe (hysteresis) |
 //! | `ranges` | a non-finite or out-of-range input | frame rejected and counted ([`validate_frame`]) |
@@ -36,11 +36,11 @@ use std::fmt;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LinkState {
-    /// No valid frame yet: zero rates, adaptation frozen.
+    /// No valid frame yet: [`Reaction::Hold`] with nothing estimated, i.e. zero rates.
     Starting,
     /// Valid frames within `hold_after`: the law runs.
     Normal,
-    /// Briefly silent: zero rates, adaptation frozen.
+    /// Briefly silent: [`Reaction::Hold`], adaptation frozen.
     Holding,
     /// Silent too long: the configured fail-safe, left only after `recover_after` of health.
     FailSafe,
