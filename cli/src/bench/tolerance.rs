@@ -200,7 +200,10 @@ fn heat_map(
             .margin(8)
             .x_label_area_size(35)
             .y_label_area_size(45)
-            .build_cartesian_2d(0..nx, 0..ny)?;
+            .build_cartesian_2d(
+                (0..nx.saturating_sub(1)).into_segmented(),
+                (0..ny.saturating_sub(1)).into_segmented(),
+            )?;
         chart
             .configure_mesh()
             .disable_mesh()
@@ -208,8 +211,19 @@ fn heat_map(
             .y_desc("loss")
             .x_labels(nx)
             .y_labels(ny)
-            .x_label_formatter(&|x| a.delays.get(*x).map_or(String::new(), |d| d.to_string()))
-            .y_label_formatter(&|y| a.losses.get(*y).map_or(String::new(), |l| format!("{l}")))
+            // Each label at the centre of its cell.
+            .x_label_formatter(&|x| match x {
+                SegmentValue::CenterOf(x) => {
+                    a.delays.get(*x).map_or(String::new(), |d| d.to_string())
+                }
+                _ => String::new(),
+            })
+            .y_label_formatter(&|y| match y {
+                SegmentValue::CenterOf(y) => {
+                    a.losses.get(*y).map_or(String::new(), |l| format!("{l}"))
+                }
+                _ => String::new(),
+            })
             .draw()?;
         for c in cells.iter().filter(|c| c.jitter_us == j) {
             let (Some(x), Some(y)) = (
@@ -219,8 +233,10 @@ fn heat_map(
                 continue;
             };
             let v = value(c);
+            let (x0, y0) = (SegmentValue::Exact(x), SegmentValue::Exact(y));
+            let (x1, y1) = (SegmentValue::Exact(x + 1), SegmentValue::Exact(y + 1));
             chart.draw_series(std::iter::once(Rectangle::new(
-                [(x, y), (x + 1, y + 1)],
+                [(x0.clone(), y0.clone()), (x1.clone(), y1.clone())],
                 colour(v, scale).filled(),
             )))?;
             let label = if c.diverged {
@@ -230,8 +246,8 @@ fn heat_map(
             } else {
                 format!("{v:.3}")
             };
-            let px = chart.backend_coord(&(x, y));
-            let px1 = chart.backend_coord(&(x + 1, y + 1));
+            let px = chart.backend_coord(&(x0, y0));
+            let px1 = chart.backend_coord(&(x1, y1));
             root.draw(&Text::new(
                 label,
                 ((px.0 + px1.0) / 2 - 18, (px.1 + px1.1) / 2 - 6),
