@@ -15,9 +15,9 @@ use controller::telemetry::{self, Logger};
 use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use criterion::{criterion_group, criterion_main, Criterion};
-use hil_bridge::link::{LinkStats, SendOutcome, Transport};
+use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
 use hil_bridge::signals::SignalMap;
-use hil_bridge::wire::{Format, Header};
+use hil_bridge::wire::{Format, WireError};
 use plant_model::{DgMeasurement, Plant};
 use resync::scenario::Scenario;
 use std::hint::black_box;
@@ -47,10 +47,27 @@ impl BytesTransport {
 }
 
 impl Transport for BytesTransport {
-    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         let h = Format::OpalAsyncIp.decode(&self.rx_bytes, values).ok()?;
         self.stats.received_ok += 1;
-        Some(h)
+        Some(Received {
+            header: h,
+            bytes: &self.rx_bytes,
+        })
+    }
+
+    fn sent_bytes(&self) -> &[u8] {
+        &self.tx_bytes
+    }
+
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        _now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        Format::OpalAsyncIp.encode(seq, 0, values, out)
     }
 
     fn send_at(&mut self, seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
@@ -136,6 +153,7 @@ fn bench(c: &mut Criterion) {
             k,
             deadline: now,
             woke: now,
+            unix: None,
             period,
             overruns: 0,
             skipped: 0,

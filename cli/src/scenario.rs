@@ -6,6 +6,7 @@
 use controller::divergence::{DivergenceConfig, Envelope};
 use controller::graph::{Graph, GraphConfig};
 use controller::law::{Discretisation, Law, LawConfig, LawKind};
+use hil_bridge::signals::{SignalMaps, SignalMapsConfig};
 use plant_model::attack::{Attack, AttackConfig, Preset};
 use plant_model::PlantParams;
 use serde::{Deserialize, Serialize};
@@ -56,6 +57,8 @@ struct ScenarioFile {
     executor: Option<toml::Value>,
     #[serde(default)]
     watchdog: Option<controller::watchdog::WatchdogConfig>,
+    #[serde(default)]
+    signals: Option<SignalMapsConfig>,
 }
 
 /// A lab file: the scenario it runs, by name, and what the lab adds to it. The scenario's own
@@ -82,6 +85,9 @@ struct LabFile {
     executor: Option<toml::Value>,
     #[serde(default)]
     watchdog: Option<controller::watchdog::WatchdogConfig>,
+    /// The lab's signal maps (an OPAL model's Mux order), replacing the scenario's.
+    #[serde(default)]
+    signals: Option<SignalMapsConfig>,
 }
 
 /// The message of a TOML error.
@@ -106,6 +112,11 @@ pub struct Scenario {
     pub executor: Option<controller::executor::ExecutorConfig>,
     /// `[watchdog]`: timeouts and input ranges (`resync run`).
     pub watchdog: Option<controller::watchdog::WatchdogConfig>,
+    /// `[signals]` as written (`None`: the default maps for the plant's DGs).
+    pub signals_config: Option<SignalMapsConfig>,
+    /// The signal maps both ends speak (`[signals]`, or the defaults), validated against the
+    /// link's format and the plant's DGs at load.
+    pub signals: SignalMaps,
 }
 
 /// A refused scenario: which key, and why.
@@ -212,12 +223,48 @@ impl Scenario {
             link: file.link,
             executor: None,
             watchdog: file.watchdog,
+            signals_config: file.signals,
+            signals: SignalMaps::default_for(0),
         };
-        let s = s
+        let mut s = s
             .with_executor(file.executor)
             .map_err(|(key, reason)| err(&key, reason))?;
         s.validate().map_err(|(key, reason)| err(&key, reason))?;
+        s.signals = s
+            .resolve_signals()
+            .map_err(|(key, reason)| err(&key, reason))?;
         Ok(s)
+    }
+
+    /// The `[signals]` maps, validated: names, duplicates, what the law needs (refused with
+    /// `signals.plant_to_controller[4]` and the reason), the link format's slot limit
+    /// (`opal-asyncip` without a `[link]`), and the plant's number of DGs; the defaults for
+    /// the plant's DGs when the table is absent.
+    fn resolve_signals(&self) -> Result<SignalMaps, (String, String)> {
+        let n = self.plant.dg.len();
+        let Some(cfg) = &self.signals_config else {
+            return Ok(SignalMaps::default_for(n));
+        };
+        let format = self.link.as_ref().map(|l| l.format).unwrap_or_default();
+        let key = |e: &hil_bridge::signals::SignalError| match e.key() {
+            "" => "signals".to_string(),
+            k => format!("signals.{k}"),
+        };
+        let maps = SignalMaps::load(cfg.clone(), &format).map_err(|e| {
+            let reason = e.to_string();
+            let reason = reason
+                .strip_prefix(&format!("{}: ", e.key()))
+                .unwrap_or(&reason)
+                .to_string();
+            (key(&e), reason)
+        })?;
+        if maps.n_dg() != n {
+            return Err((
+                "signals".into(),
+                format!("the maps address {} DGs but the plant has {n}", maps.n_dg()),
+            ));
+        }
+        Ok(maps)
     }
 
     /// A lab file ([`LabFile`]): loads the scenario it names, then adds its `[link]`,
@@ -264,10 +311,14 @@ impl Scenario {
         }
         s.link = lab.link.or(s.link);
         s.watchdog = lab.watchdog.or(s.watchdog);
-        let s = s
+        s.signals_config = lab.signals.or(s.signals_config);
+        let mut s = s
             .with_executor(lab.executor)
             .map_err(|(key, reason)| err(&key, reason))?;
         s.validate().map_err(|(key, reason)| err(&key, reason))?;
+        s.signals = s
+            .resolve_signals()
+            .map_err(|(key, reason)| err(&key, reason))?;
         Ok(s)
     }
 

@@ -6,35 +6,14 @@
 
 use crate::report::{DgRow, Recorder, Series, StepRow, Summary};
 use crate::scenario::Scenario;
-use controller::law::{Law, Measurement};
+use controller::law::Law;
+use hil_bridge::signals::DgMeasurement as Measurement;
 use hil_bridge::signals::MAX_DG;
 use plant_model::actuation::{ActuationFaults, DelayLine};
 use plant_model::attack::Attack;
-use plant_model::{DgMeasurement, Plant};
+use plant_model::Plant;
 use std::path::Path;
 use std::time::Instant;
-
-/// What the plant reports of one DG on the wire (the measurement slots of a plant frame).
-pub fn reported(m: &DgMeasurement) -> hil_bridge::signals::DgMeasurement {
-    hil_bridge::signals::DgMeasurement {
-        omega: m.omega,
-        v_od: m.v_od,
-        p: m.p,
-        q: m.q,
-        omega_n: m.omega_n,
-        v_n: m.v_n,
-    }
-}
-
-/// Converts a plant measurement into what the law reads.
-pub fn law_measurement(m: &DgMeasurement) -> Measurement {
-    Measurement {
-        omega: m.omega,
-        v_od: m.v_od,
-        omega_n: m.omega_n,
-        v_n: m.v_n,
-    }
-}
 
 /// ‖e_f‖_∞, ‖e_v‖_∞ of eqs 14–15 from one set of measurements. The leader value seen by a
 /// pinned follower is ω_nk = ω_k + m_Pi·P_i = ω_k + (ω_ni − ω_i) (text after eq 11); for a
@@ -97,7 +76,7 @@ pub fn run_faulty(
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)?;
 
-    let mut meas = vec![DgMeasurement::default(); n];
+    let mut meas = vec![plant_model::DgMeasurement::default(); n];
     let mut law_in = vec![Measurement::default(); n];
     let mut rates = vec![(0.0, 0.0); n];
     let mut mu = vec![(0.0, 0.0); n];
@@ -135,7 +114,7 @@ pub fn run_faulty(
             break;
         }
         for (dst, m) in law_in.iter_mut().zip(&meas) {
-            *dst = law_measurement(m);
+            *dst = op5650_emu::measurement(m);
         }
         if k > 0 {
             law.note_applied(controller::delay::lag(k as u32 - 1, line.echo(), k as u32));
@@ -152,7 +131,7 @@ pub fn run_faulty(
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);
         for i in 0..n {
-            row.dg[i] = DgRow::new(&reported(&meas[i]), law.output(i), mu[i]);
+            row.dg[i] = DgRow::new(&law_in[i], law.output(i), mu[i]);
         }
         if !rec.record(&row)? {
             summary.nonfinite_events += 1;
@@ -194,6 +173,7 @@ pub fn run_faulty(
                 v_od: last.dg[i].vod,
                 omega_n: last.dg[i].omega_n,
                 v_n: last.dg[i].v_n,
+                ..Measurement::default()
             })
             .collect();
         let (ef, ev) = containment_errors(&law, &m);

@@ -8,9 +8,9 @@ use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
 use controller::telemetry::{self, Logger};
 use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, InputRanges, SignalKind, Watchdog, WatchdogConfig};
-use hil_bridge::link::{LinkStats, SendOutcome, Transport};
+use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
 use hil_bridge::signals::SignalMap;
-use hil_bridge::wire::{Format, Header};
+use hil_bridge::wire::{Format, Header, WireError};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
 use resync::scenario::Scenario;
@@ -41,6 +41,11 @@ struct PlantTransport {
     u_v: [f64; 4],
     pending: bool,
     stats: LinkStats,
+    /// The plant frame as it would be on the wire (encoded in `recv_latest`, no allocation).
+    rx_bytes: [u8; 520],
+    rx_len: usize,
+    tx_bytes: [u8; 520],
+    tx_len: usize,
 }
 
 impl PlantTransport {
@@ -57,21 +62,45 @@ impl PlantTransport {
 }
 
 impl Transport for PlantTransport {
-    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         if !std::mem::take(&mut self.pending) {
             return None;
         }
         let count = self.frame(values);
         self.stats.received_ok += 1;
-        Some(Header {
-            seq: Some(self.seq),
-            count,
-            source: 0,
-            ts: None,
+        self.rx_len = Format::OpalAsyncIp
+            .encode(self.seq, 0, &values[..count], &mut self.rx_bytes)
+            .ok()?;
+        Some(Received {
+            header: Header {
+                seq: Some(self.seq),
+                count,
+                source: 0,
+                ts: None,
+                messages: 1,
+            },
+            bytes: &self.rx_bytes[..self.rx_len],
         })
     }
 
-    fn send_at(&mut self, _seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
+    fn sent_bytes(&self) -> &[u8] {
+        &self.tx_bytes[..self.tx_len]
+    }
+
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        _now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        Format::OpalAsyncIp.encode(seq, 0, values, out)
+    }
+
+    fn send_at(&mut self, seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
+        self.tx_len = Format::OpalAsyncIp
+            .encode(seq, 0, values, &mut self.tx_bytes)
+            .unwrap_or(0);
         // Controller frame: seq, echo_seq, (u_f, u_v) × 4, mode.
         let t = self.k as f64 * self.period;
         self.attack.eval(t, &mut self.mu);
@@ -124,6 +153,10 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
         u_v: [0.0; 4],
         pending: true,
         stats: LinkStats::default(),
+        rx_bytes: [0; 520],
+        rx_len: 0,
+        tx_bytes: [0; 520],
+        tx_len: 0,
     };
     let period = Nanos(1_000_000);
     let timeouts = WatchdogConfig::default().validate(period).unwrap();
@@ -153,6 +186,7 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
             k,
             deadline: now,
             woke: now,
+            unix: None,
             period,
             overruns: 0,
             skipped: 0,

@@ -12,8 +12,9 @@
 //! 350 V and 330 V) pin DG1 and DG(N/2 + 1), as in the paper.
 
 use controller::graph::{Graph, GraphConfig, LeaderConfig};
-use controller::law::{Law, Measurement};
+use controller::law::Law;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use hil_bridge::signals::DgMeasurement;
 use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -82,16 +83,17 @@ fn random_sparse(n: usize, chords: usize, seed: u64) -> GraphConfig {
     }
 }
 
-fn measurements(n: usize) -> Vec<Measurement> {
+fn measurements(n: usize) -> Vec<DgMeasurement> {
     let two_pi = 2.0 * std::f64::consts::PI;
     (0..n)
         .map(|i| {
             let d = (i as f64).sin();
-            Measurement {
+            DgMeasurement {
                 omega: two_pi * (60.0 + 0.01 * d),
                 v_od: 340.0 + 2.0 * d,
                 omega_n: two_pi * (60.3 + 0.01 * d),
                 v_n: 345.0 + 2.0 * d,
+                ..DgMeasurement::default()
             }
         })
         .collect()

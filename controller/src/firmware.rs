@@ -8,13 +8,15 @@
 
 use crate::divergence::{Diverged, Envelope};
 use crate::executor::{CycleControl, FrameSource};
-use crate::law::{Law, Measurement};
+use crate::law::Law;
 use crate::record::{Datagram, Direction};
 use crate::telemetry::{DgSample, StepRow, TelemetryTx};
 use crate::time::{Nanos, Tick, Trigger};
 use crate::watchdog::{self, FrameStatus, Heartbeat, InputRanges, Reaction, SignalKind, Watchdog};
 use hil_bridge::link::{Link, SendOutcome, Transport};
-use hil_bridge::signals::{echoed_seq, ControllerFrameLayout, PlantFrameLayout, MAX_DG, NO_ECHO};
+use hil_bridge::signals::{
+    echoed_seq, ControllerFrameLayout, DgMeasurement, PlantFrameLayout, MAX_DG, NO_ECHO,
+};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
@@ -22,7 +24,11 @@ use std::sync::Arc;
 pub const MAX_VALUES: usize = 64;
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 
-/// `mode` slot values of the controller frame (see `docs/protocol.md`).
+/// `mode` slot values of the controller frame (see `docs/protocol.md`). By watchdog state: the
+/// lockstep start sends `SYNC`; `Normal` and `Degraded` send `RUN` with the law's rates;
+/// `Holding` sends `RUN` with zero rates (the link is late, not lost: the plant keeps running
+/// with its setpoints held); `FailSafe`, a divergence stop, shutdown and the supervisor's stall
+/// frame send `FAILSAFE` with zero rates.
 pub mod mode {
     /// Do not apply rates or advance; reply with the current measurement.
     pub const SYNC: f64 = 0.0;
@@ -96,6 +102,10 @@ pub struct CycleCounts {
     /// answer another controller (or an earlier run of this one) (also counted in
     /// `frames_rejected`).
     pub foreign_echoes: u64,
+    /// Realtime on-frame with `t_sim` mapped: plant periods whose frame never reached the law,
+    /// from the plant's own clock (each gap of k periods between accepted frames counts
+    /// k − 1). Loss seen in the plant's data, whatever the datagram headers say.
+    pub plant_periods_missed: u64,
 }
 
 /// The largest jump of plant time, in periods, [`FirmwareCycle::advance_plant_time`] takes as
@@ -118,8 +128,7 @@ pub struct FirmwareCycle<L: Transport = Link> {
     rate_max: (f64, f64),
     rx: [f64; MAX_VALUES],
     tx: [f64; MAX_VALUES],
-    tx_bytes: [u8; 8 + 8 * MAX_VALUES],
-    meas: [Measurement; MAX_DG],
+    meas: [DgMeasurement; MAX_DG],
     rates: [(f64, f64); MAX_DG],
     n: usize,
     seq: u32,
@@ -128,7 +137,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     sent: u32,
     /// The mode of the last frame sent (a resend repeats it).
     last_mode: f64,
-    last_plant_seq: u32,
+    /// The last plant frame accepted (`None` before the first: sent as `echo_seq` −1).
+    last_plant_seq: Option<u32>,
     /// Realtime on-frame: plant time in whole periods, and the last `t_sim` it was taken from.
     plant_periods: u64,
     last_t_sim: Option<f64>,
@@ -205,14 +215,13 @@ impl<L: Transport> FirmwareCycle<L> {
             rate_max,
             rx: [0.0; MAX_VALUES],
             tx: [0.0; MAX_VALUES],
-            tx_bytes: [0; 8 + 8 * MAX_VALUES],
-            meas: [Measurement::default(); MAX_DG],
+            meas: [DgMeasurement::default(); MAX_DG],
             rates: [(0.0, 0.0); MAX_DG],
             n,
             seq: 0,
             sent: 0,
             last_mode: mode::SYNC,
-            last_plant_seq: 0,
+            last_plant_seq: None,
             plant_periods: 0,
             last_t_sim: None,
             lockstep_t_sim: None,
@@ -266,39 +275,22 @@ impl<L: Transport> FirmwareCycle<L> {
         self.send(now, mode::FAILSAFE);
     }
 
+    /// Takes the newest plant frame: its values into `rx`, its bytes — exactly as the
+    /// transport received them — into the record. O(datagrams queued × slots), no allocation.
     fn receive(&mut self, now: Nanos) -> bool {
         let before = self.link.peer_restarts();
-        let got = self.link.recv_latest(now.0, &mut self.rx).is_some();
+        let got = self
+            .link
+            .recv_latest(now.0, &mut self.rx)
+            .map(|r| Datagram::capture(now, Direction::PlantToController, r.bytes));
         if self.link.peer_restarts() > before {
             self.counts.plant_restarts += 1;
             self.law.reset_prediction();
         }
-        if got {
-            self.capture(now, Direction::PlantToController);
-        }
-        got
-    }
-
-    /// Re-encodes the received values into a record datagram (the codec is exact, so the bytes
-    /// equal what arrived for opal-asyncip). O(slots).
-    fn capture(&mut self, now: Nanos, direction: Direction) {
-        let values = match direction {
-            Direction::PlantToController => &self.rx[..self.plant.len],
-            Direction::ControllerToPlant => &self.tx[..self.ctrl.len],
-        };
-        let seq = if direction == Direction::PlantToController {
-            self.plant.seq(values)
-        } else {
-            self.seq
-        };
-        if let Ok(len) = self
-            .link
-            .format()
-            .encode(seq, 0, values, &mut self.tx_bytes)
-        {
-            let d = Datagram::capture(now, direction, &self.tx_bytes[..len]);
+        if let Some(d) = got {
             self.emit(Telemetry::Datagram(d));
         }
+        got.is_some()
     }
 
     /// To the logger: never blocking in real time (a full channel drops and counts); in
@@ -340,7 +332,9 @@ impl<L: Transport> FirmwareCycle<L> {
             .link
             .send_at(self.seq, &self.tx[..self.ctrl.len], now.0)
         {
-            self.capture(now, Direction::ControllerToPlant);
+            // The datagram as it went out (the transport's own bytes).
+            let d = Datagram::capture(now, Direction::ControllerToPlant, self.link.sent_bytes());
+            self.emit(Telemetry::Datagram(d));
         }
         self.seq = self.seq.wrapping_add(1);
         self.sent = self.sent.saturating_add(1);
@@ -349,10 +343,12 @@ impl<L: Transport> FirmwareCycle<L> {
 
     /// [`Self::plant_timed`]: moves the law's time on by the whole periods between this
     /// frame's `t_sim` and the last one's (1 period if it went back, as after a plant restart,
-    /// or jumped more than [`MAX_PLANT_GAP_PERIODS`]). The law's time starts at 0 with the
-    /// first frame, as the paper's t starts when the controller is engaged (the plant may have
-    /// run before). Called for every valid frame, so frames the law did not step on (Holding)
-    /// and frames that were lost still count. O(1).
+    /// or jumped more than [`MAX_PLANT_GAP_PERIODS`]). **The law's clock** here is
+    /// `t = round((t_sim − t_sim of the first accepted frame) / period) · period`: it starts at
+    /// 0 with the first frame, as the paper's t starts when the controller is engaged (the
+    /// plant may have run before). Called for every valid frame, so frames the law did not step
+    /// on (Holding) and frames that were lost still count; a gap of k periods adds k − 1 to
+    /// [`CycleCounts::plant_periods_missed`]. O(1).
     fn advance_plant_time(&mut self) {
         if !self.plant_timed() {
             return;
@@ -362,11 +358,13 @@ impl<L: Transport> FirmwareCycle<L> {
         };
         if let Some(prev) = self.last_t_sim {
             let gap = ((ts - prev) / self.period_s).round();
-            self.plant_periods += if (1.0..=MAX_PLANT_GAP_PERIODS).contains(&gap) {
+            let periods = if (1.0..=MAX_PLANT_GAP_PERIODS).contains(&gap) {
                 gap as u64
             } else {
                 1
             };
+            self.plant_periods += periods;
+            self.counts.plant_periods_missed += periods - 1;
         }
         self.last_t_sim = Some(ts);
     }
@@ -396,21 +394,16 @@ impl<L: Transport> FirmwareCycle<L> {
 
     fn read_measurements(&mut self) {
         for i in 0..self.n {
-            let m = self.plant.dg[i].read(&self.rx);
-            self.meas[i] = Measurement {
-                omega: m.omega,
-                v_od: m.v_od,
-                omega_n: m.omega_n,
-                v_n: m.v_n,
-            };
+            self.meas[i] = self.plant.dg[i].read(&self.rx);
         }
     }
 
+    /// The step's row: the measurements the law stepped on and its output. O(N).
     fn row(&self, t: f64) -> StepRow {
         let mut row = StepRow::new(t, self.n);
         for i in 0..self.n {
             row.dg[i] = DgSample {
-                plant: self.plant.dg[i].read(&self.rx),
+                plant: self.meas[i],
                 law: *self.law.output(i),
             };
         }
@@ -431,6 +424,11 @@ impl<L: Transport> FrameSource for FirmwareCycle<L> {
 impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
     fn run_cycle(&mut self, tick: &Tick) -> CycleControl {
         let now = tick.woke;
+        if let Some(unix) = tick.unix {
+            // The executor read both clocks at `woke`: the link stamps and measures with it.
+            self.link
+                .set_wall_offset((i128::from(unix.0) - i128::from(now.0)) as i64);
+        }
         let start = *self.start.get_or_insert(tick.deadline);
         self.counts.cycles += 1;
         self.heartbeat.beat();
@@ -439,7 +437,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             Clocking::OnFrame { .. } => std::mem::take(&mut self.have_frame),
         };
         let lockstep = self.clocking == (Clocking::OnFrame { resend: true });
-        let repeated = self.counts.frames_ok > 0 && self.plant.seq(&self.rx) == self.last_plant_seq;
+        let repeated = self.last_plant_seq == Some(self.plant.seq(&self.rx));
         // In lockstep only the answer to our last frame moves time on; an answer to an older
         // one (a resend crossed the reply) carries nothing new. With `t_sim` in the map that
         // is a frame whose plant time moved on (its echo may name an older frame of ours: the
@@ -507,7 +505,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             if lockstep {
                 self.lockstep_t_sim = self.plant.t_sim(&self.rx);
             }
-            self.last_plant_seq = seq;
+            self.last_plant_seq = Some(seq);
             self.advance_plant_time();
         }
         let reaction = self.watchdog.on_cycle(now, status, tick.overran());

@@ -23,6 +23,19 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Nanoseconds of `CLOCK_REALTIME` since 1970 (the wall clock villas-binary stamps carry).
+/// O(1), no allocation, no lock (a vDSO call).
+#[inline]
+pub fn realtime_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid out-pointer; CLOCK_REALTIME always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until `CLOCK_MONOTONIC` reads `t_ns` (`clock_nanosleep`, `TIMER_ABSTIME`), resuming
 /// after signals. Returns at once if `t_ns` has passed. No allocation, no lock.
 #[inline]

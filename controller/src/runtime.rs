@@ -17,7 +17,7 @@ use crate::watchdog::{
 };
 use hil_bridge::fault::FaultStats;
 use hil_bridge::link::{Link, LinkConfig, LinkStats, Transport};
-use hil_bridge::signals::{ControllerFrameLayout, SignalMap};
+use hil_bridge::signals::{ControllerFrameLayout, SignalMaps};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -41,6 +41,8 @@ pub struct RunSetup {
     pub law: Law,
     /// The divergence envelope.
     pub envelope: Envelope,
+    /// The signal maps (the scenario's `[signals]`, or the defaults), validated at load.
+    pub signals: SignalMaps,
 }
 
 /// A run that could not start or finish.
@@ -115,19 +117,29 @@ where
 {
     let n = setup.law.len();
     let period = Nanos::from_secs_f64(setup.period_s);
-    let plant_map = SignalMap::plant_to_controller_default(n);
-    let ctrl_map = SignalMap::controller_to_plant_default(n);
     let config = |e: &dyn std::fmt::Display| RuntimeError::Config(e.to_string());
-    let plant = plant_map.plant_layout().map_err(|e| config(&e))?;
-    let ctrl = ctrl_map.controller_layout().map_err(|e| config(&e))?;
-    let kinds: Vec<SignalKind> = plant_map
+    if setup.signals.n_dg() != n {
+        return Err(config(&format!(
+            "the signal maps address {} DGs, the law {n}",
+            setup.signals.n_dg()
+        )));
+    }
+    let plant = setup.signals.plant_layout().clone();
+    let ctrl = setup.signals.controller_layout().clone();
+    let kinds: Vec<SignalKind> = setup
+        .signals
+        .plant_to_controller()
         .signals()
         .iter()
         .map(|sg| SignalKind::from(sg.quantity))
         .collect();
     let timeouts = setup.watchdog.validate(period).map_err(|e| config(&e))?;
     let mut link_cfg = setup.link.clone();
-    link_cfg.echo_slot = plant_map.slot_of("echo_seq");
+    link_cfg.echo_slot = plant.echo_seq;
+    // The plant's own counter is the authoritative sequence (docs/protocol.md).
+    link_cfg.seq_slot = Some(plant.seq);
+    link_cfg.rx_ints = plant.int_slots();
+    link_cfg.tx_ints = ctrl.int_slots();
     let opened = Link::open(&link_cfg).map_err(|e| {
         RuntimeError::Config(format!("opening the link on {}: {e}", link_cfg.local))
     })?;
@@ -265,14 +277,15 @@ fn spawn_supervisor(
             return;
         }
         let k = seq.load(Ordering::Relaxed);
-        ctrl.write(
-            &mut values,
-            k,
-            k.wrapping_sub(1),
-            firmware::mode::FAILSAFE,
-            &zero,
-        );
-        if let Ok(len) = format.encode(k, dev_id, &values, &mut bytes) {
+        // The supervisor does not know the last plant frame: echo −1, "none".
+        ctrl.write(&mut values, k, None, firmware::mode::FAILSAFE, &zero);
+        let e = hil_bridge::wire::Emit {
+            seq: k,
+            source: dev_id,
+            ints: ctrl.int_slots(),
+            ..Default::default()
+        };
+        if let Ok(len) = format.encode_with(&e, &values, &mut bytes) {
             let _ = socket.send_to(&bytes[..len], remote);
         }
     })

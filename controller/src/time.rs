@@ -71,6 +71,11 @@ pub trait Clock {
     fn spin_until(&mut self, t: Nanos);
     /// One iteration of a busy poll loop (a CPU relax hint; the mock advances time).
     fn relax(&mut self);
+    /// The wall clock (`CLOCK_REALTIME`, ns since 1970) now, read next to [`now`](Self::now)
+    /// at the cycle's boundary; `None` for a clock without one (the mock).
+    fn unix_now(&self) -> Option<Nanos> {
+        None
+    }
 }
 
 /// `CLOCK_MONOTONIC` through libc.
@@ -95,6 +100,10 @@ impl Clock for MonotonicClock {
     #[inline]
     fn relax(&mut self) {
         std::hint::spin_loop();
+    }
+    #[inline]
+    fn unix_now(&self) -> Option<Nanos> {
+        Some(Nanos(rtsys::realtime_ns()))
     }
 }
 
@@ -168,6 +177,9 @@ pub struct Tick {
     pub deadline: Nanos,
     /// When the cycle started.
     pub woke: Nanos,
+    /// The wall clock (`CLOCK_REALTIME`, ns since 1970) read right after `woke`, for sender
+    /// timestamps and one-way delays; `None` where there is none (mock clock, replay).
+    pub unix: Option<Nanos>,
     /// The executor's nominal period.
     pub period: Nanos,
     /// Total overruns so far.

@@ -103,7 +103,13 @@ fn c_header_against_rust_codec() {
     assert_eq!((h.seq, h.source, h.count), (Some((-5i32) as u32), 6, 7));
     let c = maps.controller_layout();
     let mut expect = [0.0; 7];
-    c.write(&mut expect, 7, 1000, 1.0, &[(-0.01, 0.02), (-0.02, 0.04)]);
+    c.write(
+        &mut expect,
+        7,
+        Some(1000),
+        1.0,
+        &[(-0.01, 0.02), (-0.02, 0.04)],
+    );
     assert_eq!(v[..7], expect);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -28,7 +28,7 @@ fn drain_until(link: &mut Link, want: u64, values: &mut [f64], now_ns: u64) -> V
     let mut delivered = Vec::new();
     while link.stats().datagrams < want {
         if let Some(h) = link.recv_latest(now_ns, values) {
-            delivered.push(h.seq);
+            delivered.push(h.header.seq);
         }
         assert!(
             Instant::now() < deadline,
@@ -119,7 +119,7 @@ fn every_counter_shows_what_was_sent() {
 
     // Nothing queued: None, values untouched.
     values = [f64::NAN; 8];
-    assert_eq!(link.recv_latest(20_000, &mut values), None);
+    assert!(link.recv_latest(20_000, &mut values).is_none());
     assert!(values[0].is_nan());
 
     // Peer restart: the plant restarts and counts 1, 2, 3 again. Those lie inside the

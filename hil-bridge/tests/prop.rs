@@ -108,7 +108,9 @@ proptest! {
         prop_assert_eq!(&got, &seqs);
         let mut out = [0.0; 16];
         let h = Format::VillasBinary.decode(&buf, &mut out).unwrap();
-        prop_assert_eq!(h.seq, seqs.last().copied());
+        // The first message is the frame (as VILLASnode reads a datagram); the others counted.
+        prop_assert_eq!(h.seq, seqs.first().copied());
+        prop_assert_eq!(usize::from(h.messages), seqs.len());
     }
 
     #[test]

@@ -5,9 +5,12 @@
 use super::stats::Samples;
 use controller::firmware::MAX_VALUES;
 use controller::rtsys;
-use hil_bridge::link::{LinkStats, SendOutcome, Transport};
+use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
 use hil_bridge::signals::echoed_seq;
-use hil_bridge::wire::{Format, Header};
+use hil_bridge::wire::{Format, Header, WireError};
+
+/// Bytes of a received datagram the probe keeps (every firmware frame is ≤ 520 bytes).
+const PROBE_MAX_BYTES: usize = 2048;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -38,6 +41,11 @@ pub(super) struct Probe<L: Transport> {
     held: Option<Header>,
     /// Its values (capacity [`MAX_VALUES`]; emptied only while the wait writes into it).
     held_values: Box<[f64]>,
+    /// The datagram `take` last returned, and the held reply's.
+    bytes: Box<[u8]>,
+    bytes_len: usize,
+    held_bytes: Box<[u8]>,
+    held_len: usize,
     /// Peer restarts as of the firmware's last receive, so one seen while waiting shows in the
     /// receive that hands the frame over (where the firmware compares before and after).
     restarts: u64,
@@ -88,6 +96,10 @@ impl<L: Transport> Probe<L> {
             await_reply_ns,
             held: None,
             held_values: vec![0.0; MAX_VALUES].into_boxed_slice(),
+            bytes: vec![0u8; PROBE_MAX_BYTES].into_boxed_slice(),
+            bytes_len: 0,
+            held_bytes: vec![0u8; PROBE_MAX_BYTES].into_boxed_slice(),
+            held_len: 0,
             restarts,
         }
     }
@@ -95,7 +107,11 @@ impl<L: Transport> Probe<L> {
     /// One poll of the link; records the round trips of a reply it returns. O(datagrams
     /// queued), no allocation.
     fn take(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
-        let h = self.inner.recv_latest(now_ns, values)?;
+        let r = self.inner.recv_latest(now_ns, values)?;
+        let h = r.header;
+        let n = r.bytes.len().min(PROBE_MAX_BYTES);
+        self.bytes[..n].copy_from_slice(&r.bytes[..n]);
+        self.bytes_len = n;
         let seen = rtsys::monotonic_ns();
         let r = self.inner.stats().rtt;
         if r.samples != self.rtt_seen {
@@ -123,6 +139,8 @@ impl<L: Transport> Probe<L> {
             let now = rtsys::monotonic_ns();
             if let Some(h) = self.take(now, &mut buf) {
                 self.held = Some(h);
+                self.held_bytes[..self.bytes_len].copy_from_slice(&self.bytes[..self.bytes_len]);
+                self.held_len = self.bytes_len;
                 break;
             }
             if now >= limit {
@@ -136,7 +154,7 @@ impl<L: Transport> Probe<L> {
 }
 
 impl<L: Transport> Transport for Probe<L> {
-    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         if self.record_starts {
             if self.prev != 0 {
                 self.rec.starts.push(now_ns.saturating_sub(self.prev));
@@ -152,10 +170,33 @@ impl<L: Transport> Transport for Probe<L> {
             None => self.held.take().inspect(|h| {
                 let n = h.count.min(values.len()).min(self.held_values.len());
                 values[..n].copy_from_slice(&self.held_values[..n]);
+                self.bytes[..self.held_len].copy_from_slice(&self.held_bytes[..self.held_len]);
+                self.bytes_len = self.held_len;
             }),
         };
         self.restarts = self.inner.peer_restarts();
-        h
+        Some(Received {
+            header: h?,
+            bytes: &self.bytes[..self.bytes_len],
+        })
+    }
+    fn sent_bytes(&self) -> &[u8] {
+        self.inner.sent_bytes()
+    }
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        self.inner.encode(seq, values, now_ns, out)
+    }
+    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
+        self.inner.decode(bytes, out)
+    }
+    fn set_wall_offset(&mut self, offset_ns: i64) {
+        self.inner.set_wall_offset(offset_ns);
     }
     fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
         let t = rtsys::monotonic_ns();

@@ -14,7 +14,7 @@ use controller::telemetry;
 use controller::time::Nanos;
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::{Link, LinkConfig, Transport};
-use hil_bridge::signals::{SignalMap, MAX_DG};
+use hil_bridge::signals::MAX_DG;
 use hil_bridge::wire::Format;
 use plant_model::actuation::ActuationFaults;
 use plant_model::attack::Attack;
@@ -206,6 +206,7 @@ where
         steps: setup.steps,
         law: s.build_law(),
         envelope: s.report.envelope(),
+        signals: s.signals.clone(),
     };
     let end = runtime::run(runtime_setup, sink, stop, wrap)?;
     let RunSink {
@@ -356,6 +357,10 @@ fn run_sil_inner(
         LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
     );
     emu_cfg.attack = s.attack.clone();
+    // The emulator speaks the scenario's signal maps, as an OPAL model built from the same
+    // file would.
+    emu_cfg.plant_map = Some(s.signals.plant_to_controller().clone());
+    emu_cfg.controller_map = Some(s.signals.controller_to_plant().clone());
     emu_cfg.period_s = s.period_s();
     emu_cfg.actuation = actuation;
     emu_cfg.mode = match mode {
@@ -457,7 +462,6 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
 /// `resync opal-map`: the signal table and ports for the OPAL-RT blocks.
 pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     let s = Scenario::load(&a.config)?;
-    let n = s.graph.followers.len();
     if let Some(l) = &s.link {
         println!(
             "controller (resync) at {} ⇄ OP5650 at {}, format {:?}",
@@ -474,11 +478,11 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     for (title, map) in [
         (
             "OP5650 → resync (OpAsyncSend)",
-            SignalMap::plant_to_controller_default(n),
+            s.signals.plant_to_controller(),
         ),
         (
             "resync → OP5650 (OpAsyncRecv)",
-            SignalMap::controller_to_plant_default(n),
+            s.signals.controller_to_plant(),
         ),
     ] {
         println!(

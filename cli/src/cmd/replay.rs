@@ -32,10 +32,10 @@ use controller::record::{Direction, Entry, RecordReader, RecordWriter};
 use controller::telemetry;
 use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
-use hil_bridge::link::{LinkStats, SendOutcome, Transport, DEFAULT_CONFIRM_RESTART};
+use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport, DEFAULT_CONFIRM_RESTART};
 use hil_bridge::seq::DEFAULT_RESTART_AFTER;
-use hil_bridge::signals::SignalMap;
-use hil_bridge::wire::{ByteOrder, Format, Header, Width};
+use hil_bridge::signals::SignalMaps;
+use hil_bridge::wire::{ByteOrder, Emit, Format, IntSlots, Width, WireError};
 use serde::Serialize;
 use std::cell::RefCell;
 use std::collections::VecDeque;
@@ -138,6 +138,8 @@ pub fn parse_format(name: &str) -> Option<Format> {
 /// file as it goes and keeps a two-entry look-ahead).
 pub struct ReplayTransport<R: Read> {
     st: RefCell<State<R>>,
+    /// The frame the cycle last sent, as encoded (outside the cell: `sent_bytes` lends it).
+    sent: Vec<u8>,
 }
 
 struct State<R: Read> {
@@ -149,16 +151,29 @@ struct State<R: Read> {
     stats: LinkStats,
     index: u64,
     report: ReplayReport,
+    /// Scratch for the cycle's frame (encoded as the recorded one was, see `send_at`).
     bytes: Vec<u8>,
+    /// The recorded plant frame last served, as it was received.
+    served: Vec<u8>,
     scratch: Vec<f64>,
+    /// villas-binary integer slots of each direction, and the controller map's mode slot.
+    rx_ints: IntSlots,
+    tx_ints: IntSlots,
+    mode_slot: Option<usize>,
     /// Telemetry datagrams the cycle emitted (one per frame served and per frame sent).
     emitted: u64,
 }
 
 impl<R: Read> ReplayTransport<R> {
-    pub fn new(reader: RecordReader<R>) -> anyhow::Result<ReplayTransport<R>> {
+    /// Over `reader`, decoding and encoding as the run's maps did.
+    pub fn new(reader: RecordReader<R>, maps: &SignalMaps) -> anyhow::Result<ReplayTransport<R>> {
+        let mut st = State::new(reader)?;
+        st.rx_ints = maps.plant_layout().int_slots();
+        st.tx_ints = maps.controller_layout().int_slots();
+        st.mode_slot = maps.controller_layout().mode;
         Ok(ReplayTransport {
-            st: RefCell::new(State::new(reader)?),
+            st: RefCell::new(st),
+            sent: Vec::with_capacity(64 * 1024),
         })
     }
 
@@ -182,13 +197,16 @@ impl<R: Read> ReplayTransport<R> {
         st.pop();
     }
 
-    /// The next entry's mode slot (last value of a controller frame).
+    /// The next entry's mode slot (of a controller frame).
     pub fn next_mode(&self) -> Option<f64> {
         let mut st = self.st.borrow_mut();
         let st = &mut *st;
         let e = st.ahead.front()?;
-        let h = st.format.decode(&e.bytes, &mut st.scratch).ok()?;
-        h.count.checked_sub(1).map(|i| st.scratch[i])
+        let h = st
+            .format
+            .decode_with(&e.bytes, &mut st.scratch, st.tx_ints)
+            .ok()?;
+        st.mode_slot.filter(|&i| i < h.count).map(|i| st.scratch[i])
     }
 
     /// The comparison so far.
@@ -224,7 +242,11 @@ impl<R: Read> State<R> {
             index: 0,
             report: ReplayReport::default(),
             bytes: vec![0u8; 64 * 1024],
+            served: Vec::new(),
             scratch: vec![0f64; 1024],
+            rx_ints: IntSlots::NONE,
+            tx_ints: IntSlots::NONE,
+            mode_slot: None,
             emitted: 0,
         };
         t.fill();
@@ -257,32 +279,59 @@ impl<R: Read> State<R> {
 }
 
 impl<R: Read> Transport for ReplayTransport<R> {
-    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    /// Serves the next recorded plant frame: its stored bytes, decoded as the run decoded
+    /// them, handed on as received.
+    fn recv_latest(&mut self, _now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         let st = self.st.get_mut();
         if st.ahead.front()?.direction != Direction::PlantToController {
             return None;
         }
         let e = st.pop()?;
-        match st.format.decode(&e.bytes, values) {
+        match st.format.decode_with(&e.bytes, values, st.rx_ints) {
             Ok(h) => {
                 st.stats.count_decoded(h.seq);
                 st.emitted += 1;
-                Some(h)
+                st.served = e.bytes;
+                Some(Received {
+                    header: h,
+                    bytes: &st.served,
+                })
             }
             Err(_) => {
-                // The cycle records what it decoded, so this cannot happen with its records.
+                // The cycle records only frames it decoded, so this cannot happen with its
+                // records.
                 st.report.structural += 1;
                 None
             }
         }
     }
 
+    /// Encodes the cycle's frame with the recorded frame's `dev_id` / `source_index` and
+    /// sender timestamp (the link's configuration and the wall clock of the run, not the
+    /// firmware's output) and compares the bytes.
     fn send_at(&mut self, seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
         let st = self.st.get_mut();
-        let n = match st.format.encode(seq, 0, values, &mut st.bytes) {
+        let recorded = st
+            .ahead
+            .front()
+            .filter(|e| e.direction == Direction::ControllerToPlant)
+            .and_then(|e| {
+                st.format
+                    .decode_with(&e.bytes, &mut st.scratch, st.tx_ints)
+                    .ok()
+            });
+        let e = Emit {
+            seq,
+            source: recorded.map_or(0, |h| h.source),
+            ts: recorded.and_then(|h| h.ts).unwrap_or_default(),
+            ints: st.tx_ints,
+        };
+        let n = match st.format.encode_with(&e, values, &mut st.bytes) {
             Ok(n) => n,
             Err(e) => return SendOutcome::Encode(e),
         };
+        self.sent.clear();
+        self.sent.extend_from_slice(&st.bytes[..n]);
         // Every path from here returns `Sent`: the cycle records the frame.
         st.emitted += 1;
         let is_ctrl = st
@@ -305,7 +354,7 @@ impl<R: Read> Transport for ReplayTransport<R> {
                 let mut rec = vec![0f64; 1024];
                 let (count, rec_seq) = st
                     .format
-                    .decode(&e.bytes, &mut rec)
+                    .decode_with(&e.bytes, &mut rec, st.tx_ints)
                     .map(|h| (h.count, h.seq.unwrap_or(0)))
                     .unwrap_or((0, 0));
                 rec.truncate(count);
@@ -321,6 +370,26 @@ impl<R: Read> Transport for ReplayTransport<R> {
             }
         }
         SendOutcome::Sent(n)
+    }
+
+    fn sent_bytes(&self) -> &[u8] {
+        &self.sent
+    }
+
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        _now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        let st = self.st.borrow();
+        let e = Emit {
+            seq,
+            ints: st.tx_ints,
+            ..Emit::default()
+        };
+        st.format.encode_with(&e, values, out)
     }
 
     fn stats(&self) -> LinkStats {
@@ -358,7 +427,8 @@ pub fn replay(
         header.period_ns,
         period.0
     );
-    let link = ReplayTransport::new(reader)?;
+    let maps = &s.signals;
+    let link = ReplayTransport::new(reader, maps)?;
     let lockstep_start = link.peek().map(|p| p.0) == Some(Direction::ControllerToPlant)
         && link.next_mode() == Some(mode::SYNC);
     let clocking = match clocking {
@@ -371,8 +441,6 @@ pub fn replay(
         ReplayClocking::OnFrame | ReplayClocking::Auto => Clocking::OnFrame { resend: false },
         ReplayClocking::Periodic => Clocking::Periodic,
     };
-    let plant_map = SignalMap::plant_to_controller_default(n);
-    let ctrl_map = SignalMap::controller_to_plant_default(n);
     let wd_cfg: WatchdogConfig = s.watchdog.unwrap_or_default();
     let timeouts = wd_cfg
         .validate(period)
@@ -396,9 +464,10 @@ pub fn replay(
     )?;
     let mut cycle = FirmwareCycle::new(FirmwareParts {
         link,
-        plant: plant_map.plant_layout()?,
-        ctrl: ctrl_map.controller_layout()?,
-        kinds: plant_map
+        plant: maps.plant_layout().clone(),
+        ctrl: maps.controller_layout().clone(),
+        kinds: maps
+            .plant_to_controller()
             .signals()
             .iter()
             .map(|sg| SignalKind::from(sg.quantity))
@@ -433,6 +502,7 @@ pub fn replay(
                         k,
                         deadline: t,
                         woke,
+                        unix: None,
                         period,
                         overruns: 0,
                         skipped: 0,
@@ -455,6 +525,7 @@ pub fn replay(
                         k,
                         deadline: t,
                         woke: t,
+                        unix: None,
                         period,
                         overruns: 0,
                         skipped: 1,

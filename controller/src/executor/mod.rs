@@ -179,10 +179,12 @@ impl<C: Clock> Executor<C> {
             }
             self.clock.spin_until(deadline);
             let woke = self.clock.now();
+            let unix = self.clock.unix_now();
             let tick = Tick {
                 k,
                 deadline,
                 woke,
+                unix,
                 period: self.timing.period,
                 overruns: self.stats.overruns(),
                 skipped,
@@ -228,6 +230,7 @@ impl<C: Clock> Executor<C> {
                 return RunEnd::StopFlag;
             }
             let woke = self.clock.now();
+            let unix = self.clock.unix_now();
             // Only our own lateness: a cycle that ended past the next expected arrival, or
             // the expectations a stall swallowed; a timeout (plant silence) is no overrun.
             let missed = late;
@@ -236,6 +239,7 @@ impl<C: Clock> Executor<C> {
                 k,
                 deadline: expected,
                 woke,
+                unix,
                 period,
                 overruns: self.stats.overruns(),
                 skipped: missed,

@@ -8,7 +8,9 @@
 //! The leader terms use the paper's ω_nk = ω_k + m_Pi·P_i and V_nk = v_k + n_Qi·Q_i (text after
 //! eq 11), so g_ik(ω_nk − ω_ni) = g_ik(ω_k − ω_i) with ω_i = ω_ni − m_Pi·P_i the measured DG
 //! frequency (eq 1), and likewise g_ik(v_k − v_odi) (eq 2). The law therefore needs, per DG,
-//! ω_i, v_odi, ω_ni and V_ni — no droop gain and no power.
+//! ω_i, v_odi, ω_ni and V_ni — no droop gain and no power. It reads them from the firmware's
+//! one measurement type, [`DgMeasurement`] (`hil_bridge::signals`: what the link reads from a
+//! plant frame; its `p`, `q` are reported, not used here).
 //!
 //! Discrete time is explained in `docs/law.md`. In short: [`Discretisation::Implicit`] (the
 //! default) evaluates each agent's own ξ and Γ at the predicted end of the step (after Acary &
@@ -26,20 +28,8 @@ pub use terms::{compensation, eta, implicit_error, AdaptiveGain};
 use crate::authority::{ActuatorLoop, AuthorityEvent, AuthorityMonitor};
 use crate::delay::{RateHistory, HISTORY};
 use crate::graph::Graph;
+use hil_bridge::signals::DgMeasurement;
 use serde::Serialize;
-
-/// What the law reads of one DG each step.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct Measurement {
-    /// ω_i, rad/s (eq 1).
-    pub omega: f64,
-    /// v_odi, V (eq 2).
-    pub v_od: f64,
-    /// ω_ni, rad/s: the primary setpoint the plant integrates (eq 3).
-    pub omega_n: f64,
-    /// V_ni, V (eq 4).
-    pub v_n: f64,
-}
 
 /// What the law produced for one DG in its last step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -231,7 +221,7 @@ impl Law {
     /// with u_{k−1−L} the rate the plant applied and averaged with the last estimate when
     /// delay-aware (returned first; the period's own value second), limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
     /// reset or when prediction is off. O(1).
-    fn actuation_residual(&self, i: usize, m: &Measurement) -> ((f64, f64), (f64, f64)) {
+    fn actuation_residual(&self, i: usize, m: &DgMeasurement) -> ((f64, f64), (f64, f64)) {
         let last = &self.agents[i].last;
         if !(self.cfg.predict_actuation && self.cfg.discretisation == Discretisation::Implicit) {
             return ((0.0, 0.0), (0.0, 0.0));
@@ -274,7 +264,7 @@ impl Law {
     }
 
     /// ξ_i of eq 9 (frequency) or eq 11 (voltage) from the measurements. O(degree).
-    fn neighbourhood_error(&self, i: usize, meas: &[Measurement], which: Loop) -> f64 {
+    fn neighbourhood_error(&self, i: usize, meas: &[DgMeasurement], which: Loop) -> f64 {
         let (own_setpoint, own_output, c) = match which {
             Loop::Frequency => (meas[i].omega_n, meas[i].omega, self.cfg.frequency.c),
             Loop::Voltage => (meas[i].v_n, meas[i].v_od, self.cfg.voltage.c),
@@ -309,7 +299,7 @@ impl Law {
         &mut self,
         t: f64,
         dt: f64,
-        meas: &[Measurement],
+        meas: &[DgMeasurement],
         rates: &mut [(f64, f64)],
     ) -> StepReport {
         let mut report = StepReport::default();
@@ -411,7 +401,7 @@ impl Law {
         t: f64,
         dt: f64,
         freeze: bool,
-        meas: &[Measurement],
+        meas: &[DgMeasurement],
         report: &mut StepReport,
     ) -> (f64, f64) {
         let (g, gain, band, setpoint) = match which {
@@ -530,20 +520,22 @@ mod tests {
         Law::new(cfg, graph).unwrap()
     }
 
-    fn meas() -> [Measurement; 2] {
+    fn meas() -> [DgMeasurement; 2] {
         let w0 = 2.0 * std::f64::consts::PI * 60.0;
         [
-            Measurement {
+            DgMeasurement {
                 omega: w0 - 1.0,
                 v_od: 335.0,
                 omega_n: w0 + 1.5,
                 v_n: 345.0,
+                ..DgMeasurement::default()
             },
-            Measurement {
+            DgMeasurement {
                 omega: w0 - 0.5,
                 v_od: 338.0,
                 omega_n: w0 + 1.0,
                 v_n: 348.0,
+                ..DgMeasurement::default()
             },
         ]
     }

@@ -5,7 +5,7 @@
 use super::rng::{unit, Rng};
 use super::spec::DirFaults;
 use super::stats::DirStats;
-use crate::wire::{Format, Header};
+use crate::wire::{Header, WireError};
 
 /// The draws of one datagram, taken all at once so each datagram consumes the same amount of
 /// the stream.
@@ -46,19 +46,38 @@ pub(super) enum Fate {
     Go { delays: [Option<u64>; 2] },
 }
 
-/// Decides a datagram's fate; damages `values` in place (through the codec) when it is
-/// corrupted or truncated, updating `seq`/`header`. O(values), no allocation.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn judge(
+/// The datagram being judged: its bytes (the first `len` in use) and, once decoded, its
+/// values and header. Damage acts on the bytes, and the codec of the wrapped transport
+/// (`decode`) decides again what they say.
+pub(super) struct Datagram<'a, D: Fn(&[u8], &mut [f64]) -> Result<Header, WireError>> {
+    /// The datagram's bytes.
+    pub bytes: &'a mut [u8],
+    /// Bytes in use.
+    pub len: &'a mut usize,
+    /// Its values.
+    pub values: &'a mut [f64],
+    /// Its header.
+    pub header: &'a mut Header,
+    /// The wrapped transport's decoder.
+    pub decode: D,
+}
+
+/// Decides a datagram's fate; damages its bytes in place when it is corrupted or truncated
+/// and decodes them again (values and header updated). O(values), no allocation.
+pub(super) fn judge<D: Fn(&[u8], &mut [f64]) -> Result<Header, WireError>>(
     faults: &DirFaults,
     st: &mut DirStats,
     d: &Draws,
     in_cut: bool,
-    format: Format,
-    bytes: &mut [u8],
-    values: &mut [f64],
-    header: &mut Header,
+    dg: Datagram<'_, D>,
 ) -> Fate {
+    let Datagram {
+        bytes,
+        len,
+        values,
+        header,
+        decode,
+    } = dg;
     st.offered += 1;
     if in_cut {
         st.cut += 1;
@@ -72,15 +91,7 @@ pub(super) fn judge(
     // Exclusive, so each damaged datagram is counted under one kind.
     let truncate = !corrupt && d.truncate < faults.truncate;
     if corrupt || truncate {
-        let n = format
-            .encode(
-                header.seq.unwrap_or(0),
-                header.source,
-                &values[..header.count],
-                bytes,
-            )
-            .unwrap_or_default();
-        let mut len = n;
+        let n = (*len).min(bytes.len());
         if corrupt && n > 0 {
             st.corrupted += 1;
             let mut x = d.bits;
@@ -90,15 +101,16 @@ pub(super) fn judge(
                 x = x.rotate_left(17).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (x >> 7);
             }
         }
+        *len = n;
         if truncate {
             st.truncated += 1;
-            len = if n == 0 {
+            *len = if n == 0 {
                 0
             } else {
                 (d.cut_len % n as u64) as usize
             };
         }
-        match format.decode(&bytes[..len], values) {
+        match decode(&bytes[..*len], values) {
             Ok(h) => {
                 *header = h;
                 if truncate {

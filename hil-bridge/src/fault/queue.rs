@@ -8,6 +8,9 @@ pub const QUEUE_CAPACITY: usize = 64;
 /// Most values a frame may carry through the injector (larger frames pass untouched, counted
 /// in [`DirStats::oversize`](super::DirStats::oversize)).
 pub const FAULT_MAX_VALUES: usize = 256;
+/// Most bytes of a datagram the injector holds: the largest frame of [`FAULT_MAX_VALUES`]
+/// values in any format (opal-asyncip: 8 + 8·n), with room to spare.
+pub const FAULT_MAX_BYTES: usize = 64 + 8 * FAULT_MAX_VALUES;
 
 /// One delayed datagram.
 #[derive(Clone, Copy, Debug)]
@@ -23,6 +26,10 @@ pub(super) struct Slot {
     pub(super) len: usize,
     /// The values, the first `len` in use.
     pub(super) values: [f64; FAULT_MAX_VALUES],
+    /// Bytes of the datagram in use.
+    pub(super) blen: usize,
+    /// The datagram as it will be delivered (rx) or was offered (tx), the first `blen` in use.
+    pub(super) bytes: [u8; FAULT_MAX_BYTES],
 }
 
 impl Slot {
@@ -35,9 +42,12 @@ impl Slot {
             count: 0,
             source: 0,
             ts: None,
+            messages: 1,
         },
         len: 0,
         values: [0.0; FAULT_MAX_VALUES],
+        blen: 0,
+        bytes: [0; FAULT_MAX_BYTES],
     };
 }
 
@@ -59,11 +69,21 @@ impl DelayQueue {
         }
     }
 
-    /// Queues a copy; false if full. O(values).
-    pub(super) fn push(&mut self, due_ns: u64, seq: u32, header: Header, values: &[f64]) -> bool {
+    /// Queues a copy of the values and the datagram's bytes; false if full. O(values + bytes).
+    pub(super) fn push(
+        &mut self,
+        due_ns: u64,
+        seq: u32,
+        header: Header,
+        values: &[f64],
+        bytes: &[u8],
+    ) -> bool {
         let Some(slot) = self.slots.get_mut(self.used) else {
             return false;
         };
+        let blen = bytes.len().min(FAULT_MAX_BYTES);
+        slot.blen = blen;
+        slot.bytes[..blen].copy_from_slice(&bytes[..blen]);
         let len = values.len().min(FAULT_MAX_VALUES);
         slot.due_ns = due_ns;
         slot.order = self.next_order;

@@ -1,16 +1,15 @@
 //! [`FaultyTransport`]: the wrapper that puts the faults on a [`Transport`], both directions,
 //! and hands received frames on as the link does (only the newest due, by sequence number).
 
-use super::fate::{judge, Draws, Fate};
-use super::queue::{DelayQueue, FAULT_MAX_VALUES};
+use super::fate::{judge, Datagram, Draws, Fate};
+use super::queue::{DelayQueue, FAULT_MAX_BYTES, FAULT_MAX_VALUES};
 use super::rng::Rng;
 use super::spec::FaultSpec;
 use super::stats::{FaultSpecSummary, FaultStats};
-use crate::link::{LinkStats, SendOutcome, Transport};
+use crate::link::{LinkStats, Received, SendOutcome, Transport};
 use crate::seq::SeqTracker;
-use crate::wire::{Format, Header};
-
-const MAX_BYTES: usize = 64 + 8 * FAULT_MAX_VALUES;
+use crate::signals::slot_u32;
+use crate::wire::{Format, Header, WireError};
 
 /// The fault-injecting wrapper (see the module doc).
 #[derive(Debug)]
@@ -25,7 +24,14 @@ pub struct FaultyTransport<T: Transport> {
     tracker: SeqTracker,
     /// Slot of the sequence number in `raw` frames.
     seq_slot: usize,
+    /// The datagram being judged.
     bytes: Box<[u8]>,
+    /// The frame handed on by the last `recv_latest`, as delivered.
+    rx_bytes: Box<[u8]>,
+    rx_len: usize,
+    /// The last frame sent, as offered (before the tx faults).
+    offered: Box<[u8]>,
+    offered_len: usize,
     scratch: Box<[f64]>,
 }
 
@@ -49,7 +55,11 @@ impl<T: Transport> FaultyTransport<T> {
             rx_q: DelayQueue::new(),
             tracker: SeqTracker::default(),
             seq_slot: 0,
-            bytes: vec![0u8; MAX_BYTES].into_boxed_slice(),
+            bytes: vec![0u8; FAULT_MAX_BYTES].into_boxed_slice(),
+            rx_bytes: vec![0u8; FAULT_MAX_BYTES].into_boxed_slice(),
+            rx_len: 0,
+            offered: vec![0u8; FAULT_MAX_BYTES].into_boxed_slice(),
+            offered_len: 0,
             scratch: vec![0f64; FAULT_MAX_VALUES].into_boxed_slice(),
         }
     }
@@ -92,48 +102,74 @@ impl<T: Transport> FaultyTransport<T> {
         }
     }
 
+    /// The frame sent past the injector untouched is the wrapped transport's.
+    fn note_offered_from_inner(&mut self) {
+        let b = self.inner.sent_bytes();
+        let n = b.len().min(FAULT_MAX_BYTES);
+        self.offered[..n].copy_from_slice(&b[..n]);
+        self.offered_len = n;
+    }
+
     fn seq_of(&self, h: &Header, values: &[f64]) -> Option<u32> {
         h.seq.or_else(|| {
             matches!(self.inner.format(), Format::Raw { .. })
-                .then(|| values.get(self.seq_slot).map(|v| *v as u32))
+                .then(|| values.get(self.seq_slot).map(|v| slot_u32(*v)))
                 .flatten()
         })
     }
 }
 
 impl<T: Transport> Transport for FaultyTransport<T> {
-    /// Takes what the wrapped transport received, injects the rx faults, then hands on the
-    /// newest frame due. O(queue × values), no allocation.
-    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    /// Takes what the wrapped transport received, injects the rx faults (on its bytes, decoded
+    /// again by the wrapped transport's codec), then hands on the newest frame due with its
+    /// bytes as delivered. O(queue × values), no allocation.
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         let t = self.elapsed(now_ns);
         self.flush_tx(now_ns);
         let cap = values.len().min(FAULT_MAX_VALUES);
-        if let Some(mut h) = self.inner.recv_latest(now_ns, &mut self.scratch[..cap]) {
+        let got = self
+            .inner
+            .recv_latest(now_ns, &mut self.scratch[..cap])
+            .map(|r| {
+                let n = r.bytes.len().min(FAULT_MAX_BYTES);
+                self.bytes[..n].copy_from_slice(&r.bytes[..n]);
+                (r.header, n)
+            });
+        if let Some((mut h, mut blen)) = got {
             if h.count > FAULT_MAX_VALUES || values.len() > FAULT_MAX_VALUES {
                 // Cannot be queued: hand it on untouched.
                 self.stats.rx.oversize += 1;
                 let n = h.count.min(values.len()).min(cap);
                 values[..n].copy_from_slice(&self.scratch[..n]);
-                return Some(h);
+                self.rx_bytes[..blen].copy_from_slice(&self.bytes[..blen]);
+                self.rx_len = blen;
+                return Some(Received {
+                    header: h,
+                    bytes: &self.rx_bytes[..blen],
+                });
             }
             let d = Draws::take(&mut self.rng_rx);
             let in_cut = self.spec.rx.in_cut(t);
-            let format = self.inner.format();
+            let inner = &self.inner;
             let fate = judge(
                 &self.spec.rx,
                 &mut self.stats.rx,
                 &d,
                 in_cut,
-                format,
-                &mut self.bytes,
-                &mut self.scratch[..cap],
-                &mut h,
+                Datagram {
+                    bytes: &mut self.bytes,
+                    len: &mut blen,
+                    values: &mut self.scratch[..cap],
+                    header: &mut h,
+                    decode: |b: &[u8], v: &mut [f64]| inner.decode(b, v),
+                },
             );
             if let Fate::Go { delays } = fate {
                 let count = h.count.min(cap);
                 let seq = self.seq_of(&h, &self.scratch[..count]).unwrap_or(0);
                 for dl in delays.into_iter().flatten() {
-                    if !self.rx_q.push(now_ns + dl, seq, h, &self.scratch[..count]) {
+                    let (v, b) = (&self.scratch[..count], &self.bytes[..blen]);
+                    if !self.rx_q.push(now_ns + dl, seq, h, v, b) {
                         self.stats.rx.queue_full += 1;
                     }
                 }
@@ -156,9 +192,14 @@ impl<T: Transport> Transport for FaultyTransport<T> {
             }
             let n = s.len.min(values.len());
             values[..n].copy_from_slice(&s.values[..n]);
+            self.rx_bytes[..s.blen].copy_from_slice(&s.bytes[..s.blen]);
+            self.rx_len = s.blen;
             best = Some(s.header);
         }
-        best
+        Some(Received {
+            header: best?,
+            bytes: &self.rx_bytes[..self.rx_len],
+        })
     }
 
     /// Injects the tx faults: a datagram lost, cut or refused after damage is reported
@@ -166,16 +207,21 @@ impl<T: Transport> Transport for FaultyTransport<T> {
     fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
         let t = self.elapsed(now_ns);
         self.flush_tx(now_ns);
-        let format = self.inner.format();
         let n = values.len();
         if n > FAULT_MAX_VALUES {
             self.stats.tx.oversize += 1;
-            return self.inner.send_at(seq, values, now_ns);
+            let out = self.inner.send_at(seq, values, now_ns);
+            self.note_offered_from_inner();
+            return out;
         }
-        let Ok(wire_len) = format.encode(seq, 0, values, &mut self.bytes) else {
+        let Ok(wire_len) = self.inner.encode(seq, values, now_ns, &mut self.bytes) else {
             // The wrapped transport counts the encoder's refusal.
-            return self.inner.send_at(seq, values, now_ns);
+            let out = self.inner.send_at(seq, values, now_ns);
+            self.note_offered_from_inner();
+            return out;
         };
+        self.offered[..wire_len].copy_from_slice(&self.bytes[..wire_len]);
+        self.offered_len = wire_len;
         let d = Draws::take(&mut self.rng_tx);
         let in_cut = self.spec.tx.in_cut(t);
         self.scratch[..n].copy_from_slice(values);
@@ -184,16 +230,22 @@ impl<T: Transport> Transport for FaultyTransport<T> {
             count: n,
             source: 0,
             ts: None,
+            messages: 1,
         };
+        let mut blen = wire_len;
+        let format = self.inner.format();
         let fate = judge(
             &self.spec.tx,
             &mut self.stats.tx,
             &d,
             in_cut,
-            format,
-            &mut self.bytes,
-            &mut self.scratch[..n],
-            &mut h,
+            Datagram {
+                bytes: &mut self.bytes,
+                len: &mut blen,
+                values: &mut self.scratch[..n],
+                header: &mut h,
+                decode: |b: &[u8], v: &mut [f64]| format.decode(b, v),
+            },
         );
         let mut outcome = SendOutcome::Sent(wire_len);
         if let Fate::Go { delays } = fate {
@@ -203,12 +255,37 @@ impl<T: Transport> Transport for FaultyTransport<T> {
                 if dl == 0 {
                     self.stats.tx.released += 1;
                     outcome = self.inner.send_at(seq, &self.scratch[..count], now_ns);
-                } else if !self.tx_q.push(now_ns + dl, seq, h, &self.scratch[..count]) {
-                    self.stats.tx.queue_full += 1;
+                } else {
+                    let (v, b) = (&self.scratch[..count], &self.bytes[..blen]);
+                    if !self.tx_q.push(now_ns + dl, seq, h, v, b) {
+                        self.stats.tx.queue_full += 1;
+                    }
                 }
             }
         }
         outcome
+    }
+
+    fn sent_bytes(&self) -> &[u8] {
+        &self.offered[..self.offered_len]
+    }
+
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        self.inner.encode(seq, values, now_ns, out)
+    }
+
+    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
+        self.inner.decode(bytes, out)
+    }
+
+    fn set_wall_offset(&mut self, offset_ns: i64) {
+        self.inner.set_wall_offset(offset_ns);
     }
 
     fn stats(&self) -> LinkStats {
@@ -233,6 +310,7 @@ mod tests {
         sent: Vec<(u32, Vec<f64>)>,
         inbox: std::collections::VecDeque<(u32, Vec<f64>)>,
         stats: LinkStats,
+        rx: [u8; 1024],
     }
 
     impl Mock {
@@ -241,24 +319,44 @@ mod tests {
                 sent: vec![],
                 inbox: Default::default(),
                 stats: LinkStats::new(1024, true),
+                rx: [0; 1024],
             }
         }
     }
 
     impl Transport for Mock {
-        fn recv_latest(&mut self, _now: u64, values: &mut [f64]) -> Option<Header> {
+        fn recv_latest(&mut self, _now: u64, values: &mut [f64]) -> Option<Received<'_>> {
             let (seq, v) = self.inbox.pop_front()?;
             values[..v.len()].copy_from_slice(&v);
-            Some(Header {
-                seq: Some(seq),
-                count: v.len(),
-                source: 0,
-                ts: None,
+            let n = Format::OpalAsyncIp
+                .encode(seq, 0, &v, &mut self.rx)
+                .unwrap();
+            Some(Received {
+                header: Header {
+                    seq: Some(seq),
+                    count: v.len(),
+                    source: 0,
+                    ts: None,
+                    messages: 1,
+                },
+                bytes: &self.rx[..n],
             })
         }
         fn send_at(&mut self, seq: u32, values: &[f64], _now: u64) -> SendOutcome {
             self.sent.push((seq, values.to_vec()));
             SendOutcome::Sent(8 + 8 * values.len())
+        }
+        fn sent_bytes(&self) -> &[u8] {
+            &[]
+        }
+        fn encode(
+            &self,
+            seq: u32,
+            values: &[f64],
+            _now: u64,
+            out: &mut [u8],
+        ) -> Result<usize, WireError> {
+            Format::OpalAsyncIp.encode(seq, 0, values, out)
         }
         fn stats(&self) -> LinkStats {
             self.stats
@@ -274,8 +372,12 @@ mod tests {
         let mut v = [0.0; 8];
         for k in 0..100u32 {
             f.inner_mut().inbox.push_back((k, vec![k as f64, 1.0]));
-            let h = f.recv_latest(u64::from(k) * 1000, &mut v).unwrap();
-            assert_eq!(h.seq, Some(k));
+            let r = f.recv_latest(u64::from(k) * 1000, &mut v).unwrap();
+            assert_eq!(r.header.seq, Some(k));
+            // The bytes handed on are the frame as received.
+            let mut back = [0.0; 8];
+            let h = Format::OpalAsyncIp.decode(r.bytes, &mut back).unwrap();
+            assert_eq!((h.seq, back[0]), (Some(k), k as f64));
             assert_eq!(v[0], k as f64);
             f.send_at(k, &[1.0, 2.0, 3.0], u64::from(k) * 1000);
         }
@@ -297,15 +399,15 @@ mod tests {
             f.inner_mut()
                 .inbox
                 .push_back((k, vec![k as f64, 350.0, 60.0]));
-            if let Some(h) = f.recv_latest(now, &mut v) {
-                got.push(h.seq.unwrap());
+            if let Some(r) = f.recv_latest(now, &mut v) {
+                got.push(r.header.seq.unwrap());
             }
             f.send_at(k, &[k as f64, 0.5, 1.0], now);
         }
         // Drain the queues.
         for k in n..n + 2000 {
-            if let Some(h) = f.recv_latest(u64::from(k) * 1_000_000, &mut v) {
-                got.push(h.seq.unwrap());
+            if let Some(r) = f.recv_latest(u64::from(k) * 1_000_000, &mut v) {
+                got.push(r.header.seq.unwrap());
             }
         }
         (f.faults(), f.inner.sent, got)

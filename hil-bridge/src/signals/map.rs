@@ -116,6 +116,22 @@ impl fmt::Display for SignalError {
     }
 }
 
+impl SignalError {
+    /// The configuration key the error names (`plant_to_controller[4]`, `controller_to_plant`;
+    /// `""` for a mismatch between the two lists), relative to the `[signals]` table.
+    pub fn key(&self) -> &str {
+        match self {
+            SignalError::Unknown { key, .. }
+            | SignalError::WrongDirection { key, .. }
+            | SignalError::Duplicate { key, .. }
+            | SignalError::TooManySlots { key, .. }
+            | SignalError::TooManyDgs { key, .. }
+            | SignalError::Missing { key, .. } => key,
+            SignalError::DgCountMismatch { .. } => "",
+        }
+    }
+}
+
 impl std::error::Error for SignalError {}
 
 /// Serde form of a single map.
@@ -285,8 +301,9 @@ impl SignalMap {
         Ok(())
     }
 
-    /// Resolve a plant → controller map: `seq` and, for every DG 1..=n_dg, all of
-    /// `omega, v_od, p, q, omega_n, v_n` are required; `t_sim` and `echo_seq` are optional.
+    /// Resolve a plant → controller map: `seq` and, for every DG 1..=n_dg, what the law reads
+    /// (`omega, v_od, omega_n, v_n`) are required; `t_sim`, `echo_seq` and each DG's `p`, `q`
+    /// (reported only, NaN in the row when absent) are optional.
     pub fn plant_layout(&self) -> Result<PlantFrameLayout, SignalError> {
         self.expect_direction(Direction::PlantToController)?;
         let mut dg = heapless::Vec::new();
@@ -295,8 +312,8 @@ impl SignalMap {
             let slots = DgSlots {
                 omega: self.require(Quantity::Omega, k)?,
                 v_od: self.require(Quantity::VOd, k)?,
-                p: self.require(Quantity::P, k)?,
-                q: self.require(Quantity::Q, k)?,
+                p: self.slot_q(Quantity::P, k),
+                q: self.slot_q(Quantity::Q, k),
                 omega_n: self.require(Quantity::OmegaN, k)?,
                 v_n: self.require(Quantity::VN, k)?,
             };
@@ -551,15 +568,24 @@ mod tests {
             .iter()
             .map(|s| s.name.clone())
             .collect();
-        names.retain(|n| n != "dg2.q");
+        names.retain(|n| n != "dg2.v_od");
         let m = SignalMap::new(Direction::PlantToController, &names).unwrap();
         assert_eq!(
             m.plant_layout().unwrap_err(),
             SignalError::Missing {
                 key: "plant_to_controller".into(),
-                name: "dg2.q".into()
+                name: "dg2.v_od".into()
             }
         );
+        // P and Q are reported, not read by the law: a map without them is complete.
+        names.push("dg2.v_od".into());
+        names.retain(|n| n != "dg2.q" && n != "dg1.p");
+        let l = SignalMap::new(Direction::PlantToController, &names)
+            .unwrap()
+            .plant_layout()
+            .unwrap();
+        assert_eq!((l.dg[0].p, l.dg[1].q), (None, None));
+        assert!(l.dg[1].read(&[0.0; 15]).q.is_nan());
         // dg1 absent entirely while dg2 present: dg1 signals are missing.
         let m = p2c(&[
             "seq",

@@ -32,8 +32,8 @@ mod map;
 mod quantity;
 
 pub use layout::{
-    echoed_seq, ControllerFrameLayout, DgCmdSlots, DgMeasurement, DgSlots, PlantFrameLayout,
-    NO_ECHO,
+    echoed_seq, slot_u32, ControllerFrameLayout, DgCmdSlots, DgMeasurement, DgSlots,
+    PlantFrameLayout, NO_ECHO,
 };
 pub use map::{SignalError, SignalMap, SignalMapConfig, SignalMaps, SignalMapsConfig};
 pub use quantity::{Quantity, Signal};

@@ -65,6 +65,50 @@ pub struct Timestamp {
     pub nsec: u32,
 }
 
+/// The slots a `villas-binary` message carries as 32-bit two's-complement integers instead of
+/// f32 (VILLASnode's `integer` signal type: each value of a message is "32 bit floating-point
+/// or integer", the type fixed per signal by the node's configuration). A counter in such a
+/// slot is exact to 2³¹ − 1 (and wraps as a u32 past it), where an f32 is exact only to 2²⁴.
+/// One bit per slot: a map has at most 4 + 8·[`MAX_DG`](crate::signals::MAX_DG) = 84 distinct
+/// names, so 128 bits cover every valid map. Other formats ignore it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize)]
+pub struct IntSlots(pub u128);
+
+impl IntSlots {
+    /// No integer slot (every value an f32).
+    pub const NONE: IntSlots = IntSlots(0);
+
+    /// These slots and `slot` (a slot ≥ 128 is ignored). O(1).
+    #[must_use]
+    pub const fn with(self, slot: usize) -> IntSlots {
+        if slot < 128 {
+            IntSlots(self.0 | (1u128 << slot))
+        } else {
+            self
+        }
+    }
+
+    /// True if `slot` is an integer slot. O(1).
+    #[inline]
+    pub const fn contains(self, slot: usize) -> bool {
+        slot < 128 && self.0 & (1u128 << slot) != 0
+    }
+}
+
+/// What a sender writes besides the values: the header fields and, for `villas-binary`, the
+/// integer slots.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Emit {
+    /// Sequence number (`msg_id` as the same 32 bits, or the villas `sequence`).
+    pub seq: u32,
+    /// `dev_id`, or the villas `source_index` (0..=255, else `FieldRange`).
+    pub source: i16,
+    /// The villas sender timestamp (CLOCK_REALTIME as the caller read it; 0 = none).
+    pub ts: Timestamp,
+    /// villas-binary: the slots carried as integers.
+    pub ints: IntSlots,
+}
+
 /// What [`Format::decode`] learned from a datagram's header.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub struct Header {
@@ -77,6 +121,9 @@ pub struct Header {
     pub source: i16,
     /// Sender timestamp, if the format carries one.
     pub ts: Option<Timestamp>,
+    /// Messages in the datagram (1, except for a villas-binary datagram holding several: the
+    /// first is the frame, the others are validated and counted, see [`Format::decode`]).
+    pub messages: u16,
 }
 
 /// Why a datagram was refused, with the numbers involved. Small and `Copy`.
@@ -304,13 +351,26 @@ impl Format {
     /// Decode one datagram into `out_values`, returning what the header said.
     ///
     /// - `opal-asyncip`: `out_values.len()` is the capacity; more values are `TooManyValues`.
-    /// - `villas-binary`: every message of the datagram is validated, the **last** one (the
-    ///   newest, VILLASnode sends in order) is decoded.
+    /// - `villas-binary`: every message of the datagram is validated, the **first** one is
+    ///   decoded — as VILLASnode's own reader takes a datagram — and [`Header::messages`] says
+    ///   how many there were (the link counts the others, `villas_extra_messages`).
     /// - `raw`: `out_values.len()` is the expected count fixed by the signal map; any other
     ///   datagram size is `LengthMismatch`.
     ///
-    /// O(n) in values, no allocation, no panic.
+    /// Every value is read as an f32 (villas-binary); see [`decode_with`](Self::decode_with)
+    /// for integer slots. O(n) in values, no allocation, no panic.
     pub fn decode(&self, bytes: &[u8], out_values: &mut [f64]) -> Result<Header, WireError> {
+        self.decode_with(bytes, out_values, IntSlots::NONE)
+    }
+
+    /// [`decode`](Self::decode), with the `villas-binary` values of `ints` read as 32-bit
+    /// integers (exact, see [`IntSlots`]). O(n) in values, no allocation, no panic.
+    pub fn decode_with(
+        &self,
+        bytes: &[u8],
+        out_values: &mut [f64],
+        ints: IntSlots,
+    ) -> Result<Header, WireError> {
         match *self {
             Format::OpalAsyncIp => {
                 // `parse` runs `check_len`.
@@ -321,27 +381,36 @@ impl Format {
                     count: repr.values.len(),
                     source: repr.dev_id,
                     ts: None,
+                    messages: 1,
                 })
             }
             Format::VillasBinary => {
-                let mut last = None;
+                let mut first = None;
+                let mut messages: u16 = 0;
                 for msg in villas::Messages::new(bytes) {
-                    last = Some(msg?);
+                    let msg = msg?;
+                    first.get_or_insert(msg);
+                    messages = messages.saturating_add(1);
                 }
                 // An empty datagram yields no message: report it as truncated.
-                let msg = last.ok_or(WireError::Truncated {
+                let msg = first.ok_or(WireError::Truncated {
                     needed: villas::HEADER_LEN,
                     got: 0,
                 })?;
                 let repr = villas::Repr::parse_checked(&msg, out_values)?;
+                let (sequence, source_index, ts_sec, ts_nsec) =
+                    (repr.sequence, repr.source_index, repr.ts_sec, repr.ts_nsec);
+                let count = repr.values.len();
+                villas::read_int_slots(msg.data(), out_values, count, ints);
                 Ok(Header {
-                    seq: Some(repr.sequence),
-                    count: repr.values.len(),
-                    source: i16::from(repr.source_index),
+                    seq: Some(sequence),
+                    count,
+                    source: i16::from(source_index),
                     ts: Some(Timestamp {
-                        sec: repr.ts_sec,
-                        nsec: repr.ts_nsec,
+                        sec: ts_sec,
+                        nsec: ts_nsec,
                     }),
+                    messages,
                 })
             }
             Format::Raw { width, order } => {
@@ -351,6 +420,7 @@ impl Format {
                     count: n,
                     source: 0,
                     ts: None,
+                    messages: 1,
                 })
             }
         }
@@ -361,7 +431,8 @@ impl Format {
     /// `seq` goes into `msg_id` (as the same 32 bits) or the villas `sequence`; `dev_id` into
     /// `dev_id` or the villas `source_index` (0..=255, else `FieldRange`). `raw` writes the
     /// values only (`seq` and `dev_id` unused: the signal map carries `seq` in a slot).
-    /// villas timestamps are written as 0; use [`villas::Repr`] to set them.
+    /// villas timestamps are written as 0 and every value as an f32; see
+    /// [`encode_with`](Self::encode_with).
     ///
     /// O(n) in values, no allocation, no panic; on error `out` may be partly written.
     pub fn encode(
@@ -371,28 +442,49 @@ impl Format {
         values: &[f64],
         out: &mut [u8],
     ) -> Result<usize, WireError> {
+        let e = Emit {
+            seq,
+            source: dev_id,
+            ..Emit::default()
+        };
+        self.encode_with(&e, values, out)
+    }
+
+    /// [`encode`](Self::encode) with every header field given: the villas timestamp, and the
+    /// villas slots of `e.ints` written as 32-bit integers (the value rounded toward zero,
+    /// as the same 32 bits for 2³¹ ≤ v < 2³²). O(n) in values, no allocation, no panic.
+    pub fn encode_with(
+        &self,
+        e: &Emit,
+        values: &[f64],
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
         match *self {
             Format::OpalAsyncIp => {
                 let repr = opal_asyncip::Repr {
-                    dev_id,
-                    msg_id: seq as i32,
+                    dev_id: e.source,
+                    msg_id: e.seq as i32,
                     values,
                 };
                 repr.emit(out)
             }
             Format::VillasBinary => {
-                let source_index = u8::try_from(dev_id).map_err(|_| WireError::FieldRange {
-                    value: i64::from(dev_id),
+                let source_index = u8::try_from(e.source).map_err(|_| WireError::FieldRange {
+                    value: i64::from(e.source),
                     max: i64::from(u8::MAX),
                 })?;
                 let repr = villas::Repr {
                     source_index,
-                    sequence: seq,
-                    ts_sec: 0,
-                    ts_nsec: 0,
+                    sequence: e.seq,
+                    ts_sec: e.ts.sec,
+                    ts_nsec: e.ts.nsec,
                     values,
                 };
-                repr.emit(out)
+                let n = repr.emit(out)?;
+                if let Some(data) = out.get_mut(villas::HEADER_LEN..n) {
+                    villas::write_int_slots(data, values, e.ints);
+                }
+                Ok(n)
             }
             Format::Raw { width, order } => raw::encode(width, order, values, out),
         }
@@ -523,6 +615,70 @@ mod tests {
     fn error_kinds_index_all() {
         for (i, k) in ErrorKind::ALL.iter().enumerate() {
             assert_eq!(*k as usize, i);
+        }
+    }
+
+    #[test]
+    fn villas_reads_the_first_message_and_counts_the_others() {
+        let mut buf = [0u8; 64];
+        let n1 = Format::VillasBinary
+            .encode(7, 1, &[1.0, 2.0], &mut buf)
+            .unwrap();
+        let n2 = Format::VillasBinary
+            .encode(8, 1, &[3.0, 4.0], &mut buf[n1..])
+            .unwrap();
+        let mut out = [0.0; 4];
+        let h = Format::VillasBinary
+            .decode(&buf[..n1 + n2], &mut out)
+            .unwrap();
+        assert_eq!((h.seq, h.count, h.messages), (Some(7), 2, 2));
+        assert_eq!(out[..2], [1.0, 2.0]);
+        // A bad second message refuses the whole datagram.
+        buf[n1] = 0x10;
+        assert!(matches!(
+            Format::VillasBinary.decode(&buf[..n1 + n2], &mut out),
+            Err(WireError::BadVersion { version: 1 })
+        ));
+    }
+
+    #[test]
+    fn villas_integer_slots_carry_counters_exactly_past_2_pow_24() {
+        let ints = IntSlots::NONE.with(0).with(2);
+        for seq in [
+            0u32,
+            (1 << 24) + 1,
+            (1 << 31) - 1,
+            (1 << 31) + 5,
+            u32::MAX - 1,
+        ] {
+            let v = [f64::from(seq), 0.25, -1.0, f64::from(seq)];
+            let e = Emit {
+                seq,
+                source: 2,
+                ts: Timestamp { sec: 5, nsec: 6 },
+                ints,
+            };
+            let mut buf = [0u8; 64];
+            let n = Format::VillasBinary.encode_with(&e, &v, &mut buf).unwrap();
+            let mut out = [0.0; 4];
+            let h = Format::VillasBinary
+                .decode_with(&buf[..n], &mut out, ints)
+                .unwrap();
+            assert_eq!(h.ts, Some(Timestamp { sec: 5, nsec: 6 }));
+            // Slot 0 as a u32 counter (a negative i32 is the same 32 bits), slot 2 is −1.
+            assert_eq!(crate::signals::slot_u32(out[0]), seq, "{seq}");
+            assert_eq!(out[2], -1.0);
+            assert_eq!(out[1], 0.25);
+            // Slot 3 went as an f32: inexact past 2^24 — the reason for integer slots.
+            if seq > 1 << 24 {
+                assert_ne!(out[3] as u32, seq, "{seq}");
+            }
+            // The same bytes read without the integer slots are a different number.
+            let mut plain = [0.0; 4];
+            Format::VillasBinary.decode(&buf[..n], &mut plain).unwrap();
+            if seq != 0 {
+                assert_ne!(plain[0], out[0]);
+            }
         }
     }
 

@@ -353,6 +353,36 @@ impl<'a> Repr<'a> {
     }
 }
 
+/// Overwrite `dst[i]` for each integer slot `i < count` with the message's value `i` read as a
+/// big-endian two's-complement i32 (VILLASnode's `integer` signal type). `data` is the
+/// message's value bytes. O(integer slots), no allocation, no panic.
+pub(crate) fn read_int_slots(data: &[u8], dst: &mut [f64], count: usize, ints: super::IntSlots) {
+    if ints == super::IntSlots::NONE {
+        return;
+    }
+    for (i, d) in dst.iter_mut().enumerate().take(count.min(128)) {
+        if ints.contains(i) {
+            let w = super::bytes::get::<4>(data, 4 * i..4 * i + 4);
+            *d = f64::from(i32::from_be_bytes(w));
+        }
+    }
+}
+
+/// Overwrite the value words of the integer slots in `data` (a message's value bytes) with
+/// `values[i]` as a big-endian 32-bit integer: rounded toward zero, two's complement, so −1
+/// is `ff ff ff ff` and 2³¹ ≤ v < 2³² keeps its 32 bits (a u32 counter). O(integer slots).
+pub(crate) fn write_int_slots(data: &mut [u8], values: &[f64], ints: super::IntSlots) {
+    if ints == super::IntSlots::NONE {
+        return;
+    }
+    for (i, v) in values.iter().enumerate().take(128) {
+        if ints.contains(i) {
+            let w = (*v as i64 as u32).to_be_bytes();
+            super::bytes::set(data, 4 * i..4 * i + 4, w);
+        }
+    }
+}
+
 /// Convert big-endian f32 words (`src`, a trailing partial word ignored) into `dst`, as many
 /// as both hold: `dst[i] = f64::from(f32::from_be_bytes(src[4i..4i+4]))`. O(n), no allocation.
 ///

@@ -14,6 +14,21 @@ pub const MODE_FAILSAFE: f64 = 2.0;
 /// `echo_seq` sent before any controller frame was taken (the protocol's constant).
 pub use hil_bridge::signals::NO_ECHO;
 
+/// The plant's state of one DG as the wire reports it: the boundary between the plant model
+/// (`plant_model::DgMeasurement`, which knows nothing of the wire) and the firmware's one
+/// measurement type (`hil_bridge::signals::DgMeasurement`). `resync sim` uses it too, so both
+/// report the same values. O(1).
+pub fn measurement(m: &plant_model::DgMeasurement) -> hil_bridge::signals::DgMeasurement {
+    hil_bridge::signals::DgMeasurement {
+        omega: m.omega,
+        v_od: m.v_od,
+        p: m.p,
+        q: m.q,
+        omega_n: m.omega_n,
+        v_n: m.v_n,
+    }
+}
+
 /// What a validated controller frame asks for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Cmd {
@@ -56,19 +71,24 @@ impl Emulator {
             Some(m) if m == MODE_FAILSAFE => Cmd::FailSafe,
             Some(_) => return Err(Refusal::Mode),
         };
-        let seq = v.get(l.seq).copied().unwrap_or(0.0) as u32;
+        let seq = hil_bridge::signals::slot_u32(v.get(l.seq).copied().unwrap_or(0.0));
         Ok((seq, cmd))
     }
 
     /// Receive the newest controller frame and validate it; count refusals. No allocation.
     pub(crate) fn take_frame(&mut self, now_ns: u64) -> Taken {
-        let Some(h) = self.link.recv_latest(now_ns, &mut self.buf.rx) else {
+        let Some(h) = self
+            .link
+            .recv_latest(now_ns, &mut self.buf.rx)
+            .map(|r| r.header)
+        else {
             return Taken::Nothing;
         };
         match self.validate(h.count) {
             Ok((slot_seq, cmd)) => {
-                // The header's sequence when the format has one (the one the link tracked).
-                let seq = h.seq.unwrap_or(slot_seq);
+                // The seq slot: the sender's own counter, the one the link tracked
+                // (docs/protocol.md, which field is authoritative).
+                let seq = slot_seq;
                 let r = &mut self.report;
                 r.frames_received += 1;
                 match cmd {
@@ -124,10 +144,14 @@ impl Emulator {
             put(s, echo.map_or(NO_ECHO, f64::from));
         }
         for (slots, m) in l.dg.iter().zip(self.buf.meas.iter()) {
+            let m = measurement(m);
             put(slots.omega, m.omega);
             put(slots.v_od, m.v_od);
-            put(slots.p, m.p);
-            put(slots.q, m.q);
+            for (slot, v) in [(slots.p, m.p), (slots.q, m.q)] {
+                if let Some(s) = slot {
+                    put(s, v);
+                }
+            }
             put(slots.omega_n, m.omega_n);
             put(slots.v_n, m.v_n);
         }

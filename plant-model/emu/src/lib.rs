@@ -61,7 +61,7 @@ pub use config::{
     EmuConfig, EmuError, EmuMode, Reply, DEFAULT_IDLE_EXIT_S, DEFAULT_RATE_HZ, DEFAULT_SPIN_S,
     DEFAULT_WATCHDOG_S,
 };
-pub use frame::{MODE_FAILSAFE, MODE_RUN, MODE_SYNC, NO_ECHO};
+pub use frame::{measurement, MODE_FAILSAFE, MODE_RUN, MODE_SYNC, NO_ECHO};
 pub use report::{EmuReport, ExitReason};
 
 /// Allocated-once working storage.
@@ -169,6 +169,8 @@ impl Emulator {
         if link_cfg.seq_slot.is_none() {
             link_cfg.seq_slot = Some(ctrl_layout.seq);
         }
+        link_cfg.rx_ints = ctrl_layout.int_slots();
+        link_cfg.tx_ints = plant_layout.int_slots();
         // A restarted controller is answered at once: in lockstep it repeats its first number
         // until answered, so a confirming run could never form (hil_bridge::seq).
         link_cfg.confirm_restart = false;
@@ -228,6 +230,12 @@ impl Emulator {
     /// a new run is a new emulator (plant `seq` from 0 again, as a restarted OP5650).
     pub fn run(mut self, stop: &AtomicBool) -> EmuReport {
         let start = Instant::now();
+        // The emulator's clock is ns since `start`; the wall clock read here, once, lets the
+        // link stamp villas frames with CLOCK_REALTIME (as VILLASnode does).
+        let unix_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+        self.link.set_wall_offset(unix_ns);
         let exit = match self.cfg.mode {
             EmuMode::Realtime => self.run_realtime(stop, start),
             EmuMode::Lockstep => self.run_lockstep(stop, start),

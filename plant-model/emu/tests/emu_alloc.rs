@@ -45,7 +45,7 @@ fn exchange_allocations(mode: EmuMode) -> u64 {
         .unwrap();
     let mut seq = 0u32;
     let send = |seq: u32, mode: f64, v: &mut [f64], tx: &mut [u8]| {
-        cl.write(&mut v[..cl.len], seq, 0, mode, &rates);
+        cl.write(&mut v[..cl.len], seq, None, mode, &rates);
         let n = Format::OpalAsyncIp
             .encode(seq, 0, &v[..cl.len], tx)
             .unwrap();

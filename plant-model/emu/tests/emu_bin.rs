@@ -110,7 +110,7 @@ fn lockstep_duration_and_bad_config() {
         .unwrap();
     for seq in 0..=10u32 {
         let mode = if seq == 0 { 0.0 } else { 1.0 };
-        cl.write(&mut v, seq, 0, mode, &[(0.1, 0.1); 4]);
+        cl.write(&mut v, seq, None, mode, &[(0.1, 0.1); 4]);
         let n = Format::OpalAsyncIp.encode(seq, 0, &v, &mut tx).unwrap();
         ctrl.send_to(&tx[..n], addr).unwrap();
         let (n, _) = ctrl.recv_from(&mut rx).expect("reply");

@@ -95,7 +95,7 @@ fn frames_flow_and_watchdog_zeroes_rates() {
     let len = ctrl.ctrl.len;
     let mut v = vec![0.0; len];
     seq += 1;
-    ctrl.ctrl.write(&mut v, seq, 0, MODE_RUN, &rates);
+    ctrl.ctrl.write(&mut v, seq, None, MODE_RUN, &rates);
     v[ctrl.ctrl.dg[0].u_f] = f64::NAN;
     ctrl.send_values(seq, &v);
     for _ in 0..20 {

@@ -24,7 +24,7 @@ fn nan_and_malformed_frames_are_rejected_not_applied() {
     let len = ctrl.ctrl.len;
     let mut v = vec![0.0; len];
     let mut bad = |ctrl: &mut emu_common::TestCtrl, seq: u32, edit: &dyn Fn(&mut [f64])| {
-        ctrl.ctrl.write(&mut v, seq, 0, MODE_RUN, &big);
+        ctrl.ctrl.write(&mut v, seq, None, MODE_RUN, &big);
         edit(&mut v);
         ctrl.send_values(seq, &v);
         // Answered unchanged: still echoing the last valid frame (0), time not advanced.
@@ -40,7 +40,7 @@ fn nan_and_malformed_frames_are_rejected_not_applied() {
     bad(ctrl, 3, &|v| v[mode] = 7.0);
     bad(ctrl, 4, &|v| v[mode] = f64::NAN);
     // Wrong lengths: one value short, one too many.
-    ctrl.ctrl.write(&mut v, 5, 0, MODE_RUN, &big);
+    ctrl.ctrl.write(&mut v, 5, None, MODE_RUN, &big);
     ctrl.send_values(5, &v[..len - 1]);
     ctrl.recv_echo(0);
     let mut long = v.clone();

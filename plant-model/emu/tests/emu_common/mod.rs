@@ -90,7 +90,7 @@ impl TestCtrl {
     pub fn send(&mut self, seq: u32, mode: f64, rates: &[(f64, f64)]) {
         let len = self.ctrl.len;
         let mut v = [0.0f64; 64];
-        self.ctrl.write(&mut v[..len], seq, 0, mode, rates);
+        self.ctrl.write(&mut v[..len], seq, None, mode, rates);
         self.send_values(seq, &v[..len]);
     }
 

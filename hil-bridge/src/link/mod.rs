@@ -18,9 +18,9 @@ use std::net::{SocketAddr, UdpSocket};
 use serde::{Deserialize, Serialize};
 use socket2::{Domain, Protocol, Socket, Type};
 
-use crate::seq::{SeqCounts, SeqEvent, SeqTracker, DEFAULT_RESTART_AFTER};
-use crate::signals::echoed_seq;
-use crate::wire::{Format, Header, WireError};
+use crate::seq::DEFAULT_RESTART_AFTER;
+use crate::signals::{echoed_seq, slot_u32};
+use crate::wire::{Emit, Format, Header, IntSlots, Timestamp, WireError};
 
 /// Largest datagram the link reads (bigger ones cannot exist over UDP/IPv4).
 pub const MAX_DATAGRAM: usize = 65_536;
@@ -29,6 +29,9 @@ pub const MAX_LINK_VALUES: usize = 1024;
 /// Depth of the send-time ring used for round trips: an echo older than this many sends is
 /// not matched (counted in [`RttStats::unmatched`]).
 pub const RTT_RING: usize = 64;
+
+mod stats;
+pub use stats::{LinkStats, MalformedCounts, OneWayStats, RttStats};
 
 const fn default_restart_after() -> u32 {
     DEFAULT_RESTART_AFTER
@@ -71,10 +74,17 @@ pub struct LinkConfig {
     /// `dev_id` / villas `source_index` written in sent frames.
     #[serde(default)]
     pub dev_id: i16,
-    /// Slot of `seq` in received values, for `raw` frames that have no header (default 0,
-    /// the default maps' order). Ignored by formats with a sequence in the header.
+    /// Slot of `seq` in received values. When set it is the **authoritative** sequence number
+    /// for every format — the plant's own counter, which loss, reorder and duplicate counting
+    /// follow — and a header sequence that differs is counted (`header_seq_differs`: VILLASnode
+    /// writes its own send counter there). When unset, the header's sequence is used, and for
+    /// `raw` (no header) slot 0. The firmware and the emulator set it from their signal map.
     #[serde(default)]
     pub seq_slot: Option<usize>,
+    /// The `dev_id` (opal-asyncip) or villas `source_index` the peer must write: a frame with
+    /// another is dropped and counted (`source_mismatch`). Unset: any (raw has none).
+    #[serde(default)]
+    pub peer_id: Option<i16>,
     /// Slot of `echo_seq` in received values; when set, round trips are measured.
     #[serde(default)]
     pub echo_slot: Option<usize>,
@@ -86,6 +96,12 @@ pub struct LinkConfig {
     /// [`crate::seq`]).
     #[serde(default = "default_confirm_restart")]
     pub confirm_restart: bool,
+    /// villas-binary: received slots read as 32-bit integers (set from the map, not configured).
+    #[serde(skip)]
+    pub rx_ints: IntSlots,
+    /// villas-binary: sent slots written as 32-bit integers (set from the map).
+    #[serde(skip)]
+    pub tx_ints: IntSlots,
 }
 
 impl LinkConfig {
@@ -102,9 +118,12 @@ impl LinkConfig {
             bind_device: None,
             dev_id: 0,
             seq_slot: None,
+            peer_id: None,
             echo_slot: None,
             restart_after: DEFAULT_RESTART_AFTER,
             confirm_restart: default_confirm_restart(),
+            rx_ints: IntSlots::NONE,
+            tx_ints: IntSlots::NONE,
         }
     }
 }
@@ -130,230 +149,6 @@ impl std::error::Error for LinkError {
     }
 }
 
-/// Malformed datagrams by reason (one counter per [`crate::wire::ErrorKind`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct MalformedCounts {
-    /// Datagrams refused as [`WireError::Truncated`].
-    pub truncated: u64,
-    /// Datagrams refused as [`WireError::LengthMismatch`].
-    pub length_mismatch: u64,
-    /// Datagrams refused as [`WireError::BadMsgLen`].
-    pub bad_msg_len: u64,
-    /// Datagrams refused as [`WireError::TooManyValues`].
-    pub too_many_values: u64,
-    /// Datagrams refused as [`WireError::BufferTooSmall`].
-    pub buffer_too_small: u64,
-    /// Datagrams refused as [`WireError::BadVersion`].
-    pub bad_version: u64,
-    /// Datagrams refused as [`WireError::BadType`].
-    pub bad_type: u64,
-    /// Datagrams refused as [`WireError::BadReserved`].
-    pub bad_reserved: u64,
-    /// Datagrams refused as [`WireError::FieldRange`].
-    pub field_range: u64,
-}
-
-impl MalformedCounts {
-    /// Count one error. O(1).
-    pub fn count(&mut self, e: &WireError) {
-        let c = match e {
-            WireError::Truncated { .. } => &mut self.truncated,
-            WireError::LengthMismatch { .. } => &mut self.length_mismatch,
-            WireError::BadMsgLen { .. } => &mut self.bad_msg_len,
-            WireError::TooManyValues { .. } => &mut self.too_many_values,
-            WireError::BufferTooSmall { .. } => &mut self.buffer_too_small,
-            WireError::BadVersion { .. } => &mut self.bad_version,
-            WireError::BadType { .. } => &mut self.bad_type,
-            WireError::BadReserved { .. } => &mut self.bad_reserved,
-            WireError::FieldRange { .. } => &mut self.field_range,
-        };
-        *c += 1;
-    }
-
-    /// All malformed datagrams.
-    pub fn total(&self) -> u64 {
-        self.truncated
-            + self.length_mismatch
-            + self.bad_msg_len
-            + self.too_many_values
-            + self.buffer_too_small
-            + self.bad_version
-            + self.bad_type
-            + self.bad_reserved
-            + self.field_range
-    }
-}
-
-/// Round-trip times measured from echoed sequence numbers, in nanoseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct RttStats {
-    /// Round trips measured.
-    pub samples: u64,
-    /// Most recent.
-    pub last_ns: u64,
-    /// Smallest (0 while `samples == 0`).
-    pub min_ns: u64,
-    /// Largest.
-    pub max_ns: u64,
-    /// Sum, for the mean (u64 ns: centuries of accumulated round trips).
-    pub sum_ns: u64,
-    /// Echoes of a number not (or no longer) in the send ring.
-    pub unmatched: u64,
-}
-
-impl RttStats {
-    /// Mean round trip, if any was measured.
-    pub fn mean_ns(&self) -> Option<u64> {
-        self.sum_ns.checked_div(self.samples)
-    }
-}
-
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-struct SentAt {
-    seq: u32,
-    t_ns: u64,
-    /// A send was recorded in this slot.
-    filled: bool,
-    /// Not echoed yet.
-    pending: bool,
-}
-
-/// Link counters. `Copy`, serialisable, wide (u64) counters.
-///
-/// Accounting of received datagrams: `datagrams = foreign + malformed.total() + received_ok`,
-/// and `received_ok = seq.in_order + seq.reordered + seq.duplicated + seq.stale` (frames
-/// without a sequence number count as in order). `seq.lost` counts numbers skipped and never
-/// seen late.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct LinkStats {
-    /// Datagrams read from the socket, from anyone.
-    pub datagrams: u64,
-    /// From an address other than the configured remote; dropped.
-    pub foreign: u64,
-    /// From the remote but refused by the codec.
-    pub malformed: MalformedCounts,
-    /// From the remote and decoded.
-    pub received_ok: u64,
-    /// Sequence classification of `received_ok`.
-    pub seq: SeqCounts,
-    /// Newest-so-far frames overtaken by an even newer one in the same drain (never handed
-    /// to the cycle).
-    pub superseded: u64,
-    /// Receive errors other than would-block.
-    pub recv_errors: u64,
-    /// Frames sent.
-    pub sent: u64,
-    /// Frames dropped because the send buffer was full.
-    pub send_would_block: u64,
-    /// Other send errors.
-    pub send_errors: u64,
-    /// Frames the encoder refused (too many values, …).
-    pub encode_errors: u64,
-    /// Round trips.
-    pub rtt: RttStats,
-    #[serde(skip)]
-    tracker: SeqTracker,
-    #[serde(skip)]
-    ring: SendRing,
-}
-
-/// Send times by `seq mod RTT_RING` (a newtype: arrays this long have no `Default`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct SendRing([SentAt; RTT_RING]);
-
-impl Default for SendRing {
-    fn default() -> Self {
-        SendRing([SentAt::default(); RTT_RING])
-    }
-}
-
-impl LinkStats {
-    /// Counters at zero; the sequence tracker with threshold `restart_after`, confirming far
-    /// restarts if `confirm_restart`.
-    pub fn new(restart_after: u32, confirm_restart: bool) -> LinkStats {
-        LinkStats {
-            tracker: SeqTracker::new(restart_after).confirm_restarts(confirm_restart),
-            ..LinkStats::default()
-        }
-    }
-
-    /// Count a datagram from the remote that decoded, with its sequence number if it has
-    /// one: returns true if it is the newest so far (the one to act on). Frames without a
-    /// sequence number count as in order. O(1).
-    pub fn count_decoded(&mut self, seq: Option<u32>) -> bool {
-        self.received_ok += 1;
-        match seq {
-            Some(s) => self.observe_seq(s).is_newest(),
-            None => {
-                self.seq.in_order += 1;
-                true
-            }
-        }
-    }
-
-    /// Classify a received sequence number and count it. O(1).
-    pub fn observe_seq(&mut self, seq: u32) -> SeqEvent {
-        let ev = self.tracker.observe(seq);
-        self.seq.apply(ev);
-        ev
-    }
-
-    /// Count a datagram the codec refused.
-    pub fn count_malformed(&mut self, e: &WireError) {
-        self.malformed.count(e);
-    }
-
-    /// Remember that `seq` was sent at `now_ns`, for [`observe_echo`](Self::observe_echo).
-    /// O(1): the ring slot is `seq mod RTT_RING`.
-    pub fn note_sent(&mut self, seq: u32, now_ns: u64) {
-        if let Some(slot) = self.ring.0.get_mut(seq as usize % RTT_RING) {
-            *slot = SentAt {
-                seq,
-                t_ns: now_ns,
-                filled: true,
-                pending: true,
-            };
-        }
-    }
-
-    /// The peer echoes `echo_seq`, observed at `now_ns`: returns the round trip the first
-    /// time a sent number is echoed (later repeats of the same echo return `None` and count
-    /// nothing; an echo not in the ring counts as unmatched). O(1).
-    pub fn observe_echo(&mut self, echo_seq: u32, now_ns: u64) -> Option<u64> {
-        let slot = self.ring.0.get_mut(echo_seq as usize % RTT_RING)?;
-        if !slot.filled || slot.seq != echo_seq {
-            self.rtt.unmatched += 1;
-            return None;
-        }
-        if !slot.pending {
-            return None;
-        }
-        slot.pending = false;
-        let rtt = now_ns.saturating_sub(slot.t_ns);
-        let r = &mut self.rtt;
-        r.min_ns = if r.samples == 0 {
-            rtt
-        } else {
-            r.min_ns.min(rtt)
-        };
-        r.max_ns = r.max_ns.max(rtt);
-        r.samples += 1;
-        r.last_ns = rtt;
-        r.sum_ns = r.sum_ns.saturating_add(rtt);
-        Some(rtt)
-    }
-
-    /// Forget the peer's sequence (counters stay).
-    pub fn reset_seq(&mut self) {
-        self.tracker.reset();
-    }
-
-    /// The sequence tracker's newest number.
-    pub fn newest_seq(&self) -> Option<u32> {
-        self.tracker.newest()
-    }
-}
-
 /// What [`Link::send`] did.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SendOutcome {
@@ -375,12 +170,43 @@ pub struct Link {
     format: Format,
     dev_id: i16,
     seq_slot: Option<usize>,
+    peer_id: Option<i16>,
     echo_slot: Option<usize>,
+    rx_ints: IntSlots,
+    tx_ints: IntSlots,
+    /// The datagram being received.
     rx: Box<[u8]>,
+    /// The newest frame's datagram so far, as received (swapped with `rx`, never copied).
+    kept: Box<[u8]>,
+    kept_len: usize,
     tx: Box<[u8]>,
+    tx_len: usize,
     scratch: Box<[f64]>,
+    /// CLOCK_REALTIME − the callers' `now_ns`, once given ([`Transport::set_wall_offset`]).
+    wall_offset: Option<i64>,
     stats: LinkStats,
     buffers: (usize, usize),
+}
+
+/// A received frame as the link hands it to the firmware: the decoded header and the
+/// datagram's bytes exactly as they arrived (the values are in the caller's buffer). The
+/// bytes are the link's own buffer, valid until the next receive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Received<'a> {
+    /// What the header said.
+    pub header: Header,
+    /// The datagram, as received.
+    pub bytes: &'a [u8],
+}
+
+/// `now_ns + offset` as a villas timestamp (0 before the epoch). O(1).
+fn wall_stamp(now_ns: u64, offset: i64) -> Timestamp {
+    let unix = i128::from(now_ns) + i128::from(offset);
+    let unix = u128::try_from(unix).unwrap_or(0);
+    Timestamp {
+        sec: u32::try_from(unix / 1_000_000_000).unwrap_or(u32::MAX),
+        nsec: (unix % 1_000_000_000) as u32,
+    }
 }
 
 fn op<T>(op: &'static str, r: io::Result<T>) -> Result<T, LinkError> {
@@ -440,10 +266,17 @@ impl Link {
             format: cfg.format,
             dev_id: cfg.dev_id,
             seq_slot: cfg.seq_slot,
+            peer_id: cfg.peer_id,
             echo_slot: cfg.echo_slot,
+            rx_ints: cfg.rx_ints,
+            tx_ints: cfg.tx_ints,
             rx: vec![0u8; MAX_DATAGRAM].into_boxed_slice(),
+            kept: vec![0u8; MAX_DATAGRAM].into_boxed_slice(),
+            kept_len: 0,
             tx: vec![0u8; MAX_DATAGRAM].into_boxed_slice(),
+            tx_len: 0,
             scratch: vec![0f64; MAX_LINK_VALUES].into_boxed_slice(),
+            wall_offset: None,
             stats: LinkStats::new(cfg.restart_after, cfg.confirm_restart),
             buffers,
         })
@@ -491,13 +324,16 @@ impl Link {
     }
 
     /// Drain the receive queue without blocking; write the newest valid frame's values into
-    /// `values` and return its header, or `None` if no new frame arrived.
+    /// `values` and return its header and bytes, or `None` if no new frame arrived.
     ///
     /// `values.len()` is the capacity (for `raw`: exactly the map's slot count). Older,
-    /// duplicate, malformed and foreign datagrams are counted and dropped; `values` is
-    /// written only for a frame that is returned. Round trips are observed from
-    /// `echo_slot` of the returned frame. O(datagrams queued × values), no allocation.
-    pub fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    /// duplicate, malformed, foreign and wrong-source datagrams are counted and dropped;
+    /// `values` is written only for a frame that is returned. The sequence number is the
+    /// `seq_slot`'s when configured (see [`LinkConfig::seq_slot`]). Round trips are observed
+    /// from `echo_slot` of the returned frame, one-way delays from its sender timestamp once
+    /// the wall offset is known. O(datagrams queued × values), no allocation: the newest
+    /// datagram's buffer is swapped aside, not copied.
+    pub fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         let mut best: Option<Header> = None;
         let cap = values.len().min(self.scratch.len());
         loop {
@@ -519,20 +355,31 @@ impl Link {
             let Some(scratch) = self.scratch.get_mut(..cap) else {
                 break;
             };
-            let h = match self.format.decode(bytes, scratch) {
+            let h = match self.format.decode_with(bytes, scratch, self.rx_ints) {
                 Ok(h) => h,
                 Err(e) => {
                     self.stats.count_malformed(&e);
                     continue;
                 }
             };
-            let seq = h.seq.or_else(|| {
-                let slot = self.seq_slot.unwrap_or(0);
-                matches!(self.format, Format::Raw { .. })
-                    .then(|| scratch.get(slot).map(|v| *v as u32))
-                    .flatten()
-            });
-            if !self.stats.count_decoded(seq) {
+            if self.peer_id.is_some_and(|id| id != h.source)
+                && !matches!(self.format, Format::Raw { .. })
+            {
+                self.stats.source_mismatch += 1;
+                continue;
+            }
+            self.stats.villas_extra_messages += u64::from(h.messages.saturating_sub(1));
+            let slot_seq = match (self.seq_slot, self.format) {
+                (Some(s), _) => scratch.get(s).map(|v| slot_u32(*v)),
+                (None, Format::Raw { .. }) => scratch.first().map(|v| slot_u32(*v)),
+                (None, _) => None,
+            };
+            if let (Some(a), Some(b)) = (slot_seq, h.seq) {
+                if a != b {
+                    self.stats.header_seq_differs += 1;
+                }
+            }
+            if !self.stats.count_decoded(slot_seq.or(h.seq)) {
                 continue;
             }
             if best.is_some() {
@@ -548,20 +395,66 @@ impl Link {
             {
                 self.stats.observe_echo(echo, now_ns);
             }
+            if let (Some(ts), Some(off)) = (h.ts, self.wall_offset) {
+                if ts != Timestamp::default() {
+                    let sent = i128::from(ts.sec) * 1_000_000_000 + i128::from(ts.nsec);
+                    let got = i128::from(now_ns) + i128::from(off);
+                    let d = i64::try_from(got - sent).unwrap_or(i64::MAX);
+                    self.stats.one_way.record(d);
+                }
+            }
+            std::mem::swap(&mut self.rx, &mut self.kept);
+            self.kept_len = n;
             best = Some(h);
         }
-        best
+        let header = best?;
+        Some(Received {
+            header,
+            bytes: self.kept.get(..self.kept_len).unwrap_or(&[]),
+        })
     }
 
-    /// Encode and send one frame without blocking; no round-trip bookkeeping. O(values).
+    /// Encode one frame as this link sends it: its format, `dev_id`, integer slots, and —
+    /// once the wall offset is known and `now_ns` given — a villas timestamp of CLOCK_REALTIME
+    /// at `now_ns`. O(values), no allocation.
+    pub fn encode_frame(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: Option<u64>,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        let ts = match (now_ns, self.wall_offset) {
+            (Some(t), Some(off)) => wall_stamp(t, off),
+            _ => Timestamp::default(),
+        };
+        let e = Emit {
+            seq,
+            source: self.dev_id,
+            ts,
+            ints: self.tx_ints,
+        };
+        self.format.encode_with(&e, values, out)
+    }
+
+    /// Encode and send one frame without blocking; no round-trip bookkeeping and no sender
+    /// timestamp. O(values).
     pub fn send(&mut self, seq: u32, values: &[f64]) -> SendOutcome {
-        let n = match self.format.encode(seq, self.dev_id, values, &mut self.tx) {
+        self.send_stamped(seq, values, None)
+    }
+
+    fn send_stamped(&mut self, seq: u32, values: &[f64], now_ns: Option<u64>) -> SendOutcome {
+        let mut tx = std::mem::take(&mut self.tx);
+        let encoded = self.encode_frame(seq, values, now_ns, &mut tx);
+        self.tx = tx;
+        let n = match encoded {
             Ok(n) => n,
             Err(e) => {
                 self.stats.encode_errors += 1;
                 return SendOutcome::Encode(e);
             }
         };
+        self.tx_len = n;
         let frame = self.tx.get(..n).unwrap_or(&[]);
         loop {
             return match self.sock.send_to(frame, self.remote) {
@@ -582,13 +475,27 @@ impl Link {
         }
     }
 
-    /// [`send`](Self::send), and if sent remember `now_ns` for the round trip of `seq`.
+    /// [`send`](Self::send) with the sender timestamp of `now_ns`, and if sent remember
+    /// `now_ns` for the round trip of `seq`.
     pub fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
-        let out = self.send(seq, values);
+        let out = self.send_stamped(seq, values, Some(now_ns));
         if matches!(out, SendOutcome::Sent(_)) {
             self.stats.note_sent(seq, now_ns);
         }
         out
+    }
+
+    /// The bytes of the last datagram encoded for sending (as put on the wire when the send
+    /// returned [`SendOutcome::Sent`]).
+    pub fn sent_bytes(&self) -> &[u8] {
+        self.tx.get(..self.tx_len).unwrap_or(&[])
+    }
+
+    /// Set CLOCK_REALTIME − `now_ns` (ns): the caller reads both clocks at its boundary (the
+    /// executor, once per cycle) and the link uses the offset to stamp villas frames and to
+    /// measure one-way delays; it never reads a clock itself. O(1).
+    pub fn set_wall_offset(&mut self, offset_ns: i64) {
+        self.wall_offset = Some(offset_ns);
     }
 }
 
@@ -622,10 +529,29 @@ fn set_tclass(_sock: &Socket, _tos: u32) -> Result<(), LinkError> {
 /// for `resync replay`, a fault-injecting wrapper in tests). Same contract as [`Link`]:
 /// non-blocking, no allocation, time passed in.
 pub trait Transport {
-    /// See [`Link::recv_latest`].
-    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header>;
+    /// See [`Link::recv_latest`]: the newest frame's header and its bytes as received (by
+    /// this transport: a fault injector hands on the bytes as it delivers them).
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>>;
     /// See [`Link::send_at`].
     fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome;
+    /// See [`Link::sent_bytes`]: the datagram the last `send_at` sent (a fault injector: the
+    /// frame as it offered it to the injected network, before loss, damage or delay).
+    fn sent_bytes(&self) -> &[u8];
+    /// See [`Link::encode_frame`] (with `now_ns`).
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError>;
+    /// See [`Link::set_wall_offset`]; a transport with no sender timestamps ignores it.
+    fn set_wall_offset(&mut self, _offset_ns: i64) {}
+    /// Decode a received datagram as this transport does (its format and, for villas-binary,
+    /// its integer slots). O(values), no allocation.
+    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
+        self.format().decode(bytes, out)
+    }
     /// See [`Link::stats`].
     fn stats(&self) -> LinkStats;
     /// See [`Link::format`].
@@ -643,11 +569,29 @@ pub trait Transport {
 }
 
 impl Transport for Link {
-    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Header> {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         Link::recv_latest(self, now_ns, values)
     }
     fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
         Link::send_at(self, seq, values, now_ns)
+    }
+    fn sent_bytes(&self) -> &[u8] {
+        Link::sent_bytes(self)
+    }
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        self.encode_frame(seq, values, Some(now_ns), out)
+    }
+    fn set_wall_offset(&mut self, offset_ns: i64) {
+        Link::set_wall_offset(self, offset_ns);
+    }
+    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
+        self.format.decode_with(bytes, out, self.rx_ints)
     }
     fn stats(&self) -> LinkStats {
         Link::stats(self)
@@ -665,25 +609,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rtt_ring() {
-        let mut s = LinkStats::new(1024, true);
-        s.note_sent(10, 1_000);
-        s.note_sent(11, 2_000);
-        assert_eq!(s.observe_echo(10, 1_500), Some(500));
-        assert_eq!(s.observe_echo(10, 1_900), None, "repeat echo counts once");
-        assert_eq!(s.observe_echo(11, 2_300), Some(300));
-        assert_eq!(s.rtt.samples, 2);
-        assert_eq!((s.rtt.min_ns, s.rtt.max_ns, s.rtt.last_ns), (300, 500, 300));
-        assert_eq!(s.rtt.mean_ns(), Some(400));
-        // Overwritten after RTT_RING sends: unmatched.
-        s.note_sent(10 + RTT_RING as u32, 9_000);
-        assert_eq!(s.observe_echo(10, 9_100), None);
-        assert_eq!(s.rtt.unmatched, 1);
-        assert_eq!(s.observe_echo(999, 9_100), None);
-        assert_eq!(s.rtt.unmatched, 2);
-    }
-
-    #[test]
     fn config_serde() {
         let j = r#"{"local":"0.0.0.0:50001","remote":"192.0.2.10:50000",
                     "format":"villas-binary","dscp":46,"rcvbuf":262144}"#;
@@ -692,14 +617,5 @@ mod tests {
         assert_eq!(c.dscp, Some(46));
         assert_eq!(c.restart_after, DEFAULT_RESTART_AFTER);
         assert!(!c.reuse_addr);
-    }
-
-    #[test]
-    fn stats_serialise() {
-        let s = LinkStats::new(100, true);
-        let j = serde_json::to_value(s).unwrap();
-        assert_eq!(j["seq"]["lost"], 0);
-        assert_eq!(j["malformed"]["truncated"], 0);
-        assert!(j.get("tracker").is_none());
     }
 }
