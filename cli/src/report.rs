@@ -6,7 +6,7 @@
 use crate::scenario::ReportConfig;
 use controller::law::AgentOutput;
 use controller::telemetry;
-use hil_bridge::signals::{DgMeasurement, MAX_DG};
+use hil_bridge::signals::{DgMeasurement, PlantFrameLayout, MAX_DG};
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -53,6 +53,11 @@ impl DgRow {
         }
     }
 }
+
+/// Index of `p` in [`DG_COLUMNS`] (and [`DgRow`]'s values).
+const P_COLUMN: usize = 2;
+/// Index of `q` in [`DG_COLUMNS`].
+const Q_COLUMN: usize = 3;
 
 /// Column suffixes of [`DgRow`], in CSV order.
 pub const DG_COLUMNS: [&str; 14] = [
@@ -148,7 +153,8 @@ pub struct Summary {
     pub freq_dev_rms_last5s_hz: f64,
     pub vod_min_v: f64,
     pub vod_max_v: f64,
-    /// 100·(max − min)/mean of m_Pi·P_i at the last step.
+    /// 100·(max − min)/mean of m_Pi·P_i at the last step; NaN (written as null) when the
+    /// signal map leaves a DG's P out ([`Recorder::carrying`]).
     pub sharing_spread_pct: f64,
     pub phi_f_max: f64,
     pub phi_v_max: f64,
@@ -210,6 +216,8 @@ pub struct Recorder {
     last: Option<StepRow>,
     series: Series,
     line: String,
+    /// Per DG: (P, Q) carried by the plant frames ([`Recorder::carrying`]).
+    carried: Vec<(bool, bool)>,
 }
 
 impl Recorder {
@@ -267,13 +275,38 @@ impl Recorder {
                 t: Vec::with_capacity(points),
             },
             line: String::with_capacity(4096),
+            carried: vec![(true, true); n],
         })
+    }
+
+    /// Which DGs' P and Q the plant frames carry: a signal map may leave them out, since the
+    /// law does not read them (`docs/protocol.md`). A power not carried is an empty CSV field
+    /// (never a NaN), has no sharing curve, and makes `sharing_spread_pct` null.
+    #[must_use]
+    pub fn carrying(mut self, plant: &PlantFrameLayout) -> Self {
+        for (c, d) in self.carried.iter_mut().zip(&plant.dg) {
+            *c = (d.p.is_some(), d.q.is_some());
+        }
+        self
+    }
+
+    /// True when every value of `row` is finite, powers not carried aside. O(N).
+    fn finite(&self, row: &StepRow) -> bool {
+        row.t.is_finite()
+            && row.dg[..self.n]
+                .iter()
+                .zip(&self.carried)
+                .all(|(d, &(p, q))| {
+                    d.values().iter().enumerate().all(|(k, v)| {
+                        v.is_finite() || (k == P_COLUMN && !p) || (k == Q_COLUMN && !q)
+                    })
+                })
     }
 
     /// Takes one controller step. Refuses (returns false, writes nothing) a row with a
     /// non-finite value, so no file ever holds one. Rows are written every `log_every`.
     pub fn record(&mut self, row: &StepRow) -> std::io::Result<bool> {
-        if !row.is_finite() {
+        if !self.finite(row) {
             return Ok(false);
         }
         let k = self.rows;
@@ -296,9 +329,13 @@ impl Recorder {
             use std::fmt::Write as _;
             self.line.clear();
             let _ = write!(self.line, "{}", row.t);
-            for d in &row.dg[..self.n] {
-                for v in d.values() {
-                    let _ = write!(self.line, ",{v}");
+            for (d, &(p, q)) in row.dg[..self.n].iter().zip(&self.carried) {
+                for (k, v) in d.values().into_iter().enumerate() {
+                    if (k == P_COLUMN && !p) || (k == Q_COLUMN && !q) {
+                        self.line.push(',');
+                    } else {
+                        let _ = write!(self.line, ",{v}");
+                    }
                 }
             }
             self.line.push('\n');
@@ -309,7 +346,9 @@ impl Recorder {
             for (i, d) in row.dg[..self.n].iter().enumerate() {
                 self.series.f_hz[i].push(d.f_hz);
                 self.series.vod[i].push(d.vod);
-                self.series.mpp[i].push(self.m_p[i] * d.p);
+                if self.carried[i].0 {
+                    self.series.mpp[i].push(self.m_p[i] * d.p);
+                }
                 self.series.phi_f[i].push(d.phi_f);
                 self.series.phi_v[i].push(d.phi_v);
             }
@@ -353,7 +392,10 @@ impl Recorder {
                     (l.min(v), h.max(v))
                 });
             let mean = mpp.iter().sum::<f64>() / self.n as f64;
-            summary.sharing_spread_pct = if mean.abs() > 0.0 {
+            summary.sharing_spread_pct = if self.carried.iter().any(|c| !c.0) {
+                // Not every P reached us: no spread to report (NaN is written as null).
+                f64::NAN
+            } else if mean.abs() > 0.0 {
                 finite_or_zero(100.0 * (hi - lo) / mean.abs())
             } else {
                 0.0

@@ -183,7 +183,8 @@ where
     let period = Nanos::from_secs_f64(s.period_s());
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     std::fs::create_dir_all(&setup.out)?;
-    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?;
+    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?
+        .carrying(s.signals.plant_layout());
     let rec_file = std::io::BufWriter::new(std::fs::File::create(setup.out.join("session.rec"))?);
     let rec_header = record::Header {
         format: format!("{:?}", setup.link.format),

@@ -447,7 +447,8 @@ pub fn replay(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     std::fs::create_dir_all(out)?;
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
-    let recorder = Recorder::create(out, &m_p, &s.report, s.duration_s, s.steps())?;
+    let recorder = Recorder::create(out, &m_p, &s.report, s.duration_s, s.steps())?
+        .carrying(maps.plant_layout());
     let rec_file = std::io::BufWriter::new(std::fs::File::create(out.join("session.rec"))?);
     let writer = RecordWriter::new(rec_file, &header)?;
     let consumed = Arc::new(AtomicU64::new(0));

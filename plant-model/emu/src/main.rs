@@ -21,6 +21,7 @@ use std::sync::Arc;
 
 use clap::Parser;
 use hil_bridge::link::LinkConfig;
+use hil_bridge::signals::{SignalMaps, SignalMapsConfig};
 use hil_bridge::wire::Format;
 use op5650_emu::{EmuConfig, EmuMode, Emulator, ExitReason, Reply};
 use plant_model::attack::{AttackConfig, Preset};
@@ -101,6 +102,25 @@ struct Args {
     /// DSCP code point 0..=63 of sent frames.
     #[arg(long)]
     dscp: Option<u8>,
+    /// Signal maps from the `[signals]` table of a TOML file — the scenario or lab file the
+    /// controller runs, so both ends speak the same map; default: the default maps.
+    #[arg(long)]
+    signals: Option<PathBuf>,
+}
+
+/// The `[signals]` table of `path` (other tables are the controller's and ignored), refused
+/// with its key (`signals.plant_to_controller[4]: …`) as the controller refuses it.
+fn signal_maps(path: &std::path::Path, format: &Format) -> Result<SignalMaps, String> {
+    #[derive(serde::Deserialize)]
+    struct File {
+        signals: Option<SignalMapsConfig>,
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let f: File = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let cfg = f
+        .signals
+        .ok_or_else(|| format!("{}: no [signals] table", path.display()))?;
+    SignalMaps::load(cfg, format).map_err(|e| format!("{}: signals.{e}", path.display()))
 }
 
 fn config(a: &Args) -> Result<EmuConfig, String> {
@@ -130,7 +150,16 @@ fn config(a: &Args) -> Result<EmuConfig, String> {
     let mut link = LinkConfig::new(a.bind, a.remote, a.format);
     link.rcvbuf = a.rcvbuf;
     link.dscp = a.dscp;
+    let maps = a
+        .signals
+        .as_deref()
+        .map(|p| signal_maps(p, &a.format))
+        .transpose()?;
     let mut cfg = EmuConfig::new(plant, link);
+    if let Some(m) = maps {
+        cfg.plant_map = Some(m.plant_to_controller().clone());
+        cfg.controller_map = Some(m.controller_to_plant().clone());
+    }
     cfg.attack = attack;
     cfg.period_s = 1.0 / a.rate_hz;
     cfg.mode = a.mode;

@@ -140,3 +140,93 @@ fn lockstep_duration_and_bad_config() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("not a positive integer multiple"), "{err}");
 }
+
+/// `--signals FILE` sets both maps from the file's `[signals]` table (a lab's own slot order):
+/// the emulator reads the controller's frames and writes its own in that order. A bad map is
+/// refused before anything is bound, naming the entry (exit status 2).
+#[test]
+fn signals_file_sets_both_maps_and_a_bad_one_names_its_entry() {
+    const TABLE: &str = r#"
+[signals]
+plant_to_controller = [
+  "dg4.v_n", "dg4.omega_n", "dg4.v_od", "dg4.omega", "dg3.omega", "dg3.v_od", "dg3.omega_n",
+  "dg3.v_n", "dg2.v_od", "dg2.omega", "dg2.v_n", "dg2.omega_n", "dg1.omega_n", "dg1.v_n",
+  "dg1.omega", "dg1.v_od", "t_sim", "echo_seq", "seq",
+]
+controller_to_plant = ["mode", "dg4.u_v", "dg4.u_f", "dg3.u_f", "dg3.u_v", "dg2.u_f",
+                       "dg2.u_v", "dg1.u_v", "dg1.u_f", "echo_seq", "seq"]
+"#;
+    #[derive(serde::Deserialize)]
+    struct File {
+        signals: hil_bridge::signals::SignalMapsConfig,
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lab.toml");
+    std::fs::write(&path, format!("[link]\nformat = \"opal-asyncip\"\n{TABLE}")).unwrap();
+    let file: File = toml::from_str(TABLE).unwrap();
+    let maps = SignalMaps::load(file.signals, &Format::OpalAsyncIp).unwrap();
+    let (cl, pl) = (maps.controller_layout(), maps.plant_layout());
+    assert_eq!((cl.seq, pl.seq, pl.len), (10, 18, 19));
+
+    let ctrl = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let remote = ctrl.local_addr().unwrap().to_string();
+    let path_arg = path.to_str().unwrap();
+    let (child, addr) = spawn(&[
+        "--bind",
+        "127.0.0.1:0",
+        "--remote",
+        &remote,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.003",
+        "--signals",
+        path_arg,
+    ]);
+    ctrl.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let (mut v, mut tx, mut rx, mut vals) =
+        (vec![0.0; cl.len], [0u8; 1024], [0u8; 1024], [0.0; 64]);
+    for seq in 0..=3u32 {
+        let mode = if seq == 0 { 0.0 } else { 1.0 };
+        cl.write(&mut v, seq, None, mode, &[(0.0, 0.0); 4]);
+        let n = Format::OpalAsyncIp.encode(seq, 0, &v, &mut tx).unwrap();
+        ctrl.send_to(&tx[..n], addr).unwrap();
+        let (n, _) = ctrl.recv_from(&mut rx).expect("reply");
+        let h = Format::OpalAsyncIp.decode(&rx[..n], &mut vals).unwrap();
+        assert_eq!(h.count, 19, "the plant frame in the file's order");
+        assert_eq!(
+            pl.echo_seq(&vals),
+            Some(seq),
+            "seq read from the file's slot 10"
+        );
+        assert_eq!(pl.t_sim(&vals), Some(f64::from(seq) * 1e-3));
+        assert_eq!(pl.seq(&vals), seq);
+    }
+    let r = wait_report(child);
+    assert_eq!(
+        (r["exit"].as_str(), r["frames_applied"].as_u64()),
+        (Some("duration"), Some(3))
+    );
+
+    // A duplicate entry: refused with its key, nothing served.
+    let bad = TABLE.replace("\"dg1.v_od\", \"t_sim\"", "\"dg1.v_od\", \"dg1.v_n\"");
+    std::fs::write(&path, bad).unwrap();
+    let out = Command::new(BIN)
+        .args([
+            "--bind",
+            "127.0.0.1:0",
+            "--remote",
+            &remote,
+            "--signals",
+            path_arg,
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("signals.plant_to_controller[16]: duplicate signal \"dg1.v_n\""),
+        "{err}"
+    );
+}
