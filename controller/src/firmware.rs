@@ -25,10 +25,10 @@ pub const MAX_VALUES: usize = 64;
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 
 /// `mode` slot values of the controller frame (see `docs/protocol.md`). By watchdog state: the
-/// lockstep start sends `SYNC`; `Normal` and `Degraded` send `RUN` with the law's rates;
-/// `Holding` sends `RUN` with zero rates (the link is late, not lost: the plant keeps running
-/// with its setpoints held); `FailSafe`, a divergence stop, shutdown and the supervisor's stall
-/// frame send `FAILSAFE` with zero rates.
+/// lockstep start sends `SYNC`; `Normal` (with or without `Degraded` timing) sends `RUN` with
+/// the law's rates; `Starting` and `Holding` send `RUN` with zero rates (the link is late, not
+/// lost: the plant keeps running with its setpoints held); `FailSafe`, a divergence stop,
+/// shutdown and the supervisor's stall frame send `FAILSAFE` with zero rates.
 pub mod mode {
     /// Do not apply rates or advance; reply with the current measurement.
     pub const SYNC: f64 = 0.0;

@@ -17,13 +17,16 @@ fn loopback() -> SocketAddr {
     "127.0.0.1:0".parse().unwrap()
 }
 
-/// Slots of the test frames: `[seq, t_sim, echo_seq, x]`; seq and echo_seq are integers.
+/// Slots of the test frames: `[seq, t_sim, echo_seq, x]`; seq and echo_seq are integers (the
+/// link reads seq from slot 0 and echoes of our frames from slot 2).
 const INTS: IntSlots = IntSlots(0b101);
 
+/// A villas-binary link to `peer` with the test frames' slots, accepting source `peer_id`.
 fn link_to(peer: &UdpSocket, peer_id: Option<i16>) -> Link {
     let mut cfg = LinkConfig::new(loopback(), peer.local_addr().unwrap(), Format::VillasBinary);
     cfg.rcvbuf = Some(1 << 20);
     cfg.seq_slot = Some(0);
+    cfg.echo_slot = Some(2);
     cfg.peer_id = peer_id;
     cfg.rx_ints = INTS;
     cfg.tx_ints = INTS;
@@ -190,4 +193,43 @@ fn counters_past_2_pow_24_stay_exact_in_integer_slots() {
         .unwrap();
     let got = drain(&mut link, 9, 2_000);
     assert_eq!(got.last().map(|g| g.0), Some(high));
+    // Our own counter past 2^24, echoed back in an integer slot: the round trip is matched.
+    let ours = (1u32 << 24) + 1;
+    assert!(matches!(
+        link.send_at(ours, &[f64::from(ours), 0.0, -1.0, 0.5], 3_000),
+        hil_bridge::link::SendOutcome::Sent(_)
+    ));
+    let e = Emit {
+        seq: high + 1,
+        source: 0,
+        ts: Timestamp::default(),
+        ints: INTS,
+    };
+    let v = [f64::from(high + 1), 0.0, f64::from(ours), 0.5];
+    let mut echo = [0u8; 64];
+    let n = Format::VillasBinary.encode_with(&e, &v, &mut echo).unwrap();
+    plant.send_to(&echo[..n], to).unwrap();
+    drain(&mut link, 10, 3_500);
+    let rtt = link.stats().rtt;
+    assert_eq!((rtt.samples, rtt.last_ns, rtt.unmatched), (1, 500, 0));
+}
+
+#[test]
+fn the_first_message_of_a_datagram_is_the_frame_and_the_others_are_counted() {
+    let plant = UdpSocket::bind(loopback()).unwrap();
+    let mut link = link_to(&plant, None);
+    let to = link.local_addr().unwrap();
+    // VILLASnode reads the first message of a datagram; so does resync. The second here is
+    // far ahead: taking it would make every later frame stale.
+    let mut d = frame(0, 10, 0, Timestamp::default());
+    d.extend(frame(1, 1_000, 0, Timestamp::default()));
+    plant.send_to(&d, to).unwrap();
+    plant
+        .send_to(&frame(2, 11, 0, Timestamp::default()), to)
+        .unwrap();
+    let got = drain(&mut link, 2, 1_000);
+    let s = link.stats();
+    assert_eq!(s.villas_extra_messages, 1);
+    assert_eq!((s.seq.in_order, s.seq.stale, s.seq.lost), (2, 0, 0));
+    assert_eq!(got.last().map(|g| g.0), Some(11));
 }

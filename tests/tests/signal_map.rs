@@ -93,6 +93,11 @@ fn a_permuted_subset_map_runs_lockstep_sil_to_the_same_law_results() {
     // seq last and echo_seq −1 (no plant frame taken yet) before it.
     let file = std::fs::File::open(b.path().join("session.rec")).unwrap();
     let reader = RecordReader::new(BufReader::new(file)).unwrap();
+    assert_eq!(
+        reader.header().format,
+        "opal-asyncip",
+        "the format's own name"
+    );
     let mut v = [0.0; 64];
     let mut first = [None, None];
     for e in reader.map(Result::unwrap) {

@@ -187,7 +187,7 @@ where
         .carrying(s.signals.plant_layout());
     let rec_file = std::io::BufWriter::new(std::fs::File::create(setup.out.join("session.rec"))?);
     let rec_header = record::Header {
-        format: format!("{:?}", setup.link.format),
+        format: setup.link.format.to_string(),
         n_dg: n as u16,
         period_ns: period.0,
         start_unix_ns: std::time::SystemTime::now()

@@ -109,7 +109,8 @@ pub struct ReplayReport {
     pub transitions: Vec<serde_json::Value>,
 }
 
-/// The record's format name (`Debug` of [`Format`], or its kebab-case name).
+/// The record's format name: the kebab-case name the writer uses (`opal-asyncip`), or the
+/// `Debug` name of [`Format`] that records written before it hold.
 pub fn parse_format(name: &str) -> Option<Format> {
     if let Ok(f) = name.parse::<Format>() {
         return Some(f);

@@ -78,15 +78,17 @@ pub struct LinkConfig {
     /// for every format — the plant's own counter, which loss, reorder and duplicate counting
     /// follow — and a header sequence that differs is counted (`header_seq_differs`: VILLASnode
     /// writes its own send counter there). When unset, the header's sequence is used, and for
-    /// `raw` (no header) slot 0. The firmware and the emulator set it from their signal map.
-    #[serde(default)]
+    /// `raw` (no header) slot 0. The firmware and the emulator set it from their signal map, so
+    /// it is not a `[link]` key: the `[signals]` table places `seq`.
+    #[serde(skip)]
     pub seq_slot: Option<usize>,
     /// The `dev_id` (opal-asyncip) or villas `source_index` the peer must write: a frame with
     /// another is dropped and counted (`source_mismatch`). Unset: any (raw has none).
     #[serde(default)]
     pub peer_id: Option<i16>,
-    /// Slot of `echo_seq` in received values; when set, round trips are measured.
-    #[serde(default)]
+    /// Slot of `echo_seq` in received values; when set, round trips are measured. Set from the
+    /// signal map, like `seq_slot` (not a `[link]` key).
+    #[serde(skip)]
     pub echo_slot: Option<usize>,
     /// Backward sequence jump taken as a peer restart (see [`crate::seq`]).
     #[serde(default = "default_restart_after")]

@@ -1,0 +1,137 @@
+//! `resync run` against a plant that speaks villas-binary as VILLASnode's RT-LAB asynchronous
+//! process does (`villas_peer.py`, written from `docs/protocol.md` and `opalrt/README.md`):
+//! the header sequence is VILLAS's own send counter, the message's source index is its send
+//! ID, stamps are CLOCK_REALTIME, counters travel as integer signals and the model's seq
+//! crosses 2²⁴ during the run. Model steps that never arrive must be counted from the seq
+//! slot and from t_sim (issue 12, items 10–13 and 16).
+use controller::record::{Direction, RecordReader};
+use hil_bridge::wire::Format;
+use resync_tests::free_port;
+use std::process::Command;
+
+#[test]
+fn resync_run_counts_what_a_villas_plant_really_sends() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("SKIP: python3 is not installed; the peer script cannot run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (ctrl_port, peer_port) = (free_port().port(), free_port().port());
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let paper = std::fs::read_to_string(format!("{root}/scenarios/paper.toml")).unwrap();
+    let cfg = paper
+        .replace(
+            "plant = \"paper-plant.toml\"",
+            &format!("plant = \"{root}/scenarios/paper-plant.toml\""),
+        )
+        .replace("preset = \"table1\"", "preset = \"none\"")
+        + &format!(
+            "\n[link]\nlocal = \"127.0.0.1:{ctrl_port}\"\nremote = \"127.0.0.1:{peer_port}\"\n\
+             format = \"villas-binary\"\ndev_id = 7\npeer_id = 3\n\n\
+             [executor]\nmode = \"on-frame\"\npriority = 0\nmlockall = false\n"
+        );
+    let cfg_path = dir.path().join("lab.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let out = dir.path().join("out");
+    // The peer binds first and waits for the controller's first frame, so none is lost.
+    let peer = Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/villas_peer.py"))
+        .args([peer_port.to_string(), ctrl_port.to_string(), "700".into()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let status = Command::new(env!("CARGO_BIN_EXE_resync"))
+        .args(["run", "--config"])
+        .arg(&cfg_path)
+        .args(["--duration", "0.5", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    let peer = peer.wait_with_output().unwrap();
+    assert!(status.success(), "resync run failed");
+    assert!(
+        peer.status.success(),
+        "{}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
+
+    // Our frames, as the plant read them: well formed, finite, our dev_id as the source index
+    // (the RecvID VILLAS routes by), the header sequence our own seq, stamped in real time
+    // (CLOCK_REALTIME, not the monotonic clock: within an hour of the peer's), and before the
+    // first plant frame a zero-rate frame (Starting: run, FailSafe: fail-safe) whose echo_seq
+    // is −1, not 0.
+    assert_eq!(
+        (r["malformed"].as_u64(), r["finite"].as_bool()),
+        (Some(0), Some(true)),
+        "{r}"
+    );
+    assert_eq!(r["sources"], serde_json::json!([7]), "{r}");
+    assert_eq!(r["header_is_slot_seq"], true, "{r}");
+    assert!(r["stamp_off_s"].as_f64().unwrap() < 3600.0, "{r}");
+    assert_eq!(r["first"]["echo_seq"], -1, "{r}");
+    assert!(
+        [1.0, 2.0].contains(&r["first"]["mode"].as_f64().unwrap()),
+        "{r}"
+    );
+    assert_eq!(r["first"]["rates_zero"], true, "{r}");
+    // Every frame the plant sent until the run ended was answered, its seq echoed exactly
+    // past 2^24 (integer signals).
+    let replies = r["echo_ok"].as_u64().unwrap();
+    assert!(replies >= 450, "{r}");
+
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let link = &s["link"]["stats"];
+    let cycles = &s["link"]["cycles"];
+    // The run ended at t_sim 0.5 s (model step 500), after the skipped steps 100..104 and 250:
+    // six steps lost, seen in the seq slot although VILLAS's header counter has no gap, and
+    // six plant periods missed, seen in t_sim.
+    assert_eq!(link["seq"]["lost"], 6, "{link}");
+    assert_eq!(cycles["plant_periods_missed"], 6, "{cycles}");
+    assert_eq!(
+        link["header_seq_differs"], link["received_ok"],
+        "every header is VILLAS's own counter: {link}"
+    );
+    // The message from send ID 9 is dropped and counted; of the two-message datagram the
+    // first message is the frame (taking the second would have jumped seq by 1000 and made
+    // every later frame stale).
+    assert_eq!(link["source_mismatch"], 1, "{link}");
+    assert_eq!(link["villas_extra_messages"], 1, "{link}");
+    assert_eq!(link["seq"]["stale"], 0, "{link}");
+    assert_eq!(link["seq"]["duplicated"], 0, "{link}");
+    // One-way delays from the plant's stamps: one per frame taken, never negative on one host.
+    assert_eq!(link["one_way"]["samples"], link["received_ok"], "{link}");
+    assert!(link["one_way"]["min_ns"].as_i64().unwrap() >= 0, "{link}");
+    assert_eq!(cycles["frames_rejected"], 0, "{cycles}");
+
+    // session.rec holds the datagrams exactly as on the wire, not re-encoded: VILLAS's header
+    // counter (from 1000), its source index and stamps, both messages of the two-message
+    // datagram; and our frames with our dev_id and our stamps.
+    let f = std::fs::File::open(out.join("session.rec")).unwrap();
+    let reader = RecordReader::new(std::io::BufReader::new(f)).unwrap();
+    assert_eq!(reader.header().format, "villas-binary");
+    let (mut plant, mut ours, mut pairs) = (0u64, 0u64, 0u64);
+    let mut v = [0.0; 64];
+    for e in reader.map(Result::unwrap) {
+        let h = Format::VillasBinary.decode(&e.bytes, &mut v).unwrap();
+        assert!(h.ts.is_some_and(|t| t.sec > 0), "stamped: {h:?}");
+        match e.direction {
+            Direction::PlantToController => {
+                plant += 1;
+                assert!(h.seq.unwrap() >= 1000 && h.source == 3, "{h:?}");
+                pairs += u64::from(h.messages == 2);
+            }
+            Direction::ControllerToPlant => {
+                ours += 1;
+                assert_eq!(h.source, 7, "{h:?}");
+            }
+        }
+    }
+    // One record per frame the cycle took: every decoded one but those a newer overtook.
+    let took = link["received_ok"].as_u64().unwrap() - link["superseded"].as_u64().unwrap();
+    assert_eq!(plant, took);
+    assert_eq!(pairs, 1);
+    assert_eq!(ours, link["sent"].as_u64().unwrap());
+}
