@@ -178,9 +178,8 @@ fn bad_maps_are_refused_naming_the_entry() {
     names.push("\"dg1.u_f\"".into());
     let e = load(&table(&names));
     assert!(e.reason.contains("does not travel"), "{e}");
-    // A map for more DGs than the plant has (10, the most a map may address: 3 + 6·10 = 63
-    // values, within opal-asyncip's 64, so with distinct names no map can exceed the format's
-    // limit; `SignalMap::check_format` still refuses one, see hil-bridge's map tests).
+    // A map for more DGs than the plant has: 10, the most a map may address (3 + 6·10 = 63
+    // values, within opal-asyncip's 64).
     let mut p: Vec<String> = dgs("");
     let mut c: Vec<String> = vec!["\"seq\"".into(), "\"echo_seq\"".into(), "\"mode\"".into()];
     for k in 1..=10 {
@@ -194,11 +193,20 @@ fn bad_maps_are_refused_naming_the_entry() {
     }
     p.push("\"echo_seq\"".into());
     assert_eq!(p.len(), 63);
-    let e = load(&format!(
-        "[signals]\nplant_to_controller = [{}]\ncontroller_to_plant = [{}]",
-        p.join(", "),
-        c.join(", ")
-    ));
+    let maps = |p: &[String]| {
+        format!(
+            "[signals]\nplant_to_controller = [{}]\ncontroller_to_plant = [{}]",
+            p.join(", "),
+            c.join(", ")
+        )
+    };
+    let e = load(&maps(&p));
     assert_eq!(e.key, "signals", "{e}");
     assert!(e.reason.contains("10 DGs but the plant has 4"), "{e}");
+    // Over the format's limit: an 11th DG would make 69 values, more than opal-asyncip's 64.
+    // With distinct names only a DG index past 10 can get there, and that entry is refused.
+    p.push("\"dg11.omega\"".into());
+    let e = load(&maps(&p));
+    assert_eq!(e.key, "signals.plant_to_controller[63]", "{e}");
+    assert!(e.reason.contains("DG index 11 above the maximum 10"), "{e}");
 }

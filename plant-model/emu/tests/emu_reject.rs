@@ -43,6 +43,8 @@ fn nan_and_malformed_frames_are_rejected_not_applied() {
     ctrl.ctrl.write(&mut v, 5, None, MODE_RUN, &big);
     ctrl.send_values(5, &v[..len - 1]);
     ctrl.recv_echo(0);
+    // The seq slot is the sequence that counts (docs/protocol.md): frame 6 carries 6 there.
+    ctrl.ctrl.write(&mut v, 6, None, MODE_RUN, &big);
     let mut long = v.clone();
     long.push(0.0);
     ctrl.send_values(6, &long);
