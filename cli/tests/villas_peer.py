@@ -93,7 +93,7 @@ try:
         take(sock.recvfrom(2048)[0])
 except BlockingIOError:
     pass
-sock.settimeout(0.2)
+sock.settimeout(1.0)  # generous on a loaded machine: the first timeout ends the run
 echo, done = -1, False
 for k in range(frames):
     seq = SEQ0 + k

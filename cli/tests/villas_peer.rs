@@ -101,9 +101,14 @@ fn resync_run_counts_what_a_villas_plant_really_sends() {
     assert_eq!(link["villas_extra_messages"], 1, "{link}");
     assert_eq!(link["seq"]["stale"], 0, "{link}");
     assert_eq!(link["seq"]["duplicated"], 0, "{link}");
-    // One-way delays from the plant's stamps: one per frame taken, never negative on one host.
-    assert_eq!(link["one_way"]["samples"], link["received_ok"], "{link}");
-    assert!(link["one_way"]["min_ns"].as_i64().unwrap() >= 0, "{link}");
+    // One-way delays from the plant's stamps: one per frame taken, against our real-time
+    // clock (a monotonic one would be decades off; the receipt time is the poll's, read just
+    // before the drain, so on one host a delay may read a few µs below 0).
+    let one_way = &link["one_way"];
+    assert_eq!(one_way["samples"], link["received_ok"], "{link}");
+    for k in ["min_ns", "max_ns"] {
+        assert!(one_way[k].as_i64().unwrap().abs() < 1_000_000_000, "{link}");
+    }
     assert_eq!(cycles["frames_rejected"], 0, "{cycles}");
 
     // session.rec holds the datagrams exactly as on the wire, not re-encoded: VILLAS's header
