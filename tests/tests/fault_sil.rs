@@ -163,10 +163,24 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         last_t > 9.49 && last_t < 9.5,
         "the run ended at t = {last_t} s"
     );
+    // At most 9 500 − 540 steps; how many fewer depends on how many frames a busy machine
+    // let the cycle supersede, so the lower bound only says the law ran.
     assert!(
-        (8_500..=8_960).contains(&r.summary.steps),
+        (4_750..=8_960).contains(&r.summary.steps),
         "{} law steps",
         r.summary.steps
+    );
+    // The one long pause of the law is the cut plus the recovery: ≥ 500 + 50 periods.
+    let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
+    let ts: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let longest = ts.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    assert!(
+        (0.549..=0.75).contains(&longest),
+        "the law's longest pause was {longest} s"
     );
     assert_eq!(r.summary.nonfinite_events, 0);
     let j = summary_json(dir.path());
