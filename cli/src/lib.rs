@@ -4,6 +4,8 @@
 
 #![deny(unsafe_code)]
 
+#[macro_use]
+pub mod exit;
 pub mod bench;
 pub mod cmd;
 pub mod plot;

@@ -1,5 +1,7 @@
 //! `resync`: the command-line entry point. Each subcommand lives in its own module.
 use clap::{Parser, Subcommand};
+use resync::exit::{self, Status};
+use std::process::ExitCode;
 
 #[derive(Parser)]
 #[command(
@@ -34,16 +36,26 @@ enum Command {
     Replay(resync::cmd::replay::ReplayArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+/// Runs the command and maps how it ended to the exit codes of [`resync::exit`].
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    let ok = |r: anyhow::Result<()>| r.map(|()| Status::Ok);
+    let result = match cli.command {
         Command::Sim(a) => resync::cmd::sim::run(&a),
         Command::Sil(a) => resync::cmd::hil::sil(&a),
         Command::Run(a) => resync::cmd::hil::run(&a),
-        Command::OpalMap(a) => resync::cmd::hil::opal_map(&a),
-        Command::Frame(a) => resync::cmd::frame::run(&a),
+        Command::OpalMap(a) => ok(resync::cmd::hil::opal_map(&a)),
+        Command::Frame(a) => ok(resync::cmd::frame::run(&a)),
         Command::Bench(a) => resync::bench::run(&a),
         Command::Soak(a) => resync::cmd::soak::run(&a),
         Command::Replay(a) => resync::cmd::replay::run(&a),
+    };
+    match result {
+        Ok(status) => status.into(),
+        Err(e) if exit::is_broken_pipe(&e) => ExitCode::from(exit::BROKEN_PIPE),
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            ExitCode::from(exit::ERROR)
+        }
     }
 }

@@ -133,15 +133,47 @@ pub struct Series {
 /// Points kept per curve for the plots.
 pub const PLOT_POINTS: u64 = 4000;
 
-/// The summary of a run (`summary.json`). Band figures are over t ≥ `assess_from_s`.
+/// The summary of a run (`summary.json`; every key in `docs/outputs.md`). Band figures are
+/// over t ≥ `assess_from_s`; a run that never reached it has no band figures: they are NaN
+/// here, `null` in the JSON (serde_json writes a non-finite number as `null`), and `warnings`
+/// says so.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Summary {
+    /// The scenario's `name`.
+    pub scenario: String,
+    /// The `resync` version that made the run.
+    pub resync_version: String,
+    /// Wall-clock start of the run, RFC 3339 (UTC).
+    pub started_at: String,
     pub law: String,
     pub attack: String,
+    /// Where μ was added: `plant` (the plant's model injects it) or `controller` (resync adds it
+    /// to the rates it sends; `[attack] at`).
+    pub attack_at: String,
     pub discretisation: String,
+    /// The implicit step's prediction of the last observed actuation residual (`[law]
+    /// predict_actuation`).
+    pub predict_actuation: bool,
+    /// The delay-aware step (`[law] delay_compensation`).
+    pub delay_compensation: bool,
     pub rate_hz: f64,
+    /// The duration asked for, s.
     pub duration_s: f64,
+    /// The law time the run actually covered, s (steps × period): less than `duration_s` when
+    /// it diverged, was interrupted or ended on wall time.
+    pub covered_s: f64,
+    /// SIGINT or SIGTERM stopped the run; the files are complete up to `covered_s`.
+    pub interrupted: bool,
+    /// No plant frame arrived during the run (`resync run`/`sil`): every figure is empty.
+    pub no_plant_frame: bool,
+    /// The run ended on wall time (duration plus its grace) before its duration of plant time.
+    pub wall_time_exceeded: bool,
+    /// What a reader must know before reading the figures (an empty assessment window, no plant
+    /// frame, an interrupt); also printed on stderr.
+    pub warnings: Vec<String>,
     pub assess_from_s: f64,
+    /// Steps with t ≥ assess_from_s (the band figures' sample count).
+    pub assessed_steps: u64,
     /// max over DGs and t ≥ assess_from of |f_i − f_nominal|, Hz.
     pub freq_dev_max_hz: f64,
     /// RMS over DGs of f_i − f_nominal over the last 5 s, Hz.
@@ -165,8 +197,11 @@ pub struct Summary {
     pub clamp_saturated: bool,
     /// Plant steps in which a setpoint hit its saturation band.
     pub plant_saturation_events: u64,
-    /// Non-finite values caught (law intermediates, rejected frames); none ever left.
-    pub nonfinite_events: u64,
+    /// Non-finite values the law replaced in its own intermediates (a law step that met one).
+    pub nonfinite_law_values: u64,
+    /// Plant frames refused for a non-finite or out-of-range value (`resync run`/`sil`), and
+    /// rows refused by the recorder for a non-finite value (`resync sim`, which then stops).
+    pub nonfinite_frames: u64,
     pub diverged: bool,
     /// Why and when the run stopped early, if it did.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -205,6 +240,7 @@ pub struct Recorder {
     rms_count: u64,
     vod_min: f64,
     vod_max: f64,
+    assessed: u64,
     phi_f_max: f64,
     phi_v_max: f64,
     last: Option<StepRow>,
@@ -255,6 +291,7 @@ impl Recorder {
             rms_count: 0,
             vod_min: f64::INFINITY,
             vod_max: f64::NEG_INFINITY,
+            assessed: 0,
             phi_f_max: f64::NEG_INFINITY,
             phi_v_max: f64::NEG_INFINITY,
             last: None,
@@ -279,6 +316,9 @@ impl Recorder {
         let k = self.rows;
         self.rows += 1;
         let f0 = self.cfg.f_nominal_hz;
+        if row.t >= self.cfg.assess_from_s {
+            self.assessed += 1;
+        }
         for d in &row.dg[..self.n] {
             if row.t >= self.cfg.assess_from_s {
                 self.freq_dev_max = self.freq_dev_max.max((d.f_hz - f0).abs());
@@ -334,16 +374,26 @@ impl Recorder {
         self.csv.flush()?;
         let finite_or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
         summary.assess_from_s = self.cfg.assess_from_s;
-        summary.freq_dev_max_hz = self.freq_dev_max;
+        summary.assessed_steps = self.assessed;
+        let empty = self.assessed == 0;
+        let band = |v: f64| if empty { f64::NAN } else { v };
+        summary.freq_dev_max_hz = band(self.freq_dev_max);
         summary.freq_dev_rms_last5s_hz = if self.rms_count > 0 {
             (self.rms_sum / self.rms_count as f64).sqrt()
         } else {
-            0.0
+            f64::NAN
         };
-        summary.vod_min_v = finite_or_zero(self.vod_min);
-        summary.vod_max_v = finite_or_zero(self.vod_max);
+        summary.vod_min_v = band(self.vod_min);
+        summary.vod_max_v = band(self.vod_max);
         summary.phi_f_max = finite_or_zero(self.phi_f_max);
         summary.phi_v_max = finite_or_zero(self.phi_v_max);
+        if empty {
+            summary.warn(format!(
+                "no step reached the assessment window (t ≥ assess_from_s = {} s): the band \
+                 figures are null, not a pass",
+                self.cfg.assess_from_s
+            ));
+        }
         summary.steps = self.rows;
         if let Some(last) = &self.last {
             let mpp: Vec<f64> = (0..self.n).map(|i| self.m_p[i] * last.dg[i].p).collect();
@@ -361,6 +411,73 @@ impl Recorder {
         }
         Ok(self.series)
     }
+}
+
+impl Summary {
+    /// A summary with the labels every run reports: the scenario, this version, the start
+    /// time (now), the law's switches.
+    pub fn start(s: &crate::scenario::Scenario) -> Summary {
+        Summary {
+            scenario: s.name.clone(),
+            resync_version: env!("CARGO_PKG_VERSION").to_string(),
+            started_at: humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string(),
+            law: format!("{:?}", s.law.kind).to_lowercase(),
+            attack: s.attack_label(),
+            attack_at: s.attack.at.name().to_string(),
+            discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
+            predict_actuation: s.law.predict_actuation,
+            delay_compensation: s.law.delay_compensation,
+            rate_hz: s.rate_hz,
+            duration_s: s.duration_s,
+            ..Summary::default()
+        }
+    }
+
+    /// Adds a warning (also printed on stderr, once, by [`print_warnings`]).
+    pub fn warn(&mut self, w: String) {
+        self.warnings.push(w);
+    }
+}
+
+/// Prints the summary's warnings on stderr.
+pub fn print_warnings(s: &Summary) {
+    for w in &s.warnings {
+        eprintln!("warning: {w}");
+    }
+}
+
+/// Every file name a `resync` run writes into its output directory. [`prepare_out_dir`] removes
+/// them all before a run, so a directory never mixes two runs' files (a `sim` into a former
+/// `sil` directory keeps no `session.rec`, `--no-plots` no old PNG); other files are left.
+pub const ARTEFACTS: [&str; 10] = [
+    "timeseries.csv",
+    "summary.json",
+    "session.rec",
+    "replay.json",
+    "soak.json",
+    "frequency.png",
+    "vod.png",
+    "sharing.png",
+    "phi.png",
+    "compare.png",
+];
+
+/// Creates `dir` (and its parents) and removes the [`ARTEFACTS`] an earlier run left in it.
+/// Errors name the path.
+pub fn prepare_out_dir(dir: &Path) -> anyhow::Result<()> {
+    use anyhow::Context;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for name in ARTEFACTS {
+        let path = dir.join(name);
+        match std::fs::remove_file(&path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e)
+                    .with_context(|| format!("cannot remove the stale {}", path.display()))
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Writes `dir/summary.json`.

@@ -313,6 +313,7 @@ impl Scenario {
             self.attack = AttackConfig {
                 preset: Some(p),
                 signals: vec![],
+                at: self.attack.at,
             };
         }
         if let Some(r) = o.rate_hz {

@@ -6,6 +6,7 @@
 
 use crate::report::{DgRow, Recorder, Series, StepRow, Summary};
 use crate::scenario::Scenario;
+use anyhow::Context;
 use controller::law::{Law, Measurement};
 use hil_bridge::signals::MAX_DG;
 use plant_model::actuation::{ActuationFaults, DelayLine};
@@ -95,20 +96,17 @@ pub fn run_faulty(
     let h = s.period_s();
     let steps = s.steps();
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
-    let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)?;
+    crate::report::prepare_out_dir(out)?;
+    let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)
+        .with_context(|| format!("writing {}", out.join("timeseries.csv").display()))?;
 
     let mut meas = vec![DgMeasurement::default(); n];
     let mut law_in = vec![Measurement::default(); n];
     let mut rates = vec![(0.0, 0.0); n];
     let mut mu = vec![(0.0, 0.0); n];
-    let mut summary = Summary {
-        law: format!("{:?}", s.law.kind).to_lowercase(),
-        attack: s.attack_label(),
-        discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
-        rate_hz: s.rate_hz,
-        duration_s: s.duration_s,
-        ..Summary::default()
-    };
+    let mut summary = Summary::start(s);
+    // SIGINT/SIGTERM (once `cmd::sim` installed the handlers): stop after the step in hand.
+    let stop = controller::rtsys::shutdown_flag();
     let bar = progress.then(|| {
         let b = indicatif::ProgressBar::new(steps);
         b.set_style(
@@ -123,6 +121,10 @@ pub fn run_faulty(
     let wall = Instant::now();
     for k in 0..steps {
         let t = k as f64 * h;
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            summary.interrupted = true;
+            break;
+        }
         plant.measure(&mut meas);
         if let Some(d) = s
             .report
@@ -148,14 +150,14 @@ pub fn run_faulty(
         if let Some(e) = r.authority {
             summary.authority_exceeded.push(e);
         }
-        summary.nonfinite_events += r.nonfinite as u64;
+        summary.nonfinite_law_values += r.nonfinite as u64;
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);
         for i in 0..n {
             row.dg[i] = DgRow::new(&reported(&meas[i]), law.output(i), mu[i]);
         }
         if !rec.record(&row)? {
-            summary.nonfinite_events += 1;
+            summary.nonfinite_frames += 1;
             summary.diverged = true;
             summary.diverged_reason =
                 Some("a non-finite value appeared in the controller step".into());
@@ -201,6 +203,13 @@ pub fn run_faulty(
         summary.containment_error_v = if ev.is_finite() { ev } else { 0.0 };
     }
     let series = rec.finish(&mut summary)?;
+    summary.covered_s = summary.steps as f64 * h;
+    if summary.interrupted {
+        summary.warn(format!(
+            "interrupted after {:.3} s of {} s",
+            summary.covered_s, s.duration_s
+        ));
+    }
     summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
     crate::report::write_summary(out, &summary)?;
     Ok(SimOutcome { summary, series })

@@ -68,8 +68,15 @@ fn resilient_table1_implicit_1khz_meets_the_bands() {
         "phi_f_max",
         "phi_v_max",
         "clamp_events",
-        "nonfinite_events",
+        "nonfinite_law_values",
+        "nonfinite_frames",
         "diverged",
+        "scenario",
+        "resync_version",
+        "started_at",
+        "predict_actuation",
+        "covered_s",
+        "interrupted",
         "realtime_factor",
     ] {
         assert!(json.get(key).is_some(), "summary.json lacks {key}");

@@ -41,6 +41,21 @@ pub struct RunSetup {
     pub law: Law,
     /// The divergence envelope.
     pub envelope: Envelope,
+    /// End the run after this much wall-clock time even if the plant's duration has not
+    /// passed (a silent plant never advances plant time); `None`: no limit.
+    pub wall_limit: Option<Duration>,
+}
+
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunEnd {
+    /// The cycle stopped by itself: its duration passed, or it diverged.
+    Finished,
+    /// The caller's stop flag (SIGINT/SIGTERM) was set.
+    Interrupted,
+    /// [`RunSetup::wall_limit`] passed first.
+    WallTime,
 }
 
 /// A run that could not start or finish.
@@ -97,9 +112,11 @@ pub struct RunOutcome<S> {
     pub rt: RtReport,
     /// Wall-clock seconds the RT thread ran.
     pub elapsed_s: f64,
+    /// Why the run ended.
+    pub end: RunEnd,
 }
 
-/// Runs the firmware until the cycle stops or `stop` is set; the opened [`Link`] is wrapped by
+/// Runs the firmware until the cycle stops, `stop` is set or the wall limit passes; the opened [`Link`] is wrapped by
 /// `wrap` (a fault injector, say) before the cycle uses it. Every record the cycle emits goes to
 /// `sink` on the logger thread. Allocates at start-up only; the RT thread then runs the cycle.
 pub fn run<T, F, S>(
@@ -183,6 +200,9 @@ where
     let timing = exec_cfg.validate().map_err(|e| config(&e))?;
     let require_rt = exec_cfg.require_rt;
     let wall = std::time::Instant::now();
+    let (rt_stop, watcher) = spawn_stop_watcher(stop, setup.wall_limit.map(|d| wall + d))
+        .map_err(io("spawning the stop watcher"))?;
+    let rt_stop2 = rt_stop.clone();
     let handle = crate::executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
         // Reported once at start, before the loop; a refusal is fatal only with --require-rt.
         eprintln!("real-time: {rt}");
@@ -195,13 +215,18 @@ where
         if lockstep {
             cycle.send_sync(Nanos(rtsys::monotonic_ns()));
         }
-        ex.run(&mut cycle, stop);
+        ex.run(&mut cycle, &rt_stop2);
         cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
         let summary: TimingSummary = ex.summary();
         (cycle, summary, rt)
     })
     .map_err(io("spawning the RT thread"))?;
     let joined = handle.join().map_err(|_| RuntimeError::Panicked("RT"));
+    // Wake the watcher (the cycle has stopped) and learn whether it stopped the cycle.
+    rt_stop.store(true, Ordering::SeqCst);
+    let run_end = watcher
+        .join()
+        .map_err(|_| RuntimeError::Panicked("stop watcher"))?;
     let stalls = supervisor.stop();
     let (cycle, timing, rt) = joined?;
     let elapsed_s = wall.elapsed().as_secs_f64();
@@ -231,7 +256,43 @@ where
         timing,
         rt,
         elapsed_s,
+        end: run_end,
     })
+}
+
+/// The RT thread's stop flag and the thread that sets it: when the caller's `stop` is set
+/// (Interrupted) or at `deadline` (WallTime). The thread returns once the flag is set, by it
+/// or by the caller after the cycle stopped (Finished). Polls every 5 ms, off the RT path.
+fn spawn_stop_watcher(
+    stop: &'static AtomicBool,
+    deadline: Option<std::time::Instant>,
+) -> std::io::Result<(Arc<AtomicBool>, std::thread::JoinHandle<RunEnd>)> {
+    let rt_stop = Arc::new(AtomicBool::new(false));
+    let flag = rt_stop.clone();
+    let handle = std::thread::Builder::new()
+        .name("resync-stop".into())
+        .spawn(move || loop {
+            if flag.load(Ordering::SeqCst) {
+                return RunEnd::Finished;
+            }
+            let why = if stop.load(Ordering::SeqCst) {
+                Some(RunEnd::Interrupted)
+            } else if deadline.is_some_and(|d| std::time::Instant::now() >= d) {
+                Some(RunEnd::WallTime)
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                // The cycle may have stopped by itself in the meantime: it ran to its end.
+                return if flag.swap(true, Ordering::SeqCst) {
+                    RunEnd::Finished
+                } else {
+                    why
+                };
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        })?;
+    Ok((rt_stop, handle))
 }
 
 /// The supervisor: when the RT thread's heartbeat stops for `stall_after`, it sends the

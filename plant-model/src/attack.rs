@@ -97,6 +97,33 @@ pub struct AttackConfig {
     /// Explicit signals (the `[[signal]]` tables), added to the preset's.
     #[serde(default, rename = "signal")]
     pub signals: Vec<Signal>,
+    /// Where μ is added to the secondary rates (`at = "plant"`, the default, or
+    /// `"controller"`).
+    #[serde(default)]
+    pub at: AttackSite,
+}
+
+/// Where the attack μ is added (eq 5+) in a run against a plant over the link.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AttackSite {
+    /// The plant's model injects μ at its actuator (the bundled emulator does; an OPAL model
+    /// needs its own attack block). `resync sim` adds it at the actuator too.
+    #[default]
+    Plant,
+    /// The controller adds μ to the rates it sends: for a lab whose model has no attack
+    /// block. The plant must then inject none.
+    Controller,
+}
+
+impl AttackSite {
+    /// The TOML name.
+    pub fn name(self) -> &'static str {
+        match self {
+            AttackSite::Plant => "plant",
+            AttackSite::Controller => "controller",
+        }
+    }
 }
 
 /// One row of Table 1: channel, DG (from 1), b of 5–8 s, (a, b) of 8–12 s, (ρ, b) of 12–20 s.
@@ -284,7 +311,7 @@ mod tests {
         Attack::new(
             &AttackConfig {
                 preset: Some(Preset::Table1),
-                signals: vec![],
+                ..Default::default()
             },
             4,
         )
@@ -322,7 +349,7 @@ mod tests {
         let a = Attack::new(
             &AttackConfig {
                 preset: Some(Preset::ExpOnly),
-                signals: vec![],
+                ..Default::default()
             },
             4,
         )

@@ -161,13 +161,21 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         "{} law steps",
         r.summary.steps
     );
-    assert_eq!(r.summary.nonfinite_events, 0);
+    assert_eq!(r.summary.nonfinite_law_values, 0);
+    assert_eq!(r.summary.nonfinite_frames, 0);
     let j = summary_json(dir.path());
     // The plant's first frame after the cut echoes the last frame it took before it: ours,
     // 500 frames ago, and accepted.
     assert_eq!(u(&j["link"]["cycles"]["foreign_echoes"]), 0);
     let f = &j["link"]["faults"];
-    let t0 = u(&f["t0_ns"]) as f64 * 1e-9;
+    // The injector's clock is CLOCK_MONOTONIC; the transitions are relative to the run's start,
+    // the record's time origin.
+    let rec = std::fs::File::open(dir.path().join("session.rec")).unwrap();
+    let start = controller::record::RecordReader::new(std::io::BufReader::new(rec))
+        .unwrap()
+        .header()
+        .start_mono_ns;
+    let t0 = (u(&f["t0_ns"]) - start) as f64 * 1e-9;
     let (cut0, cut1) = (t0 + 8.0, t0 + 8.5);
     // Both directions were cut (about 500 datagrams each; how many exactly depends on how
     // often the cycle ran in the window), and no plant frame reached the cycle inside it.

@@ -273,7 +273,7 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
         ));
     }
     for l in &lines {
-        println!("{l}");
+        outln!("{l}")?;
     }
 
     let doc = json!({

@@ -127,11 +127,20 @@ pub struct RttArgs {
     pub out: PathBuf,
 }
 
-/// `resync bench …`.
-pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
+/// `resync bench …`: exits [`crate::exit::INTERRUPTED`] when SIGINT/SIGTERM cut it short
+/// (what it measured until then is written).
+pub fn run(a: &BenchArgs) -> anyhow::Result<crate::exit::Status> {
+    controller::rtsys::install_shutdown_signals()?;
     match &a.what {
         BenchWhat::Jitter(j) => jitter(j),
         BenchWhat::Rtt(r) => rtt(r),
         BenchWhat::Tolerance(t) => tolerance::run(t),
-    }
+    }?;
+    Ok(
+        if controller::rtsys::shutdown_flag().load(std::sync::atomic::Ordering::SeqCst) {
+            crate::exit::Status::Interrupted
+        } else {
+            crate::exit::Status::Ok
+        },
+    )
 }

@@ -230,14 +230,14 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let p = Percentiles::of_hdr(&on.pre_send);
     let ca = Percentiles::of_hdr(&after.echo);
     let wa = Percentiles::of_hdr(&after.wire);
-    println!("{}", header_row(&format!("round trip, {} Hz", a.rate_hz)));
-    println!("{}", b.row("UDP ping-pong (baseline)"));
-    println!("{}", c.row("SIL, reply on receipt (echo)"));
-    println!("{}", w.row("  from the actual send"));
-    println!("{}", p.row("  cycle start → send"));
-    println!("{}", ca.row("SIL, reply after the step (echo)"));
-    println!("{}", wa.row("  from the actual send"));
-    println!("{}", plant_cost.row("emulator: plant, one period"));
+    outln!("{}", header_row(&format!("round trip, {} Hz", a.rate_hz)))?;
+    outln!("{}", b.row("UDP ping-pong (baseline)"))?;
+    outln!("{}", c.row("SIL, reply on receipt (echo)"))?;
+    outln!("{}", w.row("  from the actual send"))?;
+    outln!("{}", p.row("  cycle start → send"))?;
+    outln!("{}", ca.row("SIL, reply after the step (echo)"))?;
+    outln!("{}", wa.row("  from the actual send"))?;
+    outln!("{}", plant_cost.row("emulator: plant, one period"))?;
     let fmt = |r: Option<f64>| r.map_or("-".into(), |r| format!("{r:.3}"));
     let (r50, r99, r999) = (
         ratio(c.p50_us, b.p50_us),
@@ -250,20 +250,20 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         ratio(ca.p99_us, b.p99_us),
         ratio(wa.p99_us, b.p99_us),
     );
-    println!(
+    outln!(
         "ratio SIL (on receipt) / baseline: p50 {}, p99 {}, p99.9 {} (from the actual send: p99 {})",
         fmt(r50),
         fmt(r99),
         fmt(r999),
         fmt(w99)
-    );
-    println!(
+    )?;
+    outln!(
         "ratio SIL (after the step) / baseline: p50 {}, p99 {} (from the actual send: p99 {})",
         fmt(ra50),
         fmt(ra99),
         fmt(wa99)
-    );
-    println!(
+    )?;
+    outln!(
         "no reply within {} µs: baseline {base_no_reply}, on receipt {}, after the step {}; \
          overruns: baseline {base_overruns}, on receipt {}, after the step {}",
         wait_ns / 1000,
@@ -271,7 +271,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         after.no_reply,
         on.overruns,
         after.overruns,
-    );
+    )?;
     let doc = json!({
         "method": "one round trip per period on every row (the controller side is the executor \
                    of `resync run` in periodic mode), the three rows interleaved in blocks; \

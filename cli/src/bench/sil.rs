@@ -86,6 +86,7 @@ pub(super) fn run_sil_probed(
         clocking: Clocking::Periodic,
         out: out.to_path_buf(),
         steps: s.steps(),
+        wall_limit: None,
     };
     if emu_cfg.mode == op5650_emu::EmuMode::Realtime {
         std::thread::sleep(Duration::from_millis(20));

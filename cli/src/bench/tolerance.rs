@@ -99,6 +99,8 @@ pub fn run(a: &ToleranceArgs) -> anyhow::Result<()> {
                 let dir = scratch.join(format!("w{w}"));
                 let r = sim::run_faulty(&s, &dir, false, faults).map(|o| o.summary);
                 let cell = match r {
+                    // SIGINT/SIGTERM: the cells measured so far are written.
+                    Ok(sum) if sum.interrupted => return,
                     Ok(sum) => Cell {
                         law,
                         delay_periods: d,
@@ -118,7 +120,8 @@ pub fn run(a: &ToleranceArgs) -> anyhow::Result<()> {
                         return;
                     }
                 };
-                println!(
+                // Progress, on stderr: the map itself is the JSON and the heat maps.
+                eprintln!(
                     "{law:>11} delay {d} loss {l:.2} jitter {j:>4} µs: freq_dev_max {:.4} Hz, v_od [{:.1}, {:.1}] V, clamps {}{}",
                     cell.freq_dev_max_hz,
                     cell.vod_min_v,
@@ -161,7 +164,7 @@ pub fn run(a: &ToleranceArgs) -> anyhow::Result<()> {
         )
         .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
     }
-    println!("wrote {}", a.out.display());
+    outln!("wrote {}", a.out.display())?;
     Ok(())
 }
 

@@ -214,7 +214,7 @@ fn decode_cmd(
     }
     let (v, _) = decode_json(format, &bytes, values)
         .map_err(|e| anyhow::anyhow!("malformed {format} datagram ({} bytes): {e}", bytes.len()))?;
-    println!("{}", serde_json::to_string_pretty(&v)?);
+    outln!("{}", serde_json::to_string_pretty(&v)?)?;
     Ok(())
 }
 

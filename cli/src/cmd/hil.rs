@@ -3,6 +3,7 @@
 //! `resync opal-map`. Both runs drive the same firmware cycle through [`controller::runtime::run`].
 
 use crate::cmd::sim::ScenarioArgs;
+use crate::exit::Status;
 use crate::report::{self, Recorder, StepRow, Summary};
 use crate::scenario::Scenario;
 use anyhow::Context;
@@ -17,7 +18,7 @@ use hil_bridge::link::{Link, LinkConfig, Transport};
 use hil_bridge::signals::{SignalMap, MAX_DG};
 use hil_bridge::wire::Format;
 use plant_model::actuation::ActuationFaults;
-use plant_model::attack::Attack;
+use plant_model::attack::{Attack, AttackSite};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -66,13 +67,31 @@ pub struct RunArgs {
     /// Override `[link].remote`.
     #[arg(long)]
     pub remote: Option<SocketAddr>,
-    /// Run this long, s (default: the scenario's duration).
+    /// Run this long, s of plant time (default: the scenario's duration).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Wall-clock grace, s: the run also ends at duration + grace of wall time, whatever the
+    /// plant did (a silent plant advances no plant time).
+    #[arg(long, default_value_t = DEFAULT_GRACE_S, value_parser = non_negative_secs)]
+    pub grace: f64,
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
     #[arg(long)]
     pub require_rt: bool,
+}
+
+/// `--grace`: a finite number of seconds ≥ 0.
+fn non_negative_secs(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        Ok(_) => Err("must be a finite number of seconds ≥ 0".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// The wall limit of a run of `duration_s` with `grace_s`.
+fn wall_limit(duration_s: f64, grace_s: f64) -> Option<Duration> {
+    Duration::try_from_secs_f64(duration_s + grace_s).ok()
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -148,7 +167,14 @@ pub struct RunSetup {
     pub clocking: Clocking,
     pub out: PathBuf,
     pub steps: u64,
+    /// End on wall time after this long (`None`: on the plant's duration alone).
+    pub wall_limit: Option<Duration>,
 }
+
+/// The wall-clock grace of `resync run` and realtime `resync sil` beyond the run's duration,
+/// s (default of `--grace`): a run whose plant is slow to start, pauses or never speaks ends
+/// at duration + grace of wall time.
+pub const DEFAULT_GRACE_S: f64 = 10.0;
 
 /// What a firmware run ends with.
 pub struct RunResult {
@@ -182,9 +208,17 @@ where
     let n = s.graph.followers.len();
     let period = Nanos::from_secs_f64(s.period_s());
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
-    std::fs::create_dir_all(&setup.out)?;
-    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?;
-    let rec_file = std::io::BufWriter::new(std::fs::File::create(setup.out.join("session.rec"))?);
+    report::prepare_out_dir(&setup.out)?;
+    let csv_path = setup.out.join("timeseries.csv");
+    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)
+        .with_context(|| format!("cannot create {}", csv_path.display()))?;
+    let rec_path = setup.out.join("session.rec");
+    let rec_file = std::io::BufWriter::new(
+        std::fs::File::create(&rec_path)
+            .with_context(|| format!("cannot create {}", rec_path.display()))?,
+    );
+    let mut summary = Summary::start(s);
+    let start_mono_ns = controller::rtsys::monotonic_ns();
     let rec_header = record::Header {
         format: format!("{:?}", setup.link.format),
         n_dg: n as u16,
@@ -193,7 +227,7 @@ where
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0),
-        start_mono_ns: controller::rtsys::monotonic_ns(),
+        start_mono_ns,
     };
     let writer = RecordWriter::new(rec_file, &rec_header)?;
     let sink = RunSink::new(recorder, writer, s.build_attack());
@@ -206,6 +240,7 @@ where
         steps: setup.steps,
         law: s.build_law(),
         envelope: s.report.envelope(),
+        wall_limit: setup.wall_limit,
     };
     let end = runtime::run(runtime_setup, sink, stop, wrap)?;
     let RunSink {
@@ -216,32 +251,66 @@ where
         ..
     } = end.sink;
     all_transitions.extend(end.late_transitions);
+    // Times relative to the run's start (the record's time origin), not since boot.
+    let since_start = |t: Nanos| Nanos(t.0.saturating_sub(start_mono_ns));
     let transitions: Vec<serde_json::Value> = all_transitions
         .iter()
-        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .map(|t| {
+            let rel = controller::watchdog::Transition {
+                t: since_start(t.t),
+                ..*t
+            };
+            serde_json::to_value(rel).unwrap_or_default()
+        })
+        .collect();
+    let stalls: Vec<controller::watchdog::StallEvent> = end
+        .stalls
+        .iter()
+        .map(|st| controller::watchdog::StallEvent {
+            t: since_start(st.t),
+            ..*st
+        })
         .collect();
     if let Some(e) = error {
-        return Err(e).context("writing the run's files");
+        return Err(e).context(format!(
+            "writing the run's files in {}",
+            setup.out.display()
+        ));
     }
     writer.finish()?;
     let counts = end.counts;
-    let mut summary = Summary {
-        law: format!("{:?}", s.law.kind).to_lowercase(),
-        attack: s.attack_label(),
-        discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
-        rate_hz: s.rate_hz,
-        duration_s: s.duration_s,
-        clamp_events: counts.clamp_events,
-        // Frames refused for a non-finite or out-of-range value; not those refused for a
-        // foreign echo (a finite frame that answers someone else).
-        nonfinite_events: counts.nonfinite_events + counts.frames_rejected - counts.foreign_echoes,
-        ..Summary::default()
-    };
+    summary.clamp_events = counts.clamp_events;
+    summary.nonfinite_law_values = counts.nonfinite_events;
+    // Frames refused for a non-finite or out-of-range value; not those refused for a
+    // foreign echo (a finite frame that answers someone else).
+    summary.nonfinite_frames = counts.frames_rejected - counts.foreign_echoes;
     if let Some(d) = end.diverged {
         summary.diverged = true;
         summary.diverged_reason = Some(d.to_string());
     }
+    summary.interrupted = end.end == runtime::RunEnd::Interrupted;
+    summary.wall_time_exceeded = end.end == runtime::RunEnd::WallTime;
+    summary.no_plant_frame = counts.frames_ok == 0;
     let series = recorder.finish(&mut summary)?;
+    summary.covered_s = summary.steps as f64 * s.period_s();
+    if summary.no_plant_frame {
+        summary.warn(format!(
+            "no plant frame arrived in {:.1} s of wall time: nothing was controlled",
+            end.elapsed_s
+        ));
+    }
+    if summary.interrupted {
+        summary.warn(format!(
+            "interrupted after {:.3} s of {} s",
+            summary.covered_s, s.duration_s
+        ));
+    }
+    if summary.wall_time_exceeded {
+        summary.warn(format!(
+            "ended on wall time ({:.1} s) with {:.3} s of {} s of plant time covered",
+            end.elapsed_s, summary.covered_s, s.duration_s
+        ));
+    }
     summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
     summary.realtime_factor = if end.elapsed_s > 0.0 {
         summary.steps as f64 * s.period_s() / end.elapsed_s
@@ -257,7 +326,7 @@ where
     summary.watchdog = Some(serde_json::json!({
         "transitions": transitions,
         "counts": end.watchdog_counts,
-        "supervisor_stalls": end.stalls,
+        "supervisor_stalls": stalls,
     }));
     summary.timing = Some(serde_json::to_value(end.timing)?);
     report::write_summary(&setup.out, &summary)?;
@@ -273,7 +342,7 @@ pub(crate) fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 }
 
 /// `resync sil`.
-pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
+pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
     controller::rtsys::install_shutdown_signals()?;
@@ -301,11 +370,11 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
         crate::plot::plot_run(&out, &label, &result.series)
             .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
     }
-    crate::cmd::sim::print_summary(&out, &result.summary);
+    crate::cmd::sim::print_summary(&out, &result.summary)?;
     if let Some(t) = &result.summary.timing {
-        println!("timing: {t}");
+        outln!("timing: {t}")?;
     }
-    Ok(())
+    Ok(Status::of(&result.summary))
 }
 
 /// The SIL run itself (for the binary and the tests): `op5650-emu` in a thread pinned to CPU 1,
@@ -355,7 +424,11 @@ fn run_sil_inner(
         s.plant.clone(),
         LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
     );
-    emu_cfg.attack = s.attack.clone();
+    // With `[attack] at = "controller"` the controller adds μ; the twin must then add none.
+    emu_cfg.attack = match s.attack.at {
+        AttackSite::Plant => s.attack.clone(),
+        AttackSite::Controller => Default::default(),
+    };
     emu_cfg.period_s = s.period_s();
     emu_cfg.actuation = actuation;
     emu_cfg.mode = match mode {
@@ -391,6 +464,12 @@ fn run_sil_inner(
         },
         out: out.to_path_buf(),
         steps: s.steps(),
+        // Lockstep runs as fast as the CPU allows, slower than real time on a busy machine:
+        // it ends on plant time alone (its plant cannot fall silent: it is in this process).
+        wall_limit: match mode {
+            SilMode::Realtime => wall_limit(s.duration_s, DEFAULT_GRACE_S),
+            SilMode::Lockstep => None,
+        },
     };
     if mode == SilMode::Realtime {
         // Let the emulator start its clock and send its first frames.
@@ -415,7 +494,7 @@ fn run_sil_inner(
 }
 
 /// `resync run`.
-pub fn run(a: &RunArgs) -> anyhow::Result<()> {
+pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
     let path = a.config.to_string_lossy().to_string();
     let s = Scenario::load(&path)?;
     let s = match a.duration {
@@ -447,11 +526,12 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         },
         out: a.out.clone(),
         steps: s.steps(),
+        wall_limit: wall_limit(s.duration_s, a.grace),
     };
     controller::rtsys::install_shutdown_signals()?;
     let result = run_firmware(&s, setup, controller::rtsys::shutdown_flag())?;
-    crate::cmd::sim::print_summary(&a.out, &result.summary);
-    Ok(())
+    crate::cmd::sim::print_summary(&a.out, &result.summary)?;
+    Ok(Status::of(&result.summary))
 }
 
 /// `resync opal-map`: the signal table and ports for the OPAL-RT blocks.
@@ -459,17 +539,19 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     let s = Scenario::load(&a.config)?;
     let n = s.graph.followers.len();
     if let Some(l) = &s.link {
-        println!(
+        outln!(
             "controller (resync) at {} ⇄ OP5650 at {}, format {:?}",
-            l.local, l.remote, l.format
-        );
-        println!(
+            l.local,
+            l.remote,
+            l.format
+        )?;
+        outln!(
             "OpIPSocketCtrl: remote = {} (resync), local port = {}",
             l.local,
             l.remote.port()
-        );
+        )?;
     } else {
-        println!("(no [link] table: ports not configured; format opal-asyncip)");
+        outln!("(no [link] table: ports not configured; format opal-asyncip)")?;
     }
     for (title, map) in [
         (
@@ -481,14 +563,14 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
             SignalMap::controller_to_plant_default(n),
         ),
     ] {
-        println!(
+        outln!(
             "\n{title}: {} signals, {} data bytes (msg_len)",
             map.len(),
             8 * map.len()
-        );
-        println!("{:>5}  {:<14} {:<8}", "index", "name", "unit");
+        )?;
+        outln!("{:>5}  {:<14} {:<8}", "index", "name", "unit")?;
         for (i, sg) in map.signals().iter().enumerate() {
-            println!("{:>5}  {:<14} {:<8}", i, sg.name, sg.unit);
+            outln!("{:>5}  {:<14} {:<8}", i, sg.name, sg.unit)?;
         }
     }
     Ok(())

@@ -23,6 +23,7 @@
 //! the original byte for byte when the replay matches), `timeseries.csv` and `replay.json`.
 use crate::cmd::hil::RunSink;
 use crate::cmd::sim::ScenarioArgs;
+use crate::exit::Status;
 use crate::report::{Recorder, Summary};
 use crate::scenario::Scenario;
 use anyhow::Context;
@@ -359,6 +360,16 @@ pub fn replay(
         period.0
     );
     let link = ReplayTransport::new(reader)?;
+    if link.peek().is_none() {
+        match link.read_error() {
+            Some(e) => anyhow::bail!("{}: {e}", record.display()),
+            None => anyhow::bail!(
+                "{} holds only its header: no frame to replay (the run it records never \
+                 exchanged a datagram)",
+                record.display()
+            ),
+        }
+    }
     let lockstep_start = link.peek().map(|p| p.0) == Some(Direction::ControllerToPlant)
         && link.next_mode() == Some(mode::SYNC);
     let clocking = match clocking {
@@ -377,7 +388,7 @@ pub fn replay(
     let timeouts = wd_cfg
         .validate(period)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    std::fs::create_dir_all(out)?;
+    crate::report::prepare_out_dir(out)?;
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     let recorder = Recorder::create(out, &m_p, &s.report, s.duration_s, s.steps())?;
     let rec_file = std::io::BufWriter::new(std::fs::File::create(out.join("session.rec"))?);
@@ -497,9 +508,16 @@ pub fn replay(
         ..
     } = end.sink;
     transitions.extend(late);
+    // Relative to the session's start, as summary.json's.
     report.transitions = transitions
         .iter()
-        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .map(|t| {
+            let rel = controller::watchdog::Transition {
+                t: Nanos(t.t.0.saturating_sub(header.start_mono_ns)),
+                ..*t
+            };
+            serde_json::to_value(rel).unwrap_or_default()
+        })
         .collect();
     if let Some(e) = error {
         return Err(e).context("writing the replay's files");
@@ -527,11 +545,11 @@ pub fn replay(
 }
 
 /// `resync replay`.
-pub fn run(a: &ReplayArgs) -> anyhow::Result<()> {
+pub fn run(a: &ReplayArgs) -> anyhow::Result<Status> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
     let r = replay(&s, &a.record, &out, a.clocking)?;
-    println!(
+    outln!(
         "replay ({}): {} entries, {} plant frames, {} controller frames: {} identical, {} \
          differ, {} missing/extra; {} law steps; {}",
         r.clocking,
@@ -547,16 +565,19 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<()> {
         } else {
             "DIFFERENT"
         }
-    );
+    )?;
     if let Some(m) = &r.first_mismatch {
-        println!(
+        outln!(
             "first difference at entry {} (t = {} ns): recorded {:?}, replayed {:?}",
-            m.entry, m.t_ns, m.recorded, m.replayed
-        );
+            m.entry,
+            m.t_ns,
+            m.recorded,
+            m.replayed
+        )?;
     }
-    println!("wrote {}", out.display());
+    outln!("wrote {}", out.display())?;
     if !r.identical {
         anyhow::bail!("the replay differs from the record");
     }
-    Ok(())
+    Ok(Status::Ok)
 }

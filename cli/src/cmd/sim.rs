@@ -1,5 +1,6 @@
 //! `resync sim`: the paper's case study (or any scenario) faster than real time, no sockets.
 
+use crate::exit::Status;
 use crate::plot;
 use crate::scenario::{Overrides, Scenario};
 use crate::sim;
@@ -132,51 +133,76 @@ fn run_one(
         );
         plot::plot_run(out, &label, &outcome.series).map_err(|e| anyhow::anyhow!("plots: {e}"))?;
     }
-    print_summary(out, &outcome.summary);
+    print_summary(out, &outcome.summary)?;
     Ok(outcome)
 }
 
-/// One line per figure, and a clear word when the run diverged.
-pub fn print_summary(out: &std::path::Path, s: &crate::report::Summary) {
-    println!(
-        "{} law, {} attack, {} at {} Hz, {} s: freq_dev_max {:.4} Hz, v_od [{:.1}, {:.1}] V, sharing spread {:.2} %, φ_max (f {:.2}, v {:.2}), clamps {}, realtime ×{:.1}",
+/// One line per figure, and a clear word when the run diverged, was interrupted or heard no
+/// plant; the summary's warnings go to stderr. Band figures of an empty window print as `-`.
+pub fn print_summary(out: &std::path::Path, s: &crate::report::Summary) -> std::io::Result<()> {
+    crate::report::print_warnings(s);
+    let fig = |v: f64, prec: usize| {
+        if v.is_finite() {
+            format!("{v:.prec$}")
+        } else {
+            "-".to_string()
+        }
+    };
+    outln!(
+        "{} law, {} attack, {} at {} Hz, {} s: freq_dev_max {} Hz, v_od [{}, {}] V, sharing spread {:.2} %, φ_max (f {:.2}, v {:.2}), clamps {}, realtime ×{:.1}",
         s.law,
         s.attack,
         s.discretisation,
         s.rate_hz,
-        s.duration_s,
-        s.freq_dev_max_hz,
-        s.vod_min_v,
-        s.vod_max_v,
+        s.covered_s,
+        fig(s.freq_dev_max_hz, 4),
+        fig(s.vod_min_v, 1),
+        fig(s.vod_max_v, 1),
         s.sharing_spread_pct,
         s.phi_f_max,
         s.phi_v_max,
         s.clamp_events,
         s.realtime_factor
-    );
+    )?;
     if s.clamp_saturated {
-        println!(
+        outln!(
             "CLAMP-SATURATED: the engineering clamps acted {} times in {} steps",
-            s.clamp_events, s.steps
-        );
+            s.clamp_events,
+            s.steps
+        )?;
     }
     if s.diverged {
-        println!(
-            "DIVERGED at t = {:.3} s: {}",
-            s.diverged_at_s.unwrap_or(0.0),
-            s.diverged_reason.as_deref().unwrap_or("?")
-        );
+        match s.diverged_at_s {
+            Some(t) => outln!(
+                "DIVERGED at t = {t:.3} s: {}",
+                s.diverged_reason.as_deref().unwrap_or("?")
+            )?,
+            None => outln!("DIVERGED: {}", s.diverged_reason.as_deref().unwrap_or("?"))?,
+        }
     }
-    println!("wrote {}", out.display());
+    if s.no_plant_frame {
+        outln!("NO PLANT FRAME: nothing arrived from the plant; no figure above means anything")?;
+    }
+    if s.interrupted {
+        outln!(
+            "INTERRUPTED after {:.3} s of {} s",
+            s.covered_s,
+            s.duration_s
+        )?;
+    }
+    outln!("wrote {}", out.display())
 }
 
-pub fn run(a: &SimArgs) -> anyhow::Result<()> {
+/// `resync sim`. SIGINT/SIGTERM end the run after the step in hand, with its files complete.
+pub fn run(a: &SimArgs) -> anyhow::Result<Status> {
     let s = a.scenario.load()?;
     let faults = a.faults.unwrap_or_default();
+    controller::rtsys::install_shutdown_signals()?;
     if !a.compare {
-        run_one(&s, &a.scenario.out, !a.no_plots, faults)?;
-        return Ok(());
+        let o = run_one(&s, &a.scenario.out, !a.no_plots, faults)?;
+        return Ok(Status::of(&o.summary));
     }
+    crate::report::prepare_out_dir(&a.scenario.out)?;
     let conv = s.clone().with(&Overrides {
         law: Some(LawKind::Conventional),
         ..Default::default()
@@ -191,12 +217,15 @@ pub fn run(a: &SimArgs) -> anyhow::Result<()> {
         !a.no_plots,
         faults,
     )?;
+    if c.summary.interrupted {
+        return Ok(Status::Interrupted);
+    }
     let r = run_one(&res, &a.scenario.out.join("resilient"), !a.no_plots, faults)?;
     if !a.no_plots {
         let path = a.scenario.out.join("compare.png");
         plot::plot_compare(&path, &c.series, &r.series)
             .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display())?;
     }
-    Ok(())
+    Ok(Status::of(&c.summary).worst(Status::of(&r.summary)))
 }

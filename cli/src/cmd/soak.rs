@@ -5,6 +5,8 @@
 //! the link counters; writes `soak.json` next to the run's usual files. Not part of CI.
 use crate::cmd::hil::{run_sil_with_faults, SilMode};
 use crate::cmd::sim::ScenarioArgs;
+use crate::exit::Status;
+use anyhow::Context;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -72,6 +74,10 @@ pub struct SoakReport {
     pub timing: Option<serde_json::Value>,
     pub link: Option<serde_json::Value>,
     pub steps: u64,
+    /// The plant time covered, s (less than `duration_s` when interrupted or diverged).
+    pub covered_s: f64,
+    /// SIGINT/SIGTERM ended the soak early.
+    pub interrupted: bool,
     pub diverged: bool,
     pub freq_dev_max_hz: f64,
     pub vod_min_v: f64,
@@ -79,7 +85,7 @@ pub struct SoakReport {
 }
 
 /// `resync soak`.
-pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
+pub fn run(a: &SoakArgs) -> anyhow::Result<Status> {
     let mut args = a.scenario.clone();
     let duration = args.duration.unwrap_or(DEFAULT_DURATION_S);
     args.duration = Some(duration);
@@ -89,7 +95,7 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
     args.attack = Some(args.attack.unwrap_or(plant_model::attack::Preset::None));
     let s = args.load()?;
     let out = args.out.clone();
-    std::fs::create_dir_all(&out)?;
+    crate::report::prepare_out_dir(&out)?;
     controller::rtsys::install_shutdown_signals()?;
     let rss_before = rss_kb();
     let samples: Arc<Mutex<Vec<(f64, u64)>>> = Arc::new(Mutex::new(Vec::with_capacity(4096)));
@@ -170,6 +176,8 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
         timing,
         link: sm.link.clone(),
         steps: sm.steps,
+        covered_s: sm.covered_s,
+        interrupted: sm.interrupted,
         diverged: sm.diverged,
         freq_dev_max_hz: sm.freq_dev_max_hz,
         vod_min_v: sm.vod_min_v,
@@ -177,8 +185,10 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
         rss_samples: samples,
     };
     let path = out.join("soak.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&report)?)?;
-    println!(
+    std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    crate::report::print_warnings(sm);
+    outln!(
         "soak: {:.0} s ({:.0} s wall), {} steps, deadline misses {} of {} cycles, watchdog \
          transitions {}, RSS start {:?} kB → end {:?} kB (growth {:?} kB, max {:?} kB), \
          diverged {}; {}",
@@ -194,6 +204,6 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<()> {
         report.rss_max_kb,
         report.diverged,
         path.display()
-    );
-    Ok(())
+    )?;
+    Ok(Status::of(sm))
 }

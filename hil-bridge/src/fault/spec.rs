@@ -10,6 +10,8 @@ use serde::Serialize;
 pub const MAX_CUTS: usize = 4;
 /// Longest delay, jitter or reorder hold accepted, µs (1 s).
 pub const MAX_DELAY_US: u64 = 1_000_000;
+/// Latest end of a `cut=` window, s (its nanoseconds fit a u64 with room: 1e19 < 1.8e19).
+pub const MAX_CUT_S: f64 = 1e10;
 
 /// Faults of one direction.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -169,10 +171,13 @@ fn cut(key: &str, v: &str) -> Result<(u64, u64), FaultSpecError> {
         .trim()
         .parse()
         .map_err(|_| err(format!("{b:?} is not a number of seconds")))?;
-    if !(a.is_finite() && b.is_finite() && a >= 0.0 && a < b && b < 1e9) {
+    if !(a.is_finite() && b.is_finite() && a >= 0.0 && a < b) {
         return Err(err(format!(
             "{a}..{b}: need finite 0 ≤ T0 < T1 (seconds since the link's first use)"
         )));
+    }
+    if b > MAX_CUT_S {
+        return Err(err(format!("T1 = {b} s is past the {MAX_CUT_S:e} s limit")));
     }
     Ok(((a * 1e9).round() as u64, (b * 1e9).round() as u64))
 }
@@ -183,13 +188,27 @@ impl FaultSpec {
         FaultSpec::default()
     }
 
-    fn apply(&mut self, item: &str) -> Result<(), FaultSpecError> {
+    /// Applies one `key=value` item. `seen` holds the keys given so far, per direction
+    /// (`tx.loss`, `rx.loss`, `seed`): a key given twice for a direction is refused, whichever
+    /// value was meant (`cut`, which adds a window each time, excepted).
+    fn apply(&mut self, item: &str, seen: &mut Vec<String>) -> Result<(), FaultSpecError> {
         let (k, v) = item.split_once('=').ok_or_else(|| FaultSpecError {
             key: item.into(),
             reason: "expected key=value".into(),
         })?;
         let (k, v) = (k.trim(), v.trim());
+        let mut once = |key: String| {
+            if seen.contains(&key) {
+                return Err(FaultSpecError {
+                    key: item.into(),
+                    reason: format!("{key} is given twice"),
+                });
+            }
+            seen.push(key);
+            Ok(())
+        };
         if k == "seed" {
+            once("seed".into())?;
             self.seed = v.parse().map_err(|_| FaultSpecError {
                 key: item.into(),
                 reason: format!("{v:?} is not a u64"),
@@ -207,6 +226,15 @@ impl FaultSpec {
             }
             None => (&mut [&mut self.tx, &mut self.rx], k),
         };
+        if name != "cut" {
+            match k.split_once('.') {
+                Some((d, _)) => once(format!("{d}.{name}"))?,
+                None => {
+                    once(format!("tx.{name}"))?;
+                    once(format!("rx.{name}"))?;
+                }
+            }
+        }
         for d in dirs.iter_mut() {
             match name {
                 "loss" => d.loss = prob(item, v)?,
@@ -261,8 +289,9 @@ impl FromStr for FaultSpec {
     /// Parses a spec (see the type's doc); an empty string is [`FaultSpec::clean`].
     fn from_str(s: &str) -> Result<FaultSpec, FaultSpecError> {
         let mut spec = FaultSpec::default();
+        let mut seen = Vec::new();
         for item in s.split(',').map(str::trim).filter(|i| !i.is_empty()) {
-            spec.apply(item)?;
+            spec.apply(item, &mut seen)?;
         }
         Ok(spec)
     }
@@ -295,10 +324,34 @@ mod tests {
             "jitter-us=-1",
             "delay-us=2000000",
             "corrupt-bits=0",
+            "cut=0..2e10",
         ] {
             let e = bad.parse::<FaultSpec>().unwrap_err();
             assert!(!e.reason.is_empty(), "{bad}");
         }
         assert_eq!("".parse::<FaultSpec>().unwrap(), FaultSpec::clean());
+    }
+
+    #[test]
+    fn a_key_given_twice_is_refused() {
+        for bad in [
+            "loss=0.1,loss=0.2",
+            "loss=0.1,rx.loss=0.2",
+            "tx.delay-us=1,tx.delay-us=1",
+            "seed=1,seed=2",
+        ] {
+            let e = bad.parse::<FaultSpec>().unwrap_err();
+            assert!(e.reason.contains("given twice"), "{bad}: {e}");
+        }
+        // One key per direction, and repeated cut windows, are fine.
+        let s: FaultSpec = "tx.loss=0.1,rx.loss=0.2,cut=1..2,cut=3..4".parse().unwrap();
+        assert_eq!((s.tx.loss, s.rx.loss), (0.1, 0.2));
+        assert_eq!(s.tx.cuts[1], Some((3_000_000_000, 4_000_000_000)));
+    }
+
+    #[test]
+    fn a_long_cut_is_accepted() {
+        let s: FaultSpec = "cut=0..1e9".parse().unwrap();
+        assert_eq!(s.rx.cuts[0], Some((0, 1_000_000_000_000_000_000)));
     }
 }

@@ -93,6 +93,7 @@ fn attack_failsafe_and_duplicate() {
                 shape: Shape::Polynomial { a: 0.35, b: 2.1 },
             },
         ],
+        ..Default::default()
     };
     let a2 = attack.clone();
     let mut emu = start(move |c| {

@@ -43,5 +43,6 @@ pub fn run_setup(
         clocking,
         out: out.to_path_buf(),
         steps: s.steps(),
+        wall_limit: None,
     }
 }
