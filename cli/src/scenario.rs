@@ -6,6 +6,7 @@
 use controller::divergence::{DivergenceConfig, Envelope};
 use controller::graph::{Graph, GraphConfig};
 use controller::law::{Discretisation, Law, LawConfig, LawKind};
+use hil_bridge::signals::MAX_DG;
 use plant_model::attack::{Attack, AttackConfig, Preset};
 use plant_model::PlantParams;
 use serde::{Deserialize, Serialize};
@@ -84,9 +85,29 @@ struct LabFile {
     watchdog: Option<controller::watchdog::WatchdogConfig>,
 }
 
-/// The message of a TOML error.
-fn toml_error(e: &toml::de::Error) -> String {
-    e.message().to_string()
+/// The message of a TOML error, with its line when the error has a span in `text`.
+fn toml_error(e: &toml::de::Error, text: Option<&str>) -> String {
+    match (e.span(), text) {
+        (Some(span), Some(text)) if span.start <= text.len() => {
+            let line = text[..span.start].matches('\n').count() + 1;
+            format!("{} (line {line})", e.message())
+        }
+        _ => e.message().to_string(),
+    }
+}
+
+/// Deserialises `text` as a `T`; a refusal names the key path (`law.frequency.beta`, from
+/// `serde_path_to_error`) and the line (from toml's span).
+fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, (String, String)> {
+    serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let path = e.path().to_string();
+        let key = if path.is_empty() || path == "." {
+            "(toml)".to_string()
+        } else {
+            path
+        };
+        (key, toml_error(e.inner(), Some(text)))
+    })
 }
 
 /// A validated scenario.
@@ -168,13 +189,12 @@ impl Scenario {
         base_dir: Option<&Path>,
     ) -> Result<Self, ScenarioError> {
         let err = |key: &str, reason: String| ScenarioError::new(source_name, key, reason);
-        let doc: toml::Table = toml::from_str(text).map_err(|e| err("(toml)", toml_error(&e)))?;
+        let doc: toml::Table =
+            toml::from_str(text).map_err(|e| err("(toml)", toml_error(&e, Some(text))))?;
         if doc.contains_key("scenario") {
-            return Self::from_lab(doc, source_name, base_dir);
+            return Self::from_lab(text, source_name, base_dir);
         }
-        let file: ScenarioFile = toml::Value::Table(doc)
-            .try_into()
-            .map_err(|e: toml::de::Error| err("(toml)", toml_error(&e)))?;
+        let file: ScenarioFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
         let plant = match &file.plant {
             toml::Value::String(name) => {
                 let plant_text = match base_dir {
@@ -194,7 +214,7 @@ impl Scenario {
                 let p: PlantParams = table
                     .clone()
                     .try_into()
-                    .map_err(|e: toml::de::Error| err("plant", e.message().to_string()))?;
+                    .map_err(|e: toml::de::Error| err("plant", toml_error(&e, None)))?;
                 p.validate().map_err(|e| err("plant", e.to_string()))?;
                 p
             }
@@ -224,14 +244,12 @@ impl Scenario {
     /// `[executor]` and `[watchdog]` and applies its overrides. A lab file naming another lab
     /// file is refused (one level of composition, so a chain cannot loop).
     fn from_lab(
-        doc: toml::Table,
+        text: &str,
         source_name: &str,
         base_dir: Option<&Path>,
     ) -> Result<Self, ScenarioError> {
         let err = |key: &str, reason: String| ScenarioError::new(source_name, key, reason);
-        let lab: LabFile = toml::Value::Table(doc)
-            .try_into()
-            .map_err(|e: toml::de::Error| err("(toml)", toml_error(&e)))?;
+        let lab: LabFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
         let base = if lab.scenario == "paper" {
             Scenario::paper()
         } else {
@@ -241,8 +259,12 @@ impl Scenario {
             };
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| err("scenario", format!("{}: {e}", path.display())))?;
-            let doc: toml::Table =
-                toml::from_str(&text).map_err(|e| err("scenario", toml_error(&e)))?;
+            let doc: toml::Table = toml::from_str(&text).map_err(|e| {
+                err(
+                    "scenario",
+                    format!("{}: {}", path.display(), toml_error(&e, Some(&text))),
+                )
+            })?;
             if doc.contains_key("scenario") {
                 return Err(err(
                     "scenario",
@@ -282,7 +304,7 @@ impl Scenario {
         let given = table.get("period_us").and_then(|v| v.as_integer());
         let mut e: controller::executor::ExecutorConfig = table
             .try_into()
-            .map_err(|e: toml::de::Error| ("executor".to_string(), toml_error(&e)))?;
+            .map_err(|e: toml::de::Error| ("executor".to_string(), toml_error(&e, None)))?;
         let period_us = (1e6 / self.rate_hz).round();
         if let Some(p) = given {
             if p as f64 != period_us {
@@ -353,6 +375,16 @@ impl Scenario {
                 format!("{} must be finite and > 0", self.duration_s),
             ));
         }
+        let n = self.graph.followers.len();
+        if n > MAX_DG {
+            return Err((
+                "graph.followers".into(),
+                format!(
+                    "{n} DGs: at most {MAX_DG} (hil_bridge::signals::MAX_DG: seq, t_sim, echo_seq \
+                     and six values per DG fit one 64-value opal-asyncip frame)"
+                ),
+            ));
+        }
         let graph = Graph::new(&self.graph).map_err(|e| ("graph".to_string(), e.to_string()))?;
         if graph.len() != self.plant.dg.len() {
             return Err((
@@ -367,6 +399,7 @@ impl Scenario {
         self.law
             .validate()
             .map_err(|e| (e.key.clone(), e.to_string()))?;
+        self.check_leaders_in_band()?;
         Attack::new(&self.attack, graph.len())
             .map_err(|e| ("attack".to_string(), e.to_string()))?;
         let period = self.period_s();
@@ -405,6 +438,34 @@ impl Scenario {
                 "report.divergence".into(),
                 "needs f_dev_hz > 0 and vod_min_v < vod_max_v".into(),
             ));
+        }
+        Ok(())
+    }
+
+    /// Every leader's reference inside the law's setpoint band: a reference outside it asks
+    /// for a setpoint the law refuses to move to.
+    fn check_leaders_in_band(&self) -> Result<(), (String, String)> {
+        for l in &self.graph.leaders {
+            for (what, value, band, unit, key) in [
+                (
+                    "f_hz",
+                    l.f_hz,
+                    self.law.frequency.band,
+                    "Hz",
+                    "law.frequency.band",
+                ),
+                ("v", l.v, self.law.voltage.band, "V", "law.voltage.band"),
+            ] {
+                if !(band[0]..=band[1]).contains(&value) {
+                    return Err((
+                        format!("graph.leader `{}`.{what}", l.name),
+                        format!(
+                            "{value} {unit} is outside {key} = [{}, {}] {unit}",
+                            band[0], band[1]
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -474,6 +535,64 @@ mod tests {
             PAPER_SCENARIO_TOML.replace("[1.0, 0.0, 1.0, 0.0],\n]", "[0.0, 0.0, 0.0, 0.0],\n]");
         let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
         assert!(e.reason.contains("dg4"), "{e}");
+    }
+
+    #[test]
+    fn silently_accepted_values_are_refused_with_their_key() {
+        let refused = |from: &str, to: &str| {
+            let bad = PAPER_SCENARIO_TOML.replacen(from, to, 1);
+            assert_ne!(bad, PAPER_SCENARIO_TOML, "{from} not in the paper scenario");
+            Scenario::from_toml(&bad, "t", None).unwrap_err()
+        };
+        let e = refused("band = [57.0, 63.0]", "band = [57.0, 60.0, 63.0]");
+        assert_eq!(e.key, "law.frequency.band", "{e}");
+        assert!(e.reason.contains("two numbers"), "{e}");
+        let e = refused("f_hz = 60.0", "f_hz = 70.0");
+        assert!(
+            e.key.contains("graph.leader") && e.key.ends_with(".f_hz"),
+            "{e}"
+        );
+        assert!(e.reason.contains("law.frequency.band"), "{e}");
+        let e = refused("pins = { dg3 = 1.0 }", "pins = {}");
+        assert!(e.reason.contains("pins: empty"), "{e}");
+        let second = PAPER_SCENARIO_TOML
+            .match_indices("name = \"leader")
+            .nth(1)
+            .expect("two leaders")
+            .0;
+        let mut dup = PAPER_SCENARIO_TOML.to_string();
+        dup.replace_range(
+            second..second + "name = \"leader6\"".len(),
+            "name = \"leader5\"",
+        );
+        let e = Scenario::from_toml(&dup, "t", None).unwrap_err();
+        assert!(e.reason.contains("duplicate name `leader5`"), "{e}");
+    }
+
+    #[test]
+    fn a_toml_error_names_the_key_path_and_the_line() {
+        let bad = PAPER_SCENARIO_TOML.replacen("beta = 350.0", "beta = \"x\"", 1);
+        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
+        assert_eq!(e.key, "law.frequency.beta", "{e}");
+        let line = PAPER_SCENARIO_TOML
+            .lines()
+            .position(|l| l.starts_with("beta = 350.0"))
+            .unwrap()
+            + 1;
+        assert!(e.reason.contains(&format!("line {line}")), "{e}");
+        let bad = PAPER_SCENARIO_TOML.replacen("beta = 350.0", "", 1);
+        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
+        assert_eq!(e.key, "law.frequency", "{e}");
+        assert!(e.reason.contains("beta"), "{e}");
+    }
+
+    #[test]
+    fn more_dgs_than_the_wire_carries_are_refused_at_load() {
+        let mut s = Scenario::paper();
+        s.graph.followers = (1..=MAX_DG + 1).map(|i| format!("dg{i}")).collect();
+        let (key, reason) = s.validate().unwrap_err();
+        assert_eq!(key, "graph.followers");
+        assert!(reason.contains(&format!("at most {MAX_DG}")), "{reason}");
     }
 
     #[test]

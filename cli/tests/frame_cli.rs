@@ -151,6 +151,36 @@ fn malformed_exits_1_with_reason_on_stderr() {
 }
 
 #[test]
+fn decode_refuses_values_over_the_limit_and_oversized_input() {
+    // Refused before anything is allocated for them (it used to abort on a 800 GB allocation).
+    let out = resync(
+        &[
+            "frame",
+            "decode",
+            "--format",
+            "opal-asyncip",
+            "--values",
+            "99999999999",
+        ],
+        b"",
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("at most 64 values"), "{err}");
+    // More than one datagram can hold, from a file: refused, naming the limit.
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.bin");
+    std::fs::write(&big, vec![0u8; 70_000]).unwrap();
+    let out = resync(
+        &["frame", "decode", "--format", "raw", big.to_str().unwrap()],
+        b"",
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("65507 bytes"), "{err}");
+}
+
+#[test]
 fn listen_prints_frames_and_stats() {
     // Reserve a free loopback port, release it, and let `listen` bind it.
     let addr = resync_tests::free_port().to_string();

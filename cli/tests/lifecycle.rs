@@ -276,3 +276,20 @@ fn a_full_or_closed_stdout_is_an_error_not_a_panic() {
     assert_eq!(o.status.code(), Some(141));
     assert!(o.stderr.is_empty(), "{}", text(&o.stderr));
 }
+
+#[test]
+fn a_negative_rate_and_a_cpu_that_is_not_there_are_refused_with_the_reason() {
+    let o = output(&["sim", "--rate-hz", "-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = text(&o.stderr);
+    assert!(err.contains("-1 must be finite and > 0"), "{err}");
+    let cpus = std::thread::available_parallelism().unwrap().get();
+    let cpu = cpus.to_string();
+    let o = output(&["bench", "jitter", "--cpu", &cpu, "--duration", "0.1"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = text(&o.stderr);
+    assert!(
+        err.contains(&format!("this machine has {cpus} CPUs available")),
+        "{err}"
+    );
+}

@@ -76,6 +76,12 @@ pub enum GraphError {
     /// No leader was given.
     #[error("graph.leader: none given; containment needs at least one leader")]
     NoLeaders,
+    /// Two leaders share the name given.
+    #[error("graph.leader: duplicate name `{0}`")]
+    DuplicateLeader(String),
+    /// A leader pins no follower (`pins = {}`): it takes no part in the containment.
+    #[error("graph.leader `{0}`.pins: empty; a leader must pin at least one follower")]
+    NoPins(String),
     /// A leader pins a follower name that is not in `followers`.
     #[error("graph.leader `{leader}`.pins.{follower}: no follower of that name")]
     UnknownPinned {
@@ -178,7 +184,13 @@ impl Graph {
         }
         let mut pinning = Vec::with_capacity(cfg.leaders.len());
         let mut leaders = Vec::with_capacity(cfg.leaders.len());
-        for l in &cfg.leaders {
+        for (k, l) in cfg.leaders.iter().enumerate() {
+            if cfg.leaders[..k].iter().any(|o| o.name == l.name) {
+                return Err(GraphError::DuplicateLeader(l.name.clone()));
+            }
+            if l.pins.is_empty() {
+                return Err(GraphError::NoPins(l.name.clone()));
+            }
             for (what, value) in [("f_hz", l.f_hz), ("v", l.v)] {
                 if !(value.is_finite() && value > 0.0) {
                     return Err(GraphError::BadReference {

@@ -237,13 +237,13 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     // Fail-safe frames in the record: zero rates, mode 2, during the fail-safe state.
     let f = std::fs::File::open(dir.path().join("session.rec")).unwrap();
     let reader = RecordReader::new(std::io::BufReader::new(f)).unwrap();
-    let start = reader.header().start_mono_ns as f64 * 1e-9;
     let mut values = [0f64; 64];
     let mut failsafe_frames = 0;
     for e in reader {
         let e = e.unwrap();
         let h = Format::OpalAsyncIp.decode(&e.bytes, &mut values).unwrap();
-        let at = start + e.t_ns as f64 * 1e-9;
+        // Since the run's start, as the transitions' times.
+        let at = e.t_ns as f64 * 1e-9;
         assert!(
             e.direction == Direction::ControllerToPlant || at < cut0 || at >= cut1,
             "a plant frame at {at} inside the cut"

@@ -73,7 +73,7 @@ pub struct JitterArgs {
     #[arg(long, default_value_t = 1000)]
     pub period_us: u32,
     /// Length of each measured run, s (empty cycle, full cycle, cyclictest: one after another).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
     pub duration: f64,
     /// Keep CPUs busy during the runs (SCHED_OTHER busy loops, started and stopped here).
     /// Default: every CPU but the measured one; see --load-cpus.
@@ -111,12 +111,12 @@ pub struct RttArgs {
     /// step) run interleaved, a block of each in turn, so a change of load on a shared machine
     /// hits all three alike. Each SIL block is a fresh firmware run whose first tenth (the
     /// start-up) is dropped; much shorter blocks than 2 s leave start-up effects in.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
     pub block_s: f64,
     /// Exchange rate, Hz: every row makes one round trip per period of 1/rate, and the
     /// emulator advances 1/rate of plant time per frame (after its answer, or before it in the
     /// after-step row).
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 1000.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
     pub rate_hz: f64,
     /// The controller's core (the emulator and the ping-pong server run on another one).
     #[arg(long, default_value_t = 0)]
@@ -127,9 +127,31 @@ pub struct RttArgs {
     pub out: PathBuf,
 }
 
+/// Refuses a CPU index this process cannot run on (a result labelled CPU 7 measured on CPU 0
+/// would mislead).
+fn check_cpu(option: &str, cpu: usize) -> anyhow::Result<()> {
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    anyhow::ensure!(
+        cpu < n,
+        "{option} {cpu}: this machine has {n} CPUs available to resync (0..={})",
+        n - 1
+    );
+    Ok(())
+}
+
 /// `resync bench …`: exits [`crate::exit::INTERRUPTED`] when SIGINT/SIGTERM cut it short
 /// (what it measured until then is written).
 pub fn run(a: &BenchArgs) -> anyhow::Result<crate::exit::Status> {
+    match &a.what {
+        BenchWhat::Jitter(j) => {
+            check_cpu("--cpu", j.cpu)?;
+            for &c in j.load_cpus.iter().flatten() {
+                check_cpu("--load-cpus", c)?;
+            }
+        }
+        BenchWhat::Rtt(r) => check_cpu("--cpu", r.cpu)?,
+        BenchWhat::Tolerance(_) => {}
+    }
     controller::rtsys::install_shutdown_signals()?;
     match &a.what {
         BenchWhat::Jitter(j) => jitter(j),

@@ -7,7 +7,9 @@
 //! resync frame listen --bind 0.0.0.0:50001 --format villas-binary --count 10
 //! ```
 //!
-//! A malformed datagram given to `decode` prints the reason on stderr and exits 1. Non-finite
+//! A malformed datagram given to `decode` prints the reason on stderr and exits 1, and so does
+//! input longer than [`MAX_INPUT`] (the largest UDP payload) or a `--values` above the format's
+//! limit ([`Format::max_values`]: 64 for opal-asyncip). Non-finite
 //! values are printed as the strings `"NaN"`, `"inf"`, `"-inf"` (JSON has no such numbers).
 
 use std::io::{Read, Write};
@@ -21,6 +23,9 @@ use anyhow::Context;
 use hil_bridge::link::LinkStats;
 use hil_bridge::wire::{opal_asyncip, raw, villas, Format, WireError};
 use serde_json::{json, Value};
+
+/// The most bytes `frame decode` reads: the largest UDP payload over IPv4 (65 507 bytes).
+pub const MAX_INPUT: usize = raw::MAX_DATAGRAM;
 
 /// `resync frame …`
 #[derive(clap::Args, Debug)]
@@ -201,21 +206,40 @@ fn decode_cmd(
     values: Option<usize>,
     file: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let mut bytes = Vec::new();
-    match file {
-        Some(p) if p.as_os_str() != "-" => {
-            bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
-        }
-        _ => {
-            std::io::stdin()
-                .read_to_end(&mut bytes)
-                .context("reading stdin")?;
-        }
-    }
+    check_values(format, values)?;
+    let mut bytes = Vec::with_capacity(MAX_INPUT + 1);
+    // One byte past the limit tells a datagram of MAX_INPUT bytes from a longer input.
+    let limit = MAX_INPUT as u64 + 1;
+    let read = match file {
+        Some(p) if p.as_os_str() != "-" => std::fs::File::open(p)
+            .and_then(|f| f.take(limit).read_to_end(&mut bytes))
+            .with_context(|| format!("reading {}", p.display())),
+        _ => std::io::stdin()
+            .lock()
+            .take(limit)
+            .read_to_end(&mut bytes)
+            .context("reading stdin"),
+    };
+    read?;
+    anyhow::ensure!(
+        bytes.len() <= MAX_INPUT,
+        "the input is longer than one datagram can be ({MAX_INPUT} bytes, the largest UDP payload)"
+    );
     let (v, _) = decode_json(format, &bytes, values)
         .map_err(|e| anyhow::anyhow!("malformed {format} datagram ({} bytes): {e}", bytes.len()))?;
     outln!("{}", serde_json::to_string_pretty(&v)?)?;
     Ok(())
+}
+
+/// Refuses a `--values` the format cannot carry (before anything is allocated for it).
+fn check_values(format: Format, values: Option<usize>) -> anyhow::Result<()> {
+    match values {
+        Some(n) if n > format.max_values() => anyhow::bail!(
+            "--values {n}: {format} carries at most {} values in a datagram",
+            format.max_values()
+        ),
+        _ => Ok(()),
+    }
 }
 
 fn encode_cmd(
@@ -251,8 +275,9 @@ fn encode_cmd(
     }
     .map_err(|e| anyhow::anyhow!("cannot encode: {e}"))?;
     let mut out = std::io::stdout().lock();
-    out.write_all(&buf[..n])?;
-    out.flush()?;
+    out.write_all(&buf[..n])
+        .and_then(|()| out.flush())
+        .map_err(crate::exit::stdout_error)?;
     Ok(())
 }
 
@@ -264,6 +289,7 @@ fn listen_cmd(
     values: Option<usize>,
     from: Option<SocketAddr>,
 ) -> anyhow::Result<()> {
+    check_values(format, values)?;
     let sock = UdpSocket::bind(bind).with_context(|| format!("binding {bind}"))?;
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;
     eprintln!(
@@ -323,10 +349,10 @@ fn listen_cmd(
                 }
             }
         }
-        writeln!(out, "{line}")?;
+        writeln!(out, "{line}").map_err(crate::exit::stdout_error)?;
     }
-    writeln!(out, "{}", json!({ "stats": stats }))?;
-    out.flush()?;
+    writeln!(out, "{}", json!({ "stats": stats })).map_err(crate::exit::stdout_error)?;
+    out.flush().map_err(crate::exit::stdout_error)?;
     Ok(())
 }
 

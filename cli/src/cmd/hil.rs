@@ -68,11 +68,11 @@ pub struct RunArgs {
     #[arg(long)]
     pub remote: Option<SocketAddr>,
     /// Run this long, s of plant time (default: the scenario's duration).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
     pub duration: Option<f64>,
     /// Wall-clock grace, s: the run also ends at duration + grace of wall time, whatever the
     /// plant did (a silent plant advances no plant time).
-    #[arg(long, default_value_t = DEFAULT_GRACE_S, value_parser = non_negative_secs)]
+    #[arg(long, default_value_t = DEFAULT_GRACE_S, allow_negative_numbers = true, value_parser = non_negative_secs)]
     pub grace: f64,
     #[arg(long, default_value = "out")]
     pub out: PathBuf,

@@ -46,6 +46,16 @@ impl From<DiscretisationArg> for Discretisation {
     }
 }
 
+/// A command-line number that must be finite and > 0 (`--rate-hz`, `--duration`): `-1` is
+/// refused with that reason, not as an unknown option.
+pub fn positive(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        Ok(x) => Err(format!("{x} must be finite and > 0")),
+        Err(e) => Err(format!("{v:?}: {e}")),
+    }
+}
+
 /// Options shared by `sim` and `sil`: which scenario, and what to change in it.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ScenarioArgs {
@@ -59,10 +69,10 @@ pub struct ScenarioArgs {
     #[arg(long)]
     pub attack: Option<Preset>,
     /// Control rate, Hz (a whole multiple of the plant step must fit a period).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = positive)]
     pub rate_hz: Option<f64>,
     /// Simulated duration, s.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = positive)]
     pub duration: Option<f64>,
     /// Discretisation of the law.
     #[arg(long, value_enum)]

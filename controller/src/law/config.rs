@@ -63,8 +63,18 @@ pub struct LoopConfig {
     /// Clamp |u| ≤ rate_max (rad/s² or V/s; engineering; counted).
     pub rate_max: f64,
     /// Setpoint band [lo, hi] in Hz (frequency loop) or V (voltage loop): the law never asks
-    /// the setpoint to move further out of it (engineering; counted).
+    /// the setpoint to move further out of it (engineering; counted). Exactly two numbers.
+    #[serde(deserialize_with = "pair")]
     pub band: [f64; 2],
+}
+
+/// `[lo, hi]`: exactly two numbers. (serde's fixed-size array lets a TOML array of three
+/// be read as its first two.)
+fn pair<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    use serde::de::Error as _;
+    let v = Vec::<f64>::deserialize(d)?;
+    <[f64; 2]>::try_from(v.as_slice())
+        .map_err(|_| D::Error::invalid_length(v.len(), &"two numbers [lo, hi]"))
 }
 
 impl LoopConfig {
