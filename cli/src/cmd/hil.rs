@@ -534,26 +534,13 @@ pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
     Ok(Status::of(&result.summary))
 }
 
-/// `resync opal-map`: the signal table and ports for the OPAL-RT blocks.
+/// `resync opal-map`: the signal table and ports for the OPAL-RT blocks, in the sizes of the
+/// configured format. Refuses a map the format cannot carry (nothing is printed then).
 pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     let s = Scenario::load(&a.config)?;
     let n = s.graph.followers.len();
-    if let Some(l) = &s.link {
-        outln!(
-            "controller (resync) at {} ⇄ OP5650 at {}, format {:?}",
-            l.local,
-            l.remote,
-            l.format
-        )?;
-        outln!(
-            "OpIPSocketCtrl: remote = {} (resync), local port = {}",
-            l.local,
-            l.remote.port()
-        )?;
-    } else {
-        outln!("(no [link] table: ports not configured; format opal-asyncip)")?;
-    }
-    for (title, map) in [
+    let format = s.link.as_ref().map_or(Format::OpalAsyncIp, |l| l.format);
+    let maps = [
         (
             "OP5650 → resync (OpAsyncSend)",
             SignalMap::plant_to_controller_default(n),
@@ -562,11 +549,53 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
             "resync → OP5650 (OpAsyncRecv)",
             SignalMap::controller_to_plant_default(n),
         ),
-    ] {
+    ];
+    // Check every map before printing anything.
+    let mut sizes = Vec::with_capacity(maps.len());
+    for (title, map) in &maps {
+        let bytes = format.buffer_len(map.len()).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{title}: {} signals, more than one {format} datagram carries ({})",
+                map.len(),
+                format.max_values()
+            )
+        })?;
+        sizes.push(bytes);
+    }
+    if let Some(l) = &s.link {
         outln!(
-            "\n{title}: {} signals, {} data bytes (msg_len)",
-            map.len(),
-            8 * map.len()
+            "controller (resync) at {} ⇄ OP5650 at {}, format {format}",
+            l.local,
+            l.remote
+        )?;
+        let target = if l.local.ip().is_unspecified() {
+            format!(
+                "this controller host's address on the OP5650's network, port {} (resync \
+                 listens on every interface: {} is not an address to send to)",
+                l.local.port(),
+                l.local
+            )
+        } else {
+            l.local.to_string()
+        };
+        outln!("OpIPSocketCtrl: remote = {target}")?;
+        outln!("OpIPSocketCtrl: local port = {}", l.remote.port())?;
+    } else {
+        outln!("(no [link] table: ports not configured; format {format})")?;
+    }
+    for ((title, map), bytes) in maps.iter().zip(sizes) {
+        let detail = match format {
+            Format::OpalAsyncIp => format!("{} data bytes (msg_len)", 8 * map.len()),
+            Format::VillasBinary => format!(
+                "{} bytes of f32 values after a {}-byte header",
+                4 * map.len(),
+                hil_bridge::wire::villas::HEADER_LEN
+            ),
+            Format::Raw { width, .. } => format!("{} bytes per value", width.bytes()),
+        };
+        outln!(
+            "\n{title}: {} signals, a {bytes}-byte datagram ({detail})",
+            map.len()
         )?;
         outln!("{:>5}  {:<14} {:<8}", "index", "name", "unit")?;
         for (i, sg) in map.signals().iter().enumerate() {
