@@ -8,6 +8,7 @@
 pub mod exit;
 pub mod bench;
 pub mod cmd;
+pub mod inject;
 pub mod plot;
 pub mod report;
 pub mod scenario;

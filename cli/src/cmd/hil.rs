@@ -4,6 +4,7 @@
 
 use crate::cmd::sim::ScenarioArgs;
 use crate::exit::Status;
+use crate::inject::ControllerAttack;
 use crate::report::{self, Recorder, StepRow, Summary};
 use crate::scenario::Scenario;
 use anyhow::Context;
@@ -112,8 +113,9 @@ pub(crate) struct RunSink {
     pub(crate) transitions: Vec<controller::watchdog::Transition>,
     /// Records taken so far, for a caller that waits for the logger to catch up (replay).
     pub(crate) consumed: Option<Arc<std::sync::atomic::AtomicU64>>,
-    /// The scenario's attack, for the μ columns (eq 5+): the firmware sends the law's rates,
-    /// the plant adds μ; the row reports the μ of its time.
+    /// The scenario's attack, for the μ columns (eq 5+): the firmware's rates plus μ (added by
+    /// the plant, or by [`ControllerAttack`]) reach the actuator; the row reports the μ of its
+    /// time.
     pub(crate) attack: Attack,
     pub(crate) mu: [(f64, f64); MAX_DG],
 }
@@ -194,8 +196,33 @@ pub fn run_firmware(
 }
 
 /// [`run_firmware`] with the opened [`Link`] wrapped by `wrap` (a fault injector, say) before
-/// the cycle uses it.
+/// the cycle uses it. With `[attack] at = "controller"` the wrapped link is wrapped once more,
+/// in [`ControllerAttack`], which adds μ to the rates sent.
 pub fn run_firmware_with<T, F>(
+    s: &Scenario,
+    setup: RunSetup,
+    stop: &'static AtomicBool,
+    wrap: F,
+) -> anyhow::Result<RunResult>
+where
+    T: Transport + Send + 'static,
+    F: FnOnce(Link) -> T,
+{
+    match s.attack.at {
+        AttackSite::Plant => run_firmware_inner(s, setup, stop, wrap),
+        AttackSite::Controller => {
+            let n = s.graph.followers.len();
+            let plant = SignalMap::plant_to_controller_default(n).plant_layout()?;
+            let ctrl = SignalMap::controller_to_plant_default(n).controller_layout()?;
+            let attack = s.build_attack();
+            run_firmware_inner(s, setup, stop, move |link| {
+                ControllerAttack::new(wrap(link), attack, plant, ctrl, n)
+            })
+        }
+    }
+}
+
+fn run_firmware_inner<T, F>(
     s: &Scenario,
     setup: RunSetup,
     stop: &'static AtomicBool,
