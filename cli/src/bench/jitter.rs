@@ -16,7 +16,6 @@ use controller::time::{MonotonicClock, Tick};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use serde_json::json;
-use std::sync::atomic::AtomicBool;
 
 /// What one executor run with the empty cycle measured.
 struct EmptyRun {
@@ -83,7 +82,8 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
     let warm = (200_000_000 / period).clamp(10, 1000);
     let h = executor::spawn_rt("resync-bench-rt", cfg.rt_request(), move |rt| {
         let timing = timing.for_rt(&rt);
-        let stop = AtomicBool::new(false);
+        // SIGINT/SIGTERM end the measured loops early; what was measured is written.
+        let stop = rtsys::shutdown_flag();
         let mut ex = Executor::with_timing(timing, MonotonicClock);
         let mut n = 0u64;
         let mut warm_cycle = |_: &Tick| {
@@ -94,7 +94,7 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
                 CycleControl::Continue
             }
         };
-        ex.run_periodic(&mut warm_cycle, &stop);
+        ex.run_periodic(&mut warm_cycle, stop);
         let mut ex = Executor::with_timing(timing, MonotonicClock);
         let (mut n, mut max_skipped, mut prev) = (0u64, 0u64, 0u64);
         // Pre-sized: pushing never allocates inside the loop.
@@ -112,7 +112,7 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
                 CycleControl::Continue
             }
         };
-        ex.run_periodic(&mut cycle as &mut dyn Cycle, &stop);
+        ex.run_periodic(&mut cycle as &mut dyn Cycle, stop);
         let s = ex.stats().clone();
         (rt, s, max_skipped, starts, timing.spin)
     })?;

@@ -103,6 +103,8 @@ pub struct ReplayReport {
     pub plant_restarts: u64,
     /// Every controller frame matched and none is missing or extra.
     pub identical: bool,
+    /// SIGINT/SIGTERM stopped the replay before the record's end (`identical` is then false).
+    pub interrupted: bool,
     pub telemetry_dropped: u64,
     /// The replayed watchdog's transitions (`{t, from, to, reason}`, as summary.json's
     /// `watchdog.transitions`; Degraded/OnTime need the ticks' overrun flags, which the record
@@ -430,7 +432,13 @@ pub fn replay(
     let mut k: u64 = 0;
     let mut stopped = false;
     let mut synced = false;
+    let stop = controller::rtsys::shutdown_flag();
+    let mut interrupted = false;
     while let Some((dir, t)) = cycle.link().peek() {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
         let (before, _) = cycle.link().progress();
         match dir {
             Direction::PlantToController => {
@@ -530,7 +538,9 @@ pub fn replay(
     report.law_steps = counts.law_steps;
     report.plant_restarts = counts.plant_restarts;
     report.telemetry_dropped = drops.get();
-    report.identical = report.mismatched == 0
+    report.interrupted = interrupted;
+    report.identical = !interrupted
+        && report.mismatched == 0
         && report.structural == 0
         && report.matched == report.controller_frames
         && read_error.is_none();
@@ -548,7 +558,16 @@ pub fn replay(
 pub fn run(a: &ReplayArgs) -> anyhow::Result<Status> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
+    controller::rtsys::install_shutdown_signals()?;
     let r = replay(&s, &a.record, &out, a.clocking)?;
+    if r.interrupted {
+        outln!(
+            "replay INTERRUPTED after {} entries; wrote {}",
+            r.entries,
+            out.display()
+        )?;
+        return Ok(Status::Interrupted);
+    }
     outln!(
         "replay ({}): {} entries, {} plant frames, {} controller frames: {} identical, {} \
          differ, {} missing/extra; {} law steps; {}",
