@@ -10,6 +10,7 @@ pub mod bench;
 pub mod cmd;
 pub mod inject;
 pub mod plot;
+pub mod progress;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -128,6 +128,10 @@ pub struct Series {
     pub mpp: Vec<Vec<f64>>,
     pub phi_f: Vec<Vec<f64>>,
     pub phi_v: Vec<Vec<f64>>,
+    /// Where the run's law time ended, s (steps × period): the plots' last x tick.
+    pub end_s: f64,
+    /// Start of the assessment window, s: the frequency plot's y range is taken from t ≥ it.
+    pub assess_from_s: f64,
 }
 
 /// Points kept per curve for the plots.
@@ -233,6 +237,8 @@ pub struct Recorder {
     m_p: Vec<f64>,
     cfg: ReportConfig,
     rms_from: f64,
+    /// duration / expected steps: the period, s.
+    period_s: f64,
     decimate: u64,
     rows: u64,
     freq_dev_max: f64,
@@ -284,6 +290,7 @@ impl Recorder {
             m_p: m_p.to_vec(),
             cfg: cfg.clone(),
             rms_from: duration_s - 5.0,
+            period_s: duration_s / expected_steps.max(1) as f64,
             decimate,
             rows: 0,
             freq_dev_max: 0.0,
@@ -302,6 +309,8 @@ impl Recorder {
                 phi_f: empty(),
                 phi_v: empty(),
                 t: Vec::with_capacity(points),
+                end_s: 0.0,
+                assess_from_s: cfg.assess_from_s,
             },
             line: String::with_capacity(4096),
         })
@@ -395,6 +404,8 @@ impl Recorder {
             ));
         }
         summary.steps = self.rows;
+        self.series.end_s = self.rows as f64 * self.period_s;
+        self.series.assess_from_s = self.cfg.assess_from_s;
         if let Some(last) = &self.last {
             let mpp: Vec<f64> = (0..self.n).map(|i| self.m_p[i] * last.dg[i].p).collect();
             let (lo, hi) = mpp

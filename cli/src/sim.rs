@@ -69,7 +69,7 @@ pub struct SimOutcome {
 }
 
 /// Runs the scenario, writing `timeseries.csv` and `summary.json` into `out`. `progress`
-/// draws a bar (the caller decides whether stderr is a terminal).
+/// draws a bar when stderr is a terminal (`crate::progress`).
 pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
     run_faulty(s, out, progress, ActuationFaults::default())
 }
@@ -98,7 +98,7 @@ pub fn run_faulty(
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     crate::report::prepare_out_dir(out)?;
     let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)
-        .with_context(|| format!("writing {}", out.join("timeseries.csv").display()))?;
+        .with_context(|| format!("cannot create {}", out.join("timeseries.csv").display()))?;
 
     let mut meas = vec![DgMeasurement::default(); n];
     let mut law_in = vec![Measurement::default(); n];
@@ -107,17 +107,9 @@ pub fn run_faulty(
     let mut summary = Summary::start(s);
     // SIGINT/SIGTERM (once `cmd::sim` installed the handlers): stop after the step in hand.
     let stop = controller::rtsys::shutdown_flag();
-    let bar = progress.then(|| {
-        let b = indicatif::ProgressBar::new(steps);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} sim t={msg} [{bar:40}] {percent}% eta {eta}",
-            )
-            .expect("static template")
-            .progress_chars("=> "),
-        );
-        b
-    });
+    let bar = progress
+        .then(|| crate::progress::bar("sim", steps))
+        .flatten();
     let wall = Instant::now();
     for k in 0..steps {
         let t = k as f64 * h;
@@ -171,16 +163,9 @@ pub fn run_faulty(
             summary.diverged_at_s = Some(t + h);
             break;
         }
-        if let Some(b) = &bar {
-            if k % 1000 == 0 {
-                b.set_position(k);
-                b.set_message(format!("{t:.1}s"));
-            }
-        }
+        crate::progress::update(&bar, k, t);
     }
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
+    crate::progress::finish(bar);
     let elapsed = wall.elapsed().as_secs_f64();
     summary.plant_saturation_events = plant.saturation_events();
     let simulated = rec.rows() as f64 * h;

@@ -430,6 +430,7 @@ fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
         out: dir.path().to_path_buf(),
         steps: s.steps(),
         wall_limit: None,
+        progress: None,
     };
     let done = Arc::new(AtomicBool::new(false));
     let done2 = done.clone();

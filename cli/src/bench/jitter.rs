@@ -157,21 +157,29 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     };
     let load_cpus = load.as_ref().map(|l| l.cpus.clone());
 
-    eprintln!(
+    let bar = crate::progress::runs(
+        "bench jitter",
+        1 + u64::from(!a.no_full) + u64::from(a.vs_cyclictest),
+    );
+    let note = |line: String| crate::progress::note(&bar, &line);
+    note(format!(
         "empty cycle: {cycles} cycles of {} µs on CPU {}",
         a.period_us, a.cpu
-    );
+    ));
+    crate::progress::runs_step(&bar, "empty cycle");
     let empty = run_empty(a, cycles)?;
-    eprintln!("real-time: {}", empty.rt);
+    crate::progress::runs_done(&bar);
+    note(format!("real-time: {}", empty.rt));
     let wake = Percentiles::of_hdr(&empty.wake);
 
     let full = if a.no_full {
         None
     } else {
-        eprintln!(
+        note(format!(
             "full paper cycle: firmware ⇄ op5650-emu (realtime, CPU {})",
             other_cpu(a.cpu)
-        );
+        ));
+        crate::progress::runs_step(&bar, "full paper cycle");
         let rate = 1e6 / f64::from(a.period_us);
         let s = paper_at(rate, cycles as f64 / rate).context("the full cycle's scenario")?;
         let run = run_sil_probed(
@@ -183,18 +191,23 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
             true,
             None,
         )?;
+        crate::progress::runs_done(&bar);
         Some(run)
     };
 
     let cyclic = if a.vs_cyclictest {
-        eprintln!(
+        note(format!(
             "cyclictest: {cycles} loops of {} µs on CPU {}",
             a.period_us, a.cpu
-        );
-        Some(run_cyclictest(a, cycles, &a.out))
+        ));
+        crate::progress::runs_step(&bar, "cyclictest");
+        let c = run_cyclictest(a, cycles, &a.out);
+        crate::progress::runs_done(&bar);
+        Some(c)
     } else {
         None
     };
+    crate::progress::finish(bar);
     drop(load);
     let load_after = loadavg();
 

@@ -167,11 +167,20 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let mut on = SilRtt::new();
     let mut after = SilRtt::new();
     let mut per_block_p99 = Vec::new();
+    let bar = crate::progress::runs("bench rtt", blocks * 3);
     for i in 0..blocks {
         let mut p99 = [0.0f64; 3];
         // The rows rotate within each block, so none always follows the same one.
         for j in 0..3 {
             let row = (i + j) % 3;
+            crate::progress::runs_step(
+                &bar,
+                &format!(
+                    "block {}/{blocks}: {}",
+                    i + 1,
+                    ["ping-pong", "on receipt", "after the step"][row as usize]
+                ),
+            );
             p99[row as usize] = match row {
                 0 => {
                     let r = ping_pong(&PingPong {
@@ -188,7 +197,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
                     base_no_reply += r.no_reply;
                     base_overruns += r.overruns;
                     if rt_base.is_none() {
-                        eprintln!("real-time: {}", r.rt);
+                        crate::progress::note(&bar, &format!("real-time: {}", r.rt));
                     }
                     rt_base = Some(r.rt);
                     Percentiles::of_hdr(&r.hist).p99_us
@@ -206,19 +215,25 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
                     after.add(r, warm)?
                 }
             };
+            crate::progress::runs_done(&bar);
         }
-        eprintln!(
-            "block {}/{blocks}: p99 ping-pong {:.2} µs, on receipt {:.2} µs, after the step {:.2} µs",
-            i + 1,
-            p99[0],
-            p99[1],
-            p99[2]
+        crate::progress::note(
+            &bar,
+            &format!(
+                "block {}/{blocks}: p99 ping-pong {:.2} µs, on receipt {:.2} µs, after the step \
+                 {:.2} µs",
+                i + 1,
+                p99[0],
+                p99[1],
+                p99[2]
+            ),
         );
         per_block_p99.push(json!({
             "baseline": p99[0], "sil": p99[1], "sil_after_step": p99[2],
             "ratio": ratio(p99[1], p99[0]),
         }));
     }
+    crate::progress::finish(bar);
     let load_after = loadavg();
 
     // The emulator's compute per frame: one period of plant time, timed here on its core.

@@ -87,6 +87,8 @@ pub(super) fn run_sil_probed(
         out: out.to_path_buf(),
         steps: s.steps(),
         wall_limit: None,
+        // The bench draws its own bar over its runs.
+        progress: None,
     };
     if emu_cfg.mode == op5650_emu::EmuMode::Realtime {
         std::thread::sleep(Duration::from_millis(20));

@@ -79,9 +79,11 @@ pub fn run(a: &ToleranceArgs) -> anyhow::Result<()> {
     let scratch = a.out.join("runs");
     let next = std::sync::atomic::AtomicUsize::new(0);
     let cells = std::sync::Mutex::new(Vec::new());
+    let bar = crate::progress::runs("bench tolerance", jobs.len() as u64);
     std::thread::scope(|sc| {
         for w in 0..2 {
-            let (jobs, next, cells, base, scratch) = (&jobs, &next, &cells, &base, &scratch);
+            let (jobs, next, cells, base, scratch, bar) =
+                (&jobs, &next, &cells, &base, &scratch, &bar);
             sc.spawn(move || loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 let Some(&(law, aware, d, l, j)) = jobs.get(i) else {
@@ -116,23 +118,32 @@ pub fn run(a: &ToleranceArgs) -> anyhow::Result<()> {
                         diverged: sum.diverged,
                     },
                     Err(e) => {
-                        eprintln!("{law} d={d} loss={l} jitter={j}: {e}");
+                        crate::progress::note(
+                            bar,
+                            &format!("{law} d={d} loss={l} jitter={j}: {e}"),
+                        );
                         return;
                     }
                 };
                 // Progress, on stderr: the map itself is the JSON and the heat maps.
-                eprintln!(
-                    "{law:>11} delay {d} loss {l:.2} jitter {j:>4} µs: freq_dev_max {:.4} Hz, v_od [{:.1}, {:.1}] V, clamps {}{}",
-                    cell.freq_dev_max_hz,
-                    cell.vod_min_v,
-                    cell.vod_max_v,
-                    cell.clamp_events,
-                    if cell.diverged { ", DIVERGED" } else { "" }
+                crate::progress::note(
+                    bar,
+                    &format!(
+                        "{law:>11} delay {d} loss {l:.2} jitter {j:>4} µs: freq_dev_max {:.4} Hz, \
+                         v_od [{:.1}, {:.1}] V, clamps {}{}",
+                        cell.freq_dev_max_hz,
+                        cell.vod_min_v,
+                        cell.vod_max_v,
+                        cell.clamp_events,
+                        if cell.diverged { ", DIVERGED" } else { "" }
+                    ),
                 );
+                crate::progress::runs_done(bar);
                 cells.lock().expect("no panic holds it").push(cell);
             });
         }
     });
+    crate::progress::finish(bar);
     let mut cells = cells.into_inner().expect("threads joined");
     cells.sort_by(|x, y| {
         (x.law, x.jitter_us, x.delay_periods)

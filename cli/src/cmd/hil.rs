@@ -118,6 +118,10 @@ pub(crate) struct RunSink {
     /// time.
     pub(crate) attack: Attack,
     pub(crate) mu: [(f64, f64); MAX_DG],
+    /// The run's progress bar (a terminal only), moved by the steps as they are logged.
+    pub(crate) progress: Option<indicatif::ProgressBar>,
+    /// Steps logged so far (the bar's position).
+    pub(crate) steps_seen: u64,
 }
 
 impl RunSink {
@@ -134,6 +138,8 @@ impl RunSink {
             consumed: None,
             attack,
             mu: [(0.0, 0.0); MAX_DG],
+            progress: None,
+            steps_seen: 0,
         }
     }
 }
@@ -144,6 +150,8 @@ impl telemetry::Sink<Telemetry> for RunSink {
             Telemetry::Step(step) => {
                 self.attack.eval(step.t, &mut self.mu[..step.n]);
                 let row = StepRow::from_firmware(&step, &self.mu);
+                crate::progress::update(&self.progress, self.steps_seen, step.t);
+                self.steps_seen += 1;
                 self.recorder.record(&row).map(|_| ())
             }
             Telemetry::Datagram(d) => self.writer.write(&d),
@@ -171,6 +179,9 @@ pub struct RunSetup {
     pub steps: u64,
     /// End on wall time after this long (`None`: on the plant's duration alone).
     pub wall_limit: Option<Duration>,
+    /// The label of the run's progress bar over its steps, drawn when stderr is a terminal
+    /// (`crate::progress`); `None`: no bar (a library caller, a bench's inner run).
+    pub progress: Option<&'static str>,
 }
 
 /// The wall-clock grace of `resync run` and realtime `resync sil` beyond the run's duration,
@@ -257,7 +268,12 @@ where
         start_mono_ns,
     };
     let writer = RecordWriter::new(rec_file, &rec_header)?;
-    let sink = RunSink::new(recorder, writer, s.build_attack());
+    let sink = RunSink {
+        progress: setup
+            .progress
+            .and_then(|what| crate::progress::bar(what, setup.steps)),
+        ..RunSink::new(recorder, writer, s.build_attack())
+    };
     let runtime_setup = runtime::RunSetup {
         link: setup.link,
         executor: setup.executor,
@@ -275,8 +291,10 @@ where
         writer,
         error,
         transitions: mut all_transitions,
+        progress,
         ..
     } = end.sink;
+    crate::progress::finish(progress);
     all_transitions.extend(end.late_transitions);
     // Times relative to the run's start (the record's time origin), not since boot.
     let since_start = |t: Nanos| Nanos(t.0.saturating_sub(start_mono_ns));
@@ -378,7 +396,15 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
         _ => None,
     };
     let result = match actuation {
-        Some(act) => run_sil_lockstep_actuation(&s, &out, a.require_rt, act)?,
+        Some(act) => run_sil_inner(
+            &s,
+            SilMode::Lockstep,
+            &out,
+            a.require_rt,
+            None,
+            act,
+            Some("sil"),
+        )?,
         None => {
             let spec = a
                 .faults
@@ -386,7 +412,15 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
                 .map(str::parse::<hil_bridge::fault::FaultSpec>)
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
-            run_sil_with_faults(&s, a.mode, &out, a.require_rt, spec)?
+            run_sil_inner(
+                &s,
+                a.mode,
+                &out,
+                a.require_rt,
+                spec,
+                ActuationFaults::default(),
+                Some("sil"),
+            )?
         }
     };
     if !a.no_plots {
@@ -423,7 +457,7 @@ pub fn run_sil_lockstep_actuation(
     require_rt: bool,
     faults: ActuationFaults,
 ) -> anyhow::Result<RunResult> {
-    run_sil_inner(s, SilMode::Lockstep, out, require_rt, None, faults)
+    run_sil_inner(s, SilMode::Lockstep, out, require_rt, None, faults, None)
 }
 
 /// [`run_sil`] with the controller's link wrapped in a [`hil_bridge::fault::FaultyTransport`]
@@ -435,16 +469,28 @@ pub fn run_sil_with_faults(
     require_rt: bool,
     faults: Option<hil_bridge::fault::FaultSpec>,
 ) -> anyhow::Result<RunResult> {
-    run_sil_inner(s, mode, out, require_rt, faults, ActuationFaults::default())
+    run_sil_inner(
+        s,
+        mode,
+        out,
+        require_rt,
+        faults,
+        ActuationFaults::default(),
+        None,
+    )
 }
 
-fn run_sil_inner(
+/// The SIL run of [`run_sil_with_faults`] and [`run_sil_lockstep_actuation`], with a
+/// progress bar labelled `progress` on a terminal (the `sil` and `soak` commands; the library
+/// functions draw none).
+pub(crate) fn run_sil_inner(
     s: &Scenario,
     mode: SilMode,
     out: &Path,
     require_rt: bool,
     faults: Option<hil_bridge::fault::FaultSpec>,
     actuation: ActuationFaults,
+    progress: Option<&'static str>,
 ) -> anyhow::Result<RunResult> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = op5650_emu::EmuConfig::new(
@@ -497,6 +543,7 @@ fn run_sil_inner(
             SilMode::Realtime => wall_limit(s.duration_s, DEFAULT_GRACE_S),
             SilMode::Lockstep => None,
         },
+        progress,
     };
     if mode == SilMode::Realtime {
         // Let the emulator start its clock and send its first frames.
@@ -554,6 +601,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
         out: a.out.clone(),
         steps: s.steps(),
         wall_limit: wall_limit(s.duration_s, a.grace),
+        progress: Some("run"),
     };
     controller::rtsys::install_shutdown_signals()?;
     let result = run_firmware(&s, setup, controller::rtsys::shutdown_flag())?;

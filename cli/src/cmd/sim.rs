@@ -7,7 +7,6 @@ use crate::sim;
 use controller::law::{Discretisation, LawKind};
 use plant_model::actuation::ActuationFaults;
 use plant_model::attack::Preset;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// `--law`: the firmware's [`LawKind`] on the command line.
@@ -134,8 +133,8 @@ fn run_one(
     plots: bool,
     faults: ActuationFaults,
 ) -> anyhow::Result<sim::SimOutcome> {
-    let progress = std::io::stderr().is_terminal();
-    let outcome = sim::run_faulty(s, out, progress, faults)?;
+    // A bar on a terminal only (`crate::progress`).
+    let outcome = sim::run_faulty(s, out, true, faults)?;
     if plots {
         let label = format!(
             "{} law, {} attack",

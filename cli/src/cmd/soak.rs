@@ -3,7 +3,7 @@
 //! every `--sample-s`. Reports deadline misses (the executor's overruns and the emulator's),
 //! the watchdog's transitions, RSS at start-up, after it (`--startup-s`) and at the end, and
 //! the link counters; writes `soak.json` next to the run's usual files. Not part of CI.
-use crate::cmd::hil::{run_sil_with_faults, SilMode};
+use crate::cmd::hil::{run_sil_inner, SilMode};
 use crate::cmd::sim::ScenarioArgs;
 use crate::exit::Status;
 use anyhow::Context;
@@ -128,7 +128,15 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<Status> {
         a.faults.map(|_| " with faults").unwrap_or_default(),
         a.sample_s
     );
-    let result = run_sil_with_faults(&s, a.mode, &out, a.require_rt, a.faults);
+    let result = run_sil_inner(
+        &s,
+        a.mode,
+        &out,
+        a.require_rt,
+        a.faults,
+        plant_model::actuation::ActuationFaults::default(),
+        Some("soak"),
+    );
     let rss_after = rss_kb();
     done.store(true, Ordering::Relaxed);
     let _ = sampler.join();

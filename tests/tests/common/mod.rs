@@ -44,5 +44,6 @@ pub fn run_setup(
         out: out.to_path_buf(),
         steps: s.steps(),
         wall_limit: None,
+        progress: None,
     }
 }
