@@ -24,7 +24,15 @@ fn bench_jitter_writes_jitter_json() {
     let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_resync"))
-        .args(["bench", "jitter", "--duration", "0.2", "--out"])
+        .args([
+            "bench",
+            "jitter",
+            "--duration",
+            "0.2",
+            "--block-s",
+            "0.1",
+            "--out",
+        ])
         .arg(dir.path())
         .output()
         .unwrap();
@@ -54,6 +62,21 @@ fn bench_jitter_writes_jitter_json() {
     assert!(j.get("cyclictest").is_some_and(|v| v.is_null()));
     assert!(j.get("ratio_p99").is_some_and(|v| v.is_null()));
     assert!(dir.path().join("jitter.png").exists());
+    // Two blocks of 0.1 s, the rows' order rotating; each row's and block's steal time read.
+    assert_eq!(j["blocks"], 2);
+    let blocks = j["per_block"].as_array().expect("per_block");
+    assert_eq!(blocks.len(), 2);
+    assert_eq!(blocks[0]["order"], serde_json::json!(["empty", "full"]));
+    assert_eq!(blocks[1]["order"], serde_json::json!(["full", "empty"]));
+    for b in blocks {
+        assert!(finite(b, "steal.steal_ms") >= 0.0);
+        assert!(finite(b, "steal_cpu.steal_ms") >= 0.0);
+        for row in ["empty", "full"] {
+            finite(b, &format!("{row}.p999_us"));
+            assert!(finite(b, &format!("{row}.steal.steal_ms")) >= 0.0);
+        }
+    }
+    assert!(finite(&j, "steal.steal_ms") >= 0.0);
 }
 
 #[test]

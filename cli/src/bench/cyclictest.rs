@@ -120,10 +120,18 @@ pub fn parse_cyclictest_json(text: &str) -> Option<(Vec<(u64, u64)>, Percentiles
     buckets.sort_unstable();
     let cycles = t.get("cycles")?.as_u64()?;
     let max = t.get("max")?.as_f64()?;
+    let stats = bucket_percentiles(&buckets, cycles, max);
+    Some((buckets, stats))
+}
+
+/// Percentiles of a 1 µs histogram (`buckets` sorted by latency) of `cycles` samples whose
+/// largest was `max` µs: bucket values, rounded down as cyclictest counts; a quantile past the
+/// histogram's samples (latencies above its range) is `max`.
+fn bucket_percentiles(buckets: &[(u64, u64)], cycles: u64, max: f64) -> Percentiles {
     let at = |q: f64| {
         let want = (q * cycles as f64).ceil() as u64;
         let mut cum = 0;
-        for &(v, c) in &buckets {
+        for &(v, c) in buckets {
             cum += c;
             if cum >= want.max(1) {
                 return v as f64;
@@ -131,16 +139,51 @@ pub fn parse_cyclictest_json(text: &str) -> Option<(Vec<(u64, u64)>, Percentiles
         }
         max
     };
-    Some((
-        buckets.clone(),
-        Percentiles {
-            p50_us: at(0.5),
-            p99_us: at(0.99),
-            p999_us: at(0.999),
-            max_us: max,
-            samples: cycles,
-        },
-    ))
+    Percentiles {
+        p50_us: at(0.5),
+        p99_us: at(0.99),
+        p999_us: at(0.999),
+        max_us: max,
+        samples: cycles,
+    }
+}
+
+/// cyclictest's runs of every block added up: one histogram, the sum of the cycles, the largest
+/// maximum.
+#[derive(Default)]
+pub(super) struct CyclicTotal {
+    buckets: std::collections::BTreeMap<u64, u64>,
+    cycles: u64,
+    max_us: f64,
+    /// The last run's command line.
+    pub(super) cmdline: String,
+}
+
+impl CyclicTotal {
+    /// Adds one block's run.
+    pub(super) fn add(&mut self, r: &CyclicRun) {
+        for &(v, c) in &r.buckets {
+            *self.buckets.entry(v).or_default() += c;
+        }
+        self.cycles += r.stats.samples;
+        self.max_us = self.max_us.max(r.stats.max_us);
+        self.cmdline.clone_from(&r.cmdline);
+    }
+
+    /// Whether no run was added.
+    pub(super) fn is_empty(&self) -> bool {
+        self.cycles == 0
+    }
+
+    /// (latency µs, count), by latency.
+    pub(super) fn buckets(&self) -> Vec<(u64, u64)> {
+        self.buckets.iter().map(|(&v, &c)| (v, c)).collect()
+    }
+
+    /// The percentiles of every block's samples together.
+    pub(super) fn stats(&self) -> Percentiles {
+        bucket_percentiles(&self.buckets(), self.cycles, self.max_us)
+    }
 }
 
 #[cfg(test)]
@@ -159,5 +202,25 @@ mod tests {
         );
         assert_eq!(p.samples, 100);
         assert!(parse_cyclictest_json("{}").is_none());
+    }
+
+    #[test]
+    fn blocks_add_up_to_one_histogram() {
+        let run = |buckets: Vec<(u64, u64)>, max: f64| {
+            let cycles = buckets.iter().map(|b| b.1).sum();
+            CyclicRun {
+                stats: bucket_percentiles(&buckets, cycles, max),
+                buckets,
+                cmdline: "cyclictest".into(),
+            }
+        };
+        let mut total = CyclicTotal::default();
+        assert!(total.is_empty());
+        total.add(&run(vec![(4, 50), (5, 40)], 5.0));
+        total.add(&run(vec![(5, 9), (300, 1)], 300.0));
+        assert_eq!(total.buckets(), vec![(4, 50), (5, 49), (300, 1)]);
+        let p = total.stats();
+        assert_eq!((p.p50_us, p.p99_us, p.p999_us), (4.0, 5.0, 300.0));
+        assert_eq!((p.max_us, p.samples), (300.0, 100));
     }
 }

@@ -1,13 +1,16 @@
 //! `resync bench jitter`: wake-up latency, compute time and period jitter of the executor of
 //! `resync run`, driving an empty cycle and the full paper cycle against `op5650-emu`,
-//! optionally beside cyclictest (see the [module overview](super)).
+//! optionally beside cyclictest (see the [module overview](super)). The rows run interleaved
+//! in blocks (`--block-s`), their order rotating from block to block, and the host's steal time
+//! (`/proc/stat`) is read around every run: a hiccup of the hypervisor lands on every row
+//! alike and shows as steal in its block.
 
-use super::cyclictest::run_cyclictest;
+use super::cyclictest::{run_cyclictest, CyclicTotal};
 use super::load::Load;
-use super::machine::{loadavg, machine, other_cpu};
+use super::machine::{cpu_times, loadavg, machine, other_cpu, CpuTimes, Steal};
 use super::plot::{bin_hdr, bin_us_buckets, plot_panels, Curve, Panel};
 use super::sil::{paper_at, run_sil_probed, SilRun};
-use super::stats::{header_row, hist_of, ratio, Percentiles};
+use super::stats::{header_row, hist_of, new_hist, ratio, Percentiles};
 use super::JitterArgs;
 use anyhow::Context;
 use controller::executor::{self, Cycle, CycleControl, Executor, ExecutorConfig};
@@ -21,9 +24,8 @@ use serde_json::json;
 struct EmptyRun {
     rt: RtReport,
     wake: Histogram<u64>,
-    compute: Percentiles,
-    jitter: Percentiles,
-    jitter_hist: Histogram<u64>,
+    compute: Histogram<u64>,
+    jitter: Histogram<u64>,
     overruns: u64,
     max_skipped: u64,
     bursts: Bursts,
@@ -42,6 +44,17 @@ struct Bursts {
 }
 
 impl Bursts {
+    /// The bursts of two runs (one block's and the blocks' before), taken apart: a run of
+    /// short intervals does not continue across two runs.
+    fn merge(self, o: Bursts) -> Bursts {
+        Bursts {
+            short_intervals: self.short_intervals + o.short_intervals,
+            longest_run_of_short: self.longest_run_of_short.max(o.longest_run_of_short),
+            min_interval_us: self.min_interval_us.min(o.min_interval_us),
+            max_interval_us: self.max_interval_us.max(o.max_interval_us),
+        }
+    }
+
     fn of(intervals: &[u64], period_ns: u64) -> Bursts {
         let (mut short, mut run, mut longest) = (0, 0, 0);
         for &d in intervals {
@@ -122,14 +135,134 @@ fn run_empty(a: &JitterArgs, cycles: u64) -> anyhow::Result<EmptyRun> {
     Ok(EmptyRun {
         rt,
         wake: s.wake_histogram().clone(),
-        compute: Percentiles::of_hdr(s.compute_histogram()),
-        jitter: Percentiles::of_hdr(s.jitter_histogram()),
-        jitter_hist: s.jitter_histogram().clone(),
+        compute: s.compute_histogram().clone(),
+        jitter: s.jitter_histogram().clone(),
         overruns: s.overruns(),
         max_skipped,
         bursts: Bursts::of(&starts, period),
         spin_us: spin.as_us_f64(),
     })
+}
+
+/// One measurement of `resync bench jitter`; each block runs one of each asked for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Row {
+    /// The executor with the empty cycle.
+    Empty,
+    /// The full paper cycle against `op5650-emu`.
+    Full,
+    /// Debian's cyclictest with the same period, priority and core.
+    Cyclictest,
+}
+
+impl Row {
+    /// The row's key in `jitter.json`'s `per_block`.
+    fn key(self) -> &'static str {
+        match self {
+            Row::Empty => "empty",
+            Row::Full => "full",
+            Row::Cyclictest => "cyclictest",
+        }
+    }
+}
+
+/// The rows of block `block` in the order they run: `rows` rotated by the block's index, so
+/// none always follows the same one (as `bench rtt` interleaves its rows).
+fn block_order(block: u64, rows: &[Row]) -> Vec<Row> {
+    let n = rows.len().max(1);
+    (0..rows.len())
+        .map(|j| rows[(block as usize + j) % n])
+        .collect()
+}
+
+/// The blocks of a bench of `cycles` cycles of `period_us` in blocks of about `block_s`:
+/// (blocks, cycles per block), every block at least 10 cycles.
+fn blocks_of(cycles: u64, period_us: u32, block_s: f64) -> (u64, u64) {
+    let per = ((block_s * 1e6 / f64::from(period_us)).round() as u64).max(10);
+    let blocks = cycles.div_ceil(per).max(1);
+    (blocks, cycles.div_ceil(blocks).max(10))
+}
+
+/// The machine's and the measured core's `/proc/stat` counters at one moment.
+#[derive(Clone, Copy)]
+struct StealMark {
+    all: Option<CpuTimes>,
+    core: Option<CpuTimes>,
+}
+
+impl StealMark {
+    fn now(cpu: usize) -> StealMark {
+        StealMark {
+            all: cpu_times("cpu"),
+            core: cpu_times(&format!("cpu{cpu}")),
+        }
+    }
+
+    /// The steal since `self`: the machine's (`steal`) and the measured core's (`steal_cpu`).
+    fn since(&self, now: &StealMark) -> serde_json::Value {
+        let d =
+            |a: Option<CpuTimes>, b: Option<CpuTimes>| a.zip(b).map(|(a, b)| Steal::between(a, b));
+        json!({ "steal": d(self.all, now.all), "steal_cpu": d(self.core, now.core) })
+    }
+}
+
+/// The empty cycle's runs of every block, added up.
+struct EmptyTotal {
+    /// The first block's real-time report.
+    rt: Option<RtReport>,
+    wake: Histogram<u64>,
+    compute: Histogram<u64>,
+    jitter: Histogram<u64>,
+    overruns: u64,
+    max_skipped: u64,
+    bursts: Option<Bursts>,
+    spin_us: f64,
+}
+
+impl EmptyTotal {
+    fn new() -> EmptyTotal {
+        EmptyTotal {
+            rt: None,
+            wake: new_hist(),
+            compute: new_hist(),
+            jitter: new_hist(),
+            overruns: 0,
+            max_skipped: 0,
+            bursts: None,
+            spin_us: 0.0,
+        }
+    }
+
+    /// Adds one block's run; returns its wake-up latency.
+    fn add(&mut self, r: EmptyRun) -> anyhow::Result<Percentiles> {
+        self.wake.add(&r.wake)?;
+        self.compute.add(&r.compute)?;
+        self.jitter.add(&r.jitter)?;
+        self.overruns += r.overruns;
+        self.max_skipped = self.max_skipped.max(r.max_skipped);
+        self.bursts = Some(self.bursts.map_or(r.bursts, |b| b.merge(r.bursts)));
+        self.spin_us = r.spin_us;
+        self.rt.get_or_insert(r.rt);
+        Ok(Percentiles::of_hdr(&r.wake))
+    }
+}
+
+/// The latency figures of one block's run of a row, for `per_block`.
+fn block_figures(p: &Percentiles) -> serde_json::Value {
+    json!({ "p99_us": p.p99_us, "p999_us": p.p999_us, "max_us": p.max_us, "samples": p.samples })
+}
+
+/// One full-cycle run's wake-up latency, from its summary's timing.
+fn full_wake(f: &SilRun) -> Percentiles {
+    let t = f.summary.timing.clone().unwrap_or_default();
+    let g = |k: &str| t.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+    Percentiles {
+        p50_us: g("wake_p50_us"),
+        p99_us: g("wake_p99_us"),
+        p999_us: g("wake_p999_us"),
+        max_us: g("wake_max_us"),
+        samples: t.get("cycles").and_then(|v| v.as_u64()).unwrap_or(0),
+    }
 }
 
 /// `resync bench jitter`.
@@ -138,10 +271,15 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
         a.duration.is_finite() && a.duration > 0.0,
         "--duration must be positive"
     );
+    anyhow::ensure!(
+        a.block_s.is_finite() && a.block_s > 0.0,
+        "--block-s must be positive"
+    );
     anyhow::ensure!(a.period_us > 0, "--period-us must be positive");
     rtsys::install_shutdown_signals()?;
     std::fs::create_dir_all(&a.out)?;
     let cycles = ((a.duration * 1e6 / f64::from(a.period_us)).round() as u64).max(10);
+    let (blocks, per_block) = blocks_of(cycles, a.period_us, a.block_s);
     let load_before = loadavg();
     let load = if a.load {
         let cpus = a.load_cpus.clone().unwrap_or_else(|| {
@@ -157,89 +295,162 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     };
     let load_cpus = load.as_ref().map(|l| l.cpus.clone());
 
-    let bar = crate::progress::runs(
-        "bench jitter",
-        1 + u64::from(!a.no_full) + u64::from(a.vs_cyclictest),
-    );
+    let mut rows = vec![Row::Empty];
+    if !a.no_full {
+        rows.push(Row::Full);
+    }
+    if a.vs_cyclictest {
+        rows.push(Row::Cyclictest);
+    }
+    let bar = crate::progress::runs("bench jitter", blocks * rows.len() as u64);
     let note = |line: String| crate::progress::note(&bar, &line);
     note(format!(
-        "empty cycle: {cycles} cycles of {} µs on CPU {}",
-        a.period_us, a.cpu
+        "{blocks} blocks × {} rows ({}) × {per_block} cycles of {} µs on CPU {} (FIFO {}), \
+         interleaved; the full cycle's emulator on CPU {}",
+        rows.len(),
+        rows.iter().map(|r| r.key()).collect::<Vec<_>>().join(", "),
+        a.period_us,
+        a.cpu,
+        a.priority,
+        other_cpu(a.cpu)
     ));
-    crate::progress::runs_step(&bar, "empty cycle");
-    let empty = run_empty(a, cycles)?;
-    crate::progress::runs_done(&bar);
-    note(format!("real-time: {}", empty.rt));
-    let wake = Percentiles::of_hdr(&empty.wake);
+    let rate = 1e6 / f64::from(a.period_us);
+    let full_scenario =
+        paper_at(rate, per_block as f64 / rate).context("the full cycle's scenario")?;
 
-    let full = if a.no_full {
-        None
-    } else {
+    let stop = rtsys::shutdown_flag();
+    let mut empty = EmptyTotal::new();
+    let mut full: Vec<SilRun> = Vec::new();
+    let mut cyclic = CyclicTotal::default();
+    let mut cyclic_err: Option<String> = None;
+    let mut per_block_json = Vec::new();
+    let start = StealMark::now(a.cpu);
+    'blocks: for i in 0..blocks {
+        let order = block_order(i, &rows);
+        let block_start = StealMark::now(a.cpu);
+        let mut entry = serde_json::Map::new();
+        entry.insert("block".into(), json!(i + 1));
+        entry.insert(
+            "order".into(),
+            json!(order.iter().map(|r| r.key()).collect::<Vec<_>>()),
+        );
+        let mut line = Vec::new();
+        for row in order {
+            if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                break 'blocks;
+            }
+            if row == Row::Cyclictest && cyclic_err.is_some() {
+                crate::progress::runs_done(&bar);
+                continue;
+            }
+            crate::progress::runs_step(&bar, &format!("block {}/{blocks}: {}", i + 1, row.key()));
+            let before = StealMark::now(a.cpu);
+            let figures = match row {
+                Row::Empty => {
+                    let first = empty.rt.is_none();
+                    let p = empty.add(run_empty(a, per_block)?)?;
+                    if first {
+                        if let Some(rt) = &empty.rt {
+                            note(format!("real-time: {rt}"));
+                        }
+                    }
+                    Some(p)
+                }
+                Row::Full => {
+                    let run = run_sil_probed(
+                        &full_scenario,
+                        |c| c.mode = op5650_emu::EmuMode::Realtime,
+                        exec_config(a),
+                        other_cpu(a.cpu),
+                        &a.out.join("full-cycle"),
+                        true,
+                        None,
+                    )?;
+                    let p = full_wake(&run);
+                    full.push(run);
+                    Some(p)
+                }
+                Row::Cyclictest => match run_cyclictest(a, per_block, &a.out) {
+                    Ok(r) => {
+                        cyclic.add(&r);
+                        Some(r.stats)
+                    }
+                    Err(e) => {
+                        note(format!("cyclictest could not run: {e}"));
+                        cyclic_err = Some(e);
+                        None
+                    }
+                },
+            };
+            let mut v = figures.as_ref().map_or(json!({}), block_figures);
+            if let (Some(o), serde_json::Value::Object(st)) =
+                (v.as_object_mut(), before.since(&StealMark::now(a.cpu)))
+            {
+                o.extend(st);
+            }
+            if let Some(p) = figures {
+                line.push(format!(
+                    "{} p99.9 {:.1} max {:.1}",
+                    row.key(),
+                    p.p999_us,
+                    p.max_us
+                ));
+            }
+            entry.insert(row.key().into(), v);
+            crate::progress::runs_done(&bar);
+        }
+        let steal = block_start.since(&StealMark::now(a.cpu));
+        let steal_txt = steal["steal"]["steal_ms"].as_f64().map_or(
+            "steal unknown (no /proc/stat)".into(),
+            |ms| {
+                format!(
+                    "steal {ms:.0} ms ({:.2} % of CPU time; CPU {}: {:.0} ms)",
+                    100.0 * steal["steal"]["share"].as_f64().unwrap_or(0.0),
+                    a.cpu,
+                    steal["steal_cpu"]["steal_ms"].as_f64().unwrap_or(f64::NAN)
+                )
+            },
+        );
         note(format!(
-            "full paper cycle: firmware ⇄ op5650-emu (realtime, CPU {})",
-            other_cpu(a.cpu)
+            "block {}/{blocks} (µs): {}; {steal_txt}",
+            i + 1,
+            line.join(", ")
         ));
-        crate::progress::runs_step(&bar, "full paper cycle");
-        let rate = 1e6 / f64::from(a.period_us);
-        let s = paper_at(rate, cycles as f64 / rate).context("the full cycle's scenario")?;
-        let run = run_sil_probed(
-            &s,
-            |c| c.mode = op5650_emu::EmuMode::Realtime,
-            exec_config(a),
-            other_cpu(a.cpu),
-            &a.out.join("full-cycle"),
-            true,
-            None,
-        )?;
-        crate::progress::runs_done(&bar);
-        Some(run)
-    };
-
-    let cyclic = if a.vs_cyclictest {
-        note(format!(
-            "cyclictest: {cycles} loops of {} µs on CPU {}",
-            a.period_us, a.cpu
-        ));
-        crate::progress::runs_step(&bar, "cyclictest");
-        let c = run_cyclictest(a, cycles, &a.out);
-        crate::progress::runs_done(&bar);
-        Some(c)
-    } else {
-        None
-    };
+        if let serde_json::Value::Object(st) = steal {
+            entry.extend(st);
+        }
+        per_block_json.push(serde_json::Value::Object(entry));
+    }
     crate::progress::finish(bar);
+    let steal_total = start.since(&StealMark::now(a.cpu));
     drop(load);
     let load_after = loadavg();
 
     // Report.
-    let full_json = full.as_ref().map(|f| full_json(f, a.period_us));
+    let wake = Percentiles::of_hdr(&empty.wake);
+    let compute = Percentiles::of_hdr(&empty.compute);
+    let jit = Percentiles::of_hdr(&empty.jitter);
+    let bursts = empty.bursts.unwrap_or_else(|| Bursts::of(&[], 0));
+    let full_json = (!full.is_empty()).then(|| full_json(&full, a.period_us));
+    let full_starts: Vec<u64> = full.iter().flat_map(|f| f.starts.iter().copied()).collect();
     let mut lines = vec![header_row("wake-up latency (start − deadline)")];
     lines.push(wake.row("resync, empty cycle"));
-    if let Some(f) = &full {
-        if let Some(t) = &f.summary.timing {
-            let g = |k: &str| t.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-            lines.push(format!(
-                "{:<34} {:>9.2} {:>9.2} {:>9.2} {:>9.1} {:>9}",
-                "resync, full paper cycle",
-                g("wake_p50_us"),
-                g("wake_p99_us"),
-                g("wake_p999_us"),
-                g("wake_max_us"),
-                t.get("cycles").and_then(|v| v.as_u64()).unwrap_or(0)
-            ));
-        }
+    if let Some(j) = &full_json {
+        let g = |k: &str| j["wake"][k].as_f64().unwrap_or(f64::NAN);
+        lines.push(format!(
+            "{:<34} {:>9.2} {:>9.2} {:>9.2} {:>9.1} {:>9}",
+            "resync, full paper cycle",
+            g("p50_us"),
+            g("p99_us"),
+            g("p999_us"),
+            g("max_us"),
+            j["wake"]["samples"].as_u64().unwrap_or(0)
+        ));
     }
-    let (cyclic_json, cyclic_err) = match &cyclic {
-        Some(Ok(c)) => {
-            lines.push(c.stats.row("cyclictest"));
-            (Some(c.stats), None)
-        }
-        Some(Err(e)) => {
-            eprintln!("cyclictest could not run: {e}");
-            (None, Some(e.clone()))
-        }
-        None => (None, None),
-    };
+    let cyclic_json = (!cyclic.is_empty()).then(|| cyclic.stats());
+    if let Some(c) = &cyclic_json {
+        lines.push(c.row("cyclictest"));
+    }
     let full_p99 = full_json
         .as_ref()
         .and_then(|j| j["wake"]["p99_us"].as_f64())
@@ -249,19 +460,18 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     let ratio_p99_full = cyclic_json.and_then(|c| ratio(full_p99, c.p99_us));
     lines.push(String::new());
     lines.push(header_row("resync, empty cycle"));
-    lines.push(empty.compute.row("compute time"));
-    lines.push(empty.jitter.row("period jitter"));
-    let b = &empty.bursts;
+    lines.push(compute.row("compute time"));
+    lines.push(jit.row("period jitter"));
     lines.push(format!(
         "overruns {}, largest skip {}; start intervals {:.2} ..= {:.1} µs (period {} µs); \
          short (< period/2) {}, longest run of short {} (≥ 2 = a burst)",
         empty.overruns,
         empty.max_skipped,
-        b.min_interval_us,
-        b.max_interval_us,
+        bursts.min_interval_us,
+        bursts.max_interval_us,
         a.period_us,
-        b.short_intervals,
-        b.longest_run_of_short
+        bursts.short_intervals,
+        bursts.longest_run_of_short
     ));
     if let Some(j) = &full_json {
         lines.push(String::new());
@@ -285,6 +495,21 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
             ratio_p99_full.map_or("-".into(), |r| format!("{r:.3}")),
         ));
     }
+    lines.push(steal_total["steal"]["steal_ms"].as_f64().map_or(
+        "host steal time: unknown (no /proc/stat)".into(),
+        |ms| {
+            format!(
+                "host steal time over the {} blocks: {ms:.0} ms ({:.2} % of CPU time; CPU \
+                     {}: {:.0} ms); per block and row in jitter.json `per_block`",
+                per_block_json.len(),
+                100.0 * steal_total["steal"]["share"].as_f64().unwrap_or(0.0),
+                a.cpu,
+                steal_total["steal_cpu"]["steal_ms"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN)
+            )
+        },
+    ));
     for l in &lines {
         outln!("{l}")?;
     }
@@ -293,6 +518,10 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
         "period_us": a.period_us,
         "duration_s": a.duration,
         "cycles_requested": cycles,
+        "block_s": a.block_s,
+        "blocks": blocks,
+        "blocks_run": per_block_json.len(),
+        "cycles_per_block": per_block,
         "cpu": a.cpu,
         "priority": a.priority,
         "spin_us": empty.spin_us,
@@ -304,39 +533,41 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
         "resync": {
             "p50_us": wake.p50_us, "p99_us": wake.p99_us, "p999_us": wake.p999_us,
             "max_us": wake.max_us, "samples": wake.samples,
-            "compute": empty.compute,
-            "jitter": empty.jitter,
+            "compute": compute,
+            "jitter": jit,
             "overruns": empty.overruns,
             "max_skipped": empty.max_skipped,
-            "bursts": empty.bursts,
+            "bursts": bursts,
         },
         "resync_full": full_json,
         "cyclictest": cyclic_json,
-        "cyclictest_cmdline": cyclic.as_ref().and_then(|c| c.as_ref().ok()).map(|c| c.cmdline.clone()),
+        "cyclictest_cmdline": (!cyclic.is_empty()).then(|| cyclic.cmdline.clone()),
         "cyclictest_error": cyclic_err,
         "ratio_p99": ratio_p99,
         "ratio_p999": ratio_p999,
         "ratio_p99_full": ratio_p99_full,
+        "steal": steal_total["steal"],
+        "steal_cpu": steal_total["steal_cpu"],
+        "per_block": per_block_json,
     });
     let path = a.out.join("jitter.json");
     std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
-    let ct = cyclic.as_ref().and_then(|c| c.as_ref().ok());
     let mut wake_curves = vec![Curve {
         label: format!("resync, empty cycle (p99 {:.2} µs)", wake.p99_us),
         bins: bin_hdr(&empty.wake),
     }];
-    if let Some(c) = ct {
+    if let Some(c) = &cyclic_json {
         wake_curves.push(Curve {
-            label: format!("cyclictest (p99 {:.0} µs)", c.stats.p99_us),
-            bins: bin_us_buckets(&c.buckets),
+            label: format!("cyclictest (p99 {:.0} µs)", c.p99_us),
+            bins: bin_us_buckets(&cyclic.buckets()),
         });
     }
     let mut jitter_curves = vec![Curve {
-        label: format!("resync, empty cycle (p99 {:.2} µs)", empty.jitter.p99_us),
-        bins: bin_hdr(&empty.jitter_hist),
+        label: format!("resync, empty cycle (p99 {:.2} µs)", jit.p99_us),
+        bins: bin_hdr(&empty.jitter),
     }];
-    if let Some(f) = &full {
-        let h = hist_of(&interval_errors(&f.starts, a.period_us));
+    if !full.is_empty() {
+        let h = hist_of(&interval_errors(&full_starts, a.period_us));
         jitter_curves.push(Curve {
             label: format!(
                 "resync, full paper cycle (p99 {:.2} µs)",
@@ -386,25 +617,54 @@ fn interval_errors(starts: &[u64], period_us: u32) -> Vec<u64> {
         .collect()
 }
 
-fn full_json(f: &SilRun, period_us: u32) -> serde_json::Value {
-    let t = f.summary.timing.clone().unwrap_or_default();
-    let g = |k: &str| t.get(k).cloned().unwrap_or(serde_json::Value::Null);
-    let jit = Percentiles::of_hdr(&hist_of(&interval_errors(&f.starts, period_us)));
-    let bursts = Bursts::of(&f.starts, u64::from(period_us) * 1000);
+/// The full cycle's runs of every block: wake-up latency as the worst block's percentiles (a
+/// block is a separate firmware run whose summary holds percentiles, not its histogram), the
+/// maximum and the samples over every block; period jitter and bursts from every block's start
+/// times; compute as the worst block's; counters summed; the emulator and link of the last.
+fn full_json(runs: &[SilRun], period_us: u32) -> serde_json::Value {
+    let timing: Vec<serde_json::Value> = runs
+        .iter()
+        .map(|f| f.summary.timing.clone().unwrap_or_default())
+        .collect();
+    let worst = |k: &str| {
+        timing
+            .iter()
+            .filter_map(|t| t.get(k).and_then(|v| v.as_f64()))
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
+    };
+    let sum = |k: &str| {
+        timing
+            .iter()
+            .filter_map(|t| t.get(k).and_then(|v| v.as_u64()))
+            .sum::<u64>()
+    };
+    let errors: Vec<u64> = runs
+        .iter()
+        .flat_map(|f| interval_errors(&f.starts, period_us))
+        .collect();
+    let jit = Percentiles::of_hdr(&hist_of(&errors));
+    let bursts = runs
+        .iter()
+        .map(|f| Bursts::of(&f.starts, u64::from(period_us) * 1000))
+        .reduce(Bursts::merge);
+    let last = runs.last();
     json!({
+        "blocks": runs.len(),
         "wake": {
-            "p50_us": g("wake_p50_us"), "p99_us": g("wake_p99_us"),
-            "p999_us": g("wake_p999_us"), "max_us": g("wake_max_us"), "samples": g("cycles"),
+            "p50_us": worst("wake_p50_us"), "p99_us": worst("wake_p99_us"),
+            "p999_us": worst("wake_p999_us"), "max_us": worst("wake_max_us"),
+            "samples": sum("cycles"),
+            "of": "the worst block's percentiles; max and samples over every block",
         },
-        "compute": { "p99_us": g("cycle_p99_us"), "max_us": g("cycle_max_us") },
+        "compute": { "p99_us": worst("cycle_p99_us"), "max_us": worst("cycle_max_us") },
         "jitter": jit,
-        "executor_jitter_p99_us": g("jitter_p99_us"),
-        "overruns": g("overruns"),
+        "executor_jitter_p99_us": worst("jitter_p99_us"),
+        "overruns": sum("overruns"),
         "bursts": bursts,
-        "law_steps": f.summary.steps,
-        "diverged": f.summary.diverged,
-        "emulator": f.emu,
-        "link": f.summary.link.as_ref().map(|l| l["cycles"].clone()),
+        "law_steps": runs.iter().map(|f| f.summary.steps).sum::<u64>(),
+        "diverged": runs.iter().any(|f| f.summary.diverged),
+        "emulator": last.map(|f| f.emu.clone()),
+        "link": last.and_then(|f| f.summary.link.as_ref()).map(|l| l["cycles"].clone()),
     })
 }
 
@@ -416,5 +676,44 @@ mod tests {
     fn interval_errors_fold_skips() {
         let e = interval_errors(&[1_000_100, 999_000, 2_000_050], 1000);
         assert_eq!(e, vec![100, 1000, 50]);
+    }
+
+    #[test]
+    fn the_rows_rotate_from_block_to_block() {
+        use Row::*;
+        let rows = [Empty, Full, Cyclictest];
+        assert_eq!(block_order(0, &rows), vec![Empty, Full, Cyclictest]);
+        assert_eq!(block_order(1, &rows), vec![Full, Cyclictest, Empty]);
+        assert_eq!(block_order(2, &rows), vec![Cyclictest, Empty, Full]);
+        assert_eq!(block_order(3, &rows), block_order(0, &rows));
+        // Every block runs every row once.
+        for b in 0..6 {
+            let mut o = block_order(b, &[Empty, Cyclictest]);
+            assert_eq!(o.len(), 2);
+            o.dedup();
+            assert_eq!(o.len(), 2);
+        }
+        assert_eq!(block_order(5, &[Empty]), vec![Empty]);
+    }
+
+    #[test]
+    fn a_run_splits_into_blocks_of_about_block_s() {
+        // 30 s at 1 kHz in 2 s blocks: 15 blocks of 2000 cycles.
+        assert_eq!(blocks_of(30_000, 1000, 2.0), (15, 2000));
+        // Shorter than one block: one block of the whole run.
+        assert_eq!(blocks_of(200, 1000, 2.0), (1, 200));
+        // Not a whole number of blocks: every block a little longer, none left over.
+        let (b, per) = blocks_of(25_000, 1000, 2.0);
+        assert_eq!(b, 13);
+        assert!(b * per >= 25_000 && (b - 1) * per < 25_000);
+    }
+
+    #[test]
+    fn bursts_of_two_runs_add_up() {
+        let a = Bursts::of(&[1000, 100, 100, 1000], 1000);
+        let b = Bursts::of(&[100, 900, 2000], 1000);
+        let m = a.merge(b);
+        assert_eq!((m.short_intervals, m.longest_run_of_short), (3, 2));
+        assert_eq!((m.min_interval_us, m.max_interval_us), (0.1, 2.0));
     }
 }

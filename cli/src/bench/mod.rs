@@ -8,9 +8,10 @@
 //!   [`crate::cmd::hil::run_firmware_with`], the function `resync run` calls, with the
 //!   real [`controller::firmware::FirmwareCycle`] exchanging UDP frames with an `op5650-emu` in
 //!   realtime mode on the other core (as `resync sil` runs it) — and, with `--vs-cyclictest`,
-//!   Debian's cyclictest with the same period, priority, core, mlockall and number of loops.
-//!   Wake-up latency is `cycle start − deadline` for resync and cyclictest's own latency
-//!   (`wake − programmed expiry`): the same quantity.
+//!   Debian's cyclictest with the same period, priority, core, mlockall and number of loops,
+//!   the three interleaved in blocks (`--block-s`) with the host's steal time (`/proc/stat`)
+//!   read around each run. Wake-up latency is `cycle start − deadline` for resync and
+//!   cyclictest's own latency (`wake − programmed expiry`): the same quantity.
 //! - **rtt**: the controller ⇄ `op5650-emu` round trip measured by the firmware itself through
 //!   the plant's `echo_seq` slot, one round trip per period as in a real run: the firmware
 //!   ([`crate::cmd::hil::run_firmware_with`], executor in periodic mode) against the emulator
@@ -72,9 +73,16 @@ pub struct JitterArgs {
     /// Loop period, µs (the full cycle needs a whole multiple of the plant step, 50 µs).
     #[arg(long, default_value_t = 1000)]
     pub period_us: u32,
-    /// Length of each measured run, s (empty cycle, full cycle, cyclictest: one after another).
+    /// Length of each measured row, s (empty cycle, full cycle, cyclictest), run in blocks of
+    /// --block-s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
     pub duration: f64,
+    /// Length of a block, s: the rows run interleaved, a block of each in turn (the order
+    /// rotating from block to block), so a hiccup of a shared or virtual host lands on every
+    /// row alike; the host's steal time (`/proc/stat`) is reported per block and row. Each
+    /// block of the full cycle is a fresh firmware run.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
+    pub block_s: f64,
     /// Keep CPUs busy during the runs (SCHED_OTHER busy loops, started and stopped here).
     /// Default: every CPU but the measured one; see --load-cpus.
     #[arg(long)]
