@@ -3,6 +3,7 @@
 //! closed or full standard output. Every wait is on an event (a file's rows, the process's
 //! exit), with a generous timeout, never on a sleep being long enough.
 
+use std::io::Write;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -264,14 +265,22 @@ fn a_full_or_closed_stdout_is_an_error_not_a_panic() {
     let err = text(&o.stderr);
     assert!(err.contains("writing to standard output"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    // A reader that went away: quiet, 141 (as SIGPIPE would end a C program).
-    let mut child = resync()
-        .args(["opal-map"])
+    // A reader that went away: quiet, 141 (as SIGPIPE would end a C program). The shell
+    // starts resync only once the pipe's reader is gone (it waits for a line on stdin), so
+    // resync cannot have written into the pipe's buffer before.
+    let mut child = Command::new("sh")
+        .args([
+            "-c",
+            "read _ && exec \"$0\" opal-map",
+            env!("CARGO_BIN_EXE_resync"),
+        ])
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     drop(child.stdout.take());
+    child.stdin.take().unwrap().write_all(b"go\n").unwrap();
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(141));
     assert!(o.stderr.is_empty(), "{}", text(&o.stderr));

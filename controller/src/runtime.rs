@@ -224,6 +224,7 @@ where
     let joined = handle.join().map_err(|_| RuntimeError::Panicked("RT"));
     // Wake the watcher (the cycle has stopped) and learn whether it stopped the cycle.
     rt_stop.store(true, Ordering::SeqCst);
+    watcher.thread().unpark();
     let run_end = watcher
         .join()
         .map_err(|_| RuntimeError::Panicked("stop watcher"))?;
@@ -262,7 +263,8 @@ where
 
 /// The RT thread's stop flag and the thread that sets it: when the caller's `stop` is set
 /// (Interrupted) or at `deadline` (WallTime). The thread returns once the flag is set, by it
-/// or by the caller after the cycle stopped (Finished). Polls every 5 ms, off the RT path.
+/// or by the caller after the cycle stopped (Finished; the caller unparks it, so the run
+/// returns without waiting out a poll). Polls every 5 ms, off the RT path.
 fn spawn_stop_watcher(
     stop: &'static AtomicBool,
     deadline: Option<std::time::Instant>,
@@ -290,7 +292,7 @@ fn spawn_stop_watcher(
                     why
                 };
             }
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::park_timeout(Duration::from_millis(5));
         })?;
     Ok((rt_stop, handle))
 }

@@ -98,7 +98,6 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     // fresh plant (t_sim near 0), after the FailSafe and 50 ms (recover_after) before Normal.
     let f = std::fs::File::open(dir.path().join("session.rec")).unwrap();
     let reader = RecordReader::new(std::io::BufReader::new(f)).unwrap();
-    let start = reader.header().start_mono_ns as f64 * 1e-9;
     let mut values = [0f64; 64];
     let mut last: Option<(u32, f64)> = None;
     let mut restarts = vec![];
@@ -110,7 +109,9 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
         if e.direction != Direction::PlantToController {
             continue;
         }
-        let t = start + e.t_ns as f64 * 1e-9;
+        // ns since the record's `start_mono_ns`, the run's start: the origin of the summary's
+        // watchdog times too.
+        let t = e.t_ns as f64 * 1e-9;
         let seq = h.seq.unwrap();
         if let Some((prev, prev_t)) = last {
             gap = gap.max(t - prev_t);
