@@ -4,9 +4,13 @@
 
 #![deny(unsafe_code)]
 
+#[macro_use]
+pub mod exit;
 pub mod bench;
 pub mod cmd;
+pub mod inject;
 pub mod plot;
+pub mod progress;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -6,6 +6,7 @@
 
 use crate::report::{DgRow, Recorder, Series, StepRow, Summary};
 use crate::scenario::Scenario;
+use anyhow::Context;
 use controller::law::Law;
 use hil_bridge::signals::DgMeasurement as Measurement;
 use hil_bridge::signals::MAX_DG;
@@ -47,7 +48,7 @@ pub struct SimOutcome {
 }
 
 /// Runs the scenario, writing `timeseries.csv` and `summary.json` into `out`. `progress`
-/// draws a bar (the caller decides whether stderr is a terminal).
+/// draws a bar when stderr is a terminal (`crate::progress`).
 pub fn run(s: &Scenario, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
     run_faulty(s, out, progress, ActuationFaults::default())
 }
@@ -74,34 +75,27 @@ pub fn run_faulty(
     let h = s.period_s();
     let steps = s.steps();
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
-    let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)?;
+    crate::report::prepare_out_dir(out)?;
+    let mut rec = Recorder::create(out, &m_p, &s.report, s.duration_s, steps)
+        .with_context(|| format!("cannot create {}", out.join("timeseries.csv").display()))?;
 
     let mut meas = vec![plant_model::DgMeasurement::default(); n];
     let mut law_in = vec![Measurement::default(); n];
     let mut rates = vec![(0.0, 0.0); n];
     let mut mu = vec![(0.0, 0.0); n];
-    let mut summary = Summary {
-        law: format!("{:?}", s.law.kind).to_lowercase(),
-        attack: s.attack_label(),
-        discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
-        rate_hz: s.rate_hz,
-        duration_s: s.duration_s,
-        ..Summary::default()
-    };
-    let bar = progress.then(|| {
-        let b = indicatif::ProgressBar::new(steps);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} sim t={msg} [{bar:40}] {percent}% eta {eta}",
-            )
-            .expect("static template")
-            .progress_chars("=> "),
-        );
-        b
-    });
+    let mut summary = Summary::start(s);
+    // SIGINT/SIGTERM (once `cmd::sim` installed the handlers): stop after the step in hand.
+    let stop = controller::rtsys::shutdown_flag();
+    let bar = progress
+        .then(|| crate::progress::bar("sim", steps))
+        .flatten();
     let wall = Instant::now();
     for k in 0..steps {
         let t = k as f64 * h;
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            summary.interrupted = true;
+            break;
+        }
         plant.measure(&mut meas);
         if let Some(d) = s
             .report
@@ -130,14 +124,14 @@ pub fn run_faulty(
         if let Some(e) = r.authority {
             summary.authority_exceeded.push(e);
         }
-        summary.nonfinite_events += r.nonfinite as u64;
+        summary.nonfinite_law_values += r.nonfinite as u64;
         attack.eval(t, &mut mu);
         let mut row = StepRow::new(t, n);
         for i in 0..n {
             row.dg[i] = DgRow::new(&law_in[i], law.output(i), mu[i]);
         }
         if !rec.record(&row)? {
-            summary.nonfinite_events += 1;
+            summary.nonfinite_frames += 1;
             summary.diverged = true;
             summary.diverged_reason =
                 Some("a non-finite value appeared in the controller step".into());
@@ -151,16 +145,9 @@ pub fn run_faulty(
             summary.diverged_at_s = Some(t + h);
             break;
         }
-        if let Some(b) = &bar {
-            if k % 1000 == 0 {
-                b.set_position(k);
-                b.set_message(format!("{t:.1}s"));
-            }
-        }
+        crate::progress::update(&bar, k, t);
     }
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
+    crate::progress::finish(bar);
     let elapsed = wall.elapsed().as_secs_f64();
     summary.plant_saturation_events = plant.saturation_events();
     let simulated = rec.rows() as f64 * h;
@@ -184,6 +171,13 @@ pub fn run_faulty(
         summary.containment_error_v = if ev.is_finite() { ev } else { 0.0 };
     }
     let series = rec.finish(&mut summary)?;
+    summary.covered_s = summary.steps as f64 * h;
+    if summary.interrupted {
+        summary.warn(format!(
+            "interrupted after {:.3} s of {} s",
+            summary.covered_s, s.duration_s
+        ));
+    }
     summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
     crate::report::write_summary(out, &summary)?;
     Ok(SimOutcome { summary, series })

@@ -182,13 +182,21 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         (0.549..=0.75).contains(&longest),
         "the law's longest pause was {longest} s"
     );
-    assert_eq!(r.summary.nonfinite_events, 0);
+    assert_eq!(r.summary.nonfinite_law_values, 0);
+    assert_eq!(r.summary.nonfinite_frames, 0);
     let j = summary_json(dir.path());
     // The plant's first frame after the cut echoes the last frame it took before it: ours,
     // 500 frames ago, and accepted.
     assert_eq!(u(&j["link"]["cycles"]["foreign_echoes"]), 0);
     let f = &j["link"]["faults"];
-    let t0 = u(&f["t0_ns"]) as f64 * 1e-9;
+    // The injector's clock is CLOCK_MONOTONIC; the transitions are relative to the run's start,
+    // the record's time origin.
+    let rec = std::fs::File::open(dir.path().join("session.rec")).unwrap();
+    let start = controller::record::RecordReader::new(std::io::BufReader::new(rec))
+        .unwrap()
+        .header()
+        .start_mono_ns;
+    let t0 = (u(&f["t0_ns"]) - start) as f64 * 1e-9;
     let (cut0, cut1) = (t0 + 8.0, t0 + 8.5);
     // Both directions were cut (about 500 datagrams each; how many exactly depends on how
     // often the cycle ran in the window), and no plant frame reached the cycle inside it.
@@ -250,13 +258,13 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
     // Fail-safe frames in the record: zero rates, mode 2, during the fail-safe state.
     let f = std::fs::File::open(dir.path().join("session.rec")).unwrap();
     let reader = RecordReader::new(std::io::BufReader::new(f)).unwrap();
-    let start = reader.header().start_mono_ns as f64 * 1e-9;
     let mut values = [0f64; 64];
     let mut failsafe_frames = 0;
     for e in reader {
         let e = e.unwrap();
         let h = Format::OpalAsyncIp.decode(&e.bytes, &mut values).unwrap();
-        let at = start + e.t_ns as f64 * 1e-9;
+        // Since the run's start, as the transitions' times.
+        let at = e.t_ns as f64 * 1e-9;
         assert!(
             e.direction == Direction::ControllerToPlant || at < cut0 || at >= cut1,
             "a plant frame at {at} inside the cut"

@@ -167,11 +167,20 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let mut on = SilRtt::new();
     let mut after = SilRtt::new();
     let mut per_block_p99 = Vec::new();
+    let bar = crate::progress::runs("bench rtt", blocks * 3);
     for i in 0..blocks {
         let mut p99 = [0.0f64; 3];
         // The rows rotate within each block, so none always follows the same one.
         for j in 0..3 {
             let row = (i + j) % 3;
+            crate::progress::runs_step(
+                &bar,
+                &format!(
+                    "block {}/{blocks}: {}",
+                    i + 1,
+                    ["ping-pong", "on receipt", "after the step"][row as usize]
+                ),
+            );
             p99[row as usize] = match row {
                 0 => {
                     let r = ping_pong(&PingPong {
@@ -188,7 +197,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
                     base_no_reply += r.no_reply;
                     base_overruns += r.overruns;
                     if rt_base.is_none() {
-                        eprintln!("real-time: {}", r.rt);
+                        crate::progress::note(&bar, &format!("real-time: {}", r.rt));
                     }
                     rt_base = Some(r.rt);
                     Percentiles::of_hdr(&r.hist).p99_us
@@ -206,19 +215,25 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
                     after.add(r, warm)?
                 }
             };
+            crate::progress::runs_done(&bar);
         }
-        eprintln!(
-            "block {}/{blocks}: p99 ping-pong {:.2} µs, on receipt {:.2} µs, after the step {:.2} µs",
-            i + 1,
-            p99[0],
-            p99[1],
-            p99[2]
+        crate::progress::note(
+            &bar,
+            &format!(
+                "block {}/{blocks}: p99 ping-pong {:.2} µs, on receipt {:.2} µs, after the step \
+                 {:.2} µs",
+                i + 1,
+                p99[0],
+                p99[1],
+                p99[2]
+            ),
         );
         per_block_p99.push(json!({
             "baseline": p99[0], "sil": p99[1], "sil_after_step": p99[2],
             "ratio": ratio(p99[1], p99[0]),
         }));
     }
+    crate::progress::finish(bar);
     let load_after = loadavg();
 
     // The emulator's compute per frame: one period of plant time, timed here on its core.
@@ -230,14 +245,14 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
     let p = Percentiles::of_hdr(&on.pre_send);
     let ca = Percentiles::of_hdr(&after.echo);
     let wa = Percentiles::of_hdr(&after.wire);
-    println!("{}", header_row(&format!("round trip, {} Hz", a.rate_hz)));
-    println!("{}", b.row("UDP ping-pong (baseline)"));
-    println!("{}", c.row("SIL, reply on receipt (echo)"));
-    println!("{}", w.row("  from the actual send"));
-    println!("{}", p.row("  cycle start → send"));
-    println!("{}", ca.row("SIL, reply after the step (echo)"));
-    println!("{}", wa.row("  from the actual send"));
-    println!("{}", plant_cost.row("emulator: plant, one period"));
+    outln!("{}", header_row(&format!("round trip, {} Hz", a.rate_hz)))?;
+    outln!("{}", b.row("UDP ping-pong (baseline)"))?;
+    outln!("{}", c.row("SIL, reply on receipt (echo)"))?;
+    outln!("{}", w.row("  from the actual send"))?;
+    outln!("{}", p.row("  cycle start → send"))?;
+    outln!("{}", ca.row("SIL, reply after the step (echo)"))?;
+    outln!("{}", wa.row("  from the actual send"))?;
+    outln!("{}", plant_cost.row("emulator: plant, one period"))?;
     let fmt = |r: Option<f64>| r.map_or("-".into(), |r| format!("{r:.3}"));
     let (r50, r99, r999) = (
         ratio(c.p50_us, b.p50_us),
@@ -250,20 +265,20 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         ratio(ca.p99_us, b.p99_us),
         ratio(wa.p99_us, b.p99_us),
     );
-    println!(
+    outln!(
         "ratio SIL (on receipt) / baseline: p50 {}, p99 {}, p99.9 {} (from the actual send: p99 {})",
         fmt(r50),
         fmt(r99),
         fmt(r999),
         fmt(w99)
-    );
-    println!(
+    )?;
+    outln!(
         "ratio SIL (after the step) / baseline: p50 {}, p99 {} (from the actual send: p99 {})",
         fmt(ra50),
         fmt(ra99),
         fmt(wa99)
-    );
-    println!(
+    )?;
+    outln!(
         "no reply within {} µs: baseline {base_no_reply}, on receipt {}, after the step {}; \
          overruns: baseline {base_overruns}, on receipt {}, after the step {}",
         wait_ns / 1000,
@@ -271,7 +286,7 @@ pub fn rtt(a: &RttArgs) -> anyhow::Result<()> {
         after.no_reply,
         on.overruns,
         after.overruns,
-    );
+    )?;
     let doc = json!({
         "method": "one round trip per period on every row (the controller side is the executor \
                    of `resync run` in periodic mode), the three rows interleaved in blocks; \

@@ -3,6 +3,8 @@
 //! `resync opal-map`. Both runs drive the same firmware cycle through [`controller::runtime::run`].
 
 use crate::cmd::sim::ScenarioArgs;
+use crate::exit::Status;
+use crate::inject::ControllerAttack;
 use crate::report::{self, Recorder, StepRow, Summary};
 use crate::scenario::Scenario;
 use anyhow::Context;
@@ -17,7 +19,7 @@ use hil_bridge::link::{Link, LinkConfig, Transport};
 use hil_bridge::signals::MAX_DG;
 use hil_bridge::wire::Format;
 use plant_model::actuation::ActuationFaults;
-use plant_model::attack::Attack;
+use plant_model::attack::{Attack, AttackSite};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -66,13 +68,31 @@ pub struct RunArgs {
     /// Override `[link].remote`.
     #[arg(long)]
     pub remote: Option<SocketAddr>,
-    /// Run this long, s (default: the scenario's duration).
-    #[arg(long)]
+    /// Run this long, s of plant time (default: the scenario's duration).
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
     pub duration: Option<f64>,
+    /// Wall-clock grace, s: the run also ends at duration + grace of wall time, whatever the
+    /// plant did (a silent plant advances no plant time).
+    #[arg(long, default_value_t = DEFAULT_GRACE_S, allow_negative_numbers = true, value_parser = non_negative_secs)]
+    pub grace: f64,
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
     #[arg(long)]
     pub require_rt: bool,
+}
+
+/// `--grace`: a finite number of seconds ≥ 0.
+fn non_negative_secs(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        Ok(_) => Err("must be a finite number of seconds ≥ 0".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// The wall limit of a run of `duration_s` with `grace_s`.
+fn wall_limit(duration_s: f64, grace_s: f64) -> Option<Duration> {
+    Duration::try_from_secs_f64(duration_s + grace_s).ok()
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -93,10 +113,15 @@ pub(crate) struct RunSink {
     pub(crate) transitions: Vec<controller::watchdog::Transition>,
     /// Records taken so far, for a caller that waits for the logger to catch up (replay).
     pub(crate) consumed: Option<Arc<std::sync::atomic::AtomicU64>>,
-    /// The scenario's attack, for the μ columns (eq 5+): the firmware sends the law's rates,
-    /// the plant adds μ; the row reports the μ of its time.
+    /// The scenario's attack, for the μ columns (eq 5+): the firmware's rates plus μ (added by
+    /// the plant, or by [`ControllerAttack`]) reach the actuator; the row reports the μ of its
+    /// time.
     pub(crate) attack: Attack,
     pub(crate) mu: [(f64, f64); MAX_DG],
+    /// The run's progress bar (a terminal only), moved by the steps as they are logged.
+    pub(crate) progress: Option<indicatif::ProgressBar>,
+    /// Steps logged so far (the bar's position).
+    pub(crate) steps_seen: u64,
 }
 
 impl RunSink {
@@ -113,6 +138,8 @@ impl RunSink {
             consumed: None,
             attack,
             mu: [(0.0, 0.0); MAX_DG],
+            progress: None,
+            steps_seen: 0,
         }
     }
 }
@@ -123,6 +150,8 @@ impl telemetry::Sink<Telemetry> for RunSink {
             Telemetry::Step(step) => {
                 self.attack.eval(step.t, &mut self.mu[..step.n]);
                 let row = StepRow::from_firmware(&step, &self.mu);
+                crate::progress::update(&self.progress, self.steps_seen, step.t);
+                self.steps_seen += 1;
                 self.recorder.record(&row).map(|_| ())
             }
             Telemetry::Datagram(d) => self.writer.write(&d),
@@ -148,7 +177,17 @@ pub struct RunSetup {
     pub clocking: Clocking,
     pub out: PathBuf,
     pub steps: u64,
+    /// End on wall time after this long (`None`: on the plant's duration alone).
+    pub wall_limit: Option<Duration>,
+    /// The label of the run's progress bar over its steps, drawn when stderr is a terminal
+    /// (`crate::progress`); `None`: no bar (a library caller, a bench's inner run).
+    pub progress: Option<&'static str>,
 }
+
+/// The wall-clock grace of `resync run` and realtime `resync sil` beyond the run's duration,
+/// s (default of `--grace`): a run whose plant is slow to start, pauses or never speaks ends
+/// at duration + grace of wall time.
+pub const DEFAULT_GRACE_S: f64 = 10.0;
 
 /// What a firmware run ends with.
 pub struct RunResult {
@@ -168,8 +207,33 @@ pub fn run_firmware(
 }
 
 /// [`run_firmware`] with the opened [`Link`] wrapped by `wrap` (a fault injector, say) before
-/// the cycle uses it.
+/// the cycle uses it. With `[attack] at = "controller"` the wrapped link is wrapped once more,
+/// in [`ControllerAttack`], which adds μ to the rates sent.
 pub fn run_firmware_with<T, F>(
+    s: &Scenario,
+    setup: RunSetup,
+    stop: &'static AtomicBool,
+    wrap: F,
+) -> anyhow::Result<RunResult>
+where
+    T: Transport + Send + 'static,
+    F: FnOnce(Link) -> T,
+{
+    match s.attack.at {
+        AttackSite::Plant => run_firmware_inner(s, setup, stop, wrap),
+        AttackSite::Controller => {
+            let n = s.graph.followers.len();
+            let plant = s.signals.plant_layout().clone();
+            let ctrl = s.signals.controller_layout().clone();
+            let attack = s.build_attack();
+            run_firmware_inner(s, setup, stop, move |link| {
+                ControllerAttack::new(wrap(link), attack, plant, ctrl, n)
+            })
+        }
+    }
+}
+
+fn run_firmware_inner<T, F>(
     s: &Scenario,
     setup: RunSetup,
     stop: &'static AtomicBool,
@@ -182,10 +246,18 @@ where
     let n = s.graph.followers.len();
     let period = Nanos::from_secs_f64(s.period_s());
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
-    std::fs::create_dir_all(&setup.out)?;
-    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)?
+    report::prepare_out_dir(&setup.out)?;
+    let csv_path = setup.out.join("timeseries.csv");
+    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)
+        .with_context(|| format!("cannot create {}", csv_path.display()))?
         .carrying(s.signals.plant_layout());
-    let rec_file = std::io::BufWriter::new(std::fs::File::create(setup.out.join("session.rec"))?);
+    let rec_path = setup.out.join("session.rec");
+    let rec_file = std::io::BufWriter::new(
+        std::fs::File::create(&rec_path)
+            .with_context(|| format!("cannot create {}", rec_path.display()))?,
+    );
+    let mut summary = Summary::start(s);
+    let start_mono_ns = controller::rtsys::monotonic_ns();
     let rec_header = record::Header {
         format: setup.link.format.to_string(),
         n_dg: n as u16,
@@ -194,10 +266,15 @@ where
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0),
-        start_mono_ns: controller::rtsys::monotonic_ns(),
+        start_mono_ns,
     };
     let writer = RecordWriter::new(rec_file, &rec_header)?;
-    let sink = RunSink::new(recorder, writer, s.build_attack());
+    let sink = RunSink {
+        progress: setup
+            .progress
+            .and_then(|what| crate::progress::bar(what, setup.steps)),
+        ..RunSink::new(recorder, writer, s.build_attack())
+    };
     let runtime_setup = runtime::RunSetup {
         link: setup.link,
         executor: setup.executor,
@@ -208,6 +285,7 @@ where
         law: s.build_law(),
         envelope: s.report.envelope(),
         signals: s.signals.clone(),
+        wall_limit: setup.wall_limit,
     };
     let end = runtime::run(runtime_setup, sink, stop, wrap)?;
     let RunSink {
@@ -215,35 +293,71 @@ where
         writer,
         error,
         transitions: mut all_transitions,
+        progress,
         ..
     } = end.sink;
+    crate::progress::finish(progress);
     all_transitions.extend(end.late_transitions);
+    // Times relative to the run's start (the record's time origin), not since boot.
+    let since_start = |t: Nanos| Nanos(t.0.saturating_sub(start_mono_ns));
     let transitions: Vec<serde_json::Value> = all_transitions
         .iter()
-        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .map(|t| {
+            let rel = controller::watchdog::Transition {
+                t: since_start(t.t),
+                ..*t
+            };
+            serde_json::to_value(rel).unwrap_or_default()
+        })
+        .collect();
+    let stalls: Vec<controller::watchdog::StallEvent> = end
+        .stalls
+        .iter()
+        .map(|st| controller::watchdog::StallEvent {
+            t: since_start(st.t),
+            ..*st
+        })
         .collect();
     if let Some(e) = error {
-        return Err(e).context("writing the run's files");
+        return Err(e).context(format!(
+            "writing the run's files in {}",
+            setup.out.display()
+        ));
     }
     writer.finish()?;
     let counts = end.counts;
-    let mut summary = Summary {
-        law: format!("{:?}", s.law.kind).to_lowercase(),
-        attack: s.attack_label(),
-        discretisation: format!("{:?}", s.law.discretisation).to_lowercase(),
-        rate_hz: s.rate_hz,
-        duration_s: s.duration_s,
-        clamp_events: counts.clamp_events,
-        // Frames refused for a non-finite or out-of-range value; not those refused for a
-        // foreign echo (a finite frame that answers someone else).
-        nonfinite_events: counts.nonfinite_events + counts.frames_rejected - counts.foreign_echoes,
-        ..Summary::default()
-    };
+    summary.clamp_events = counts.clamp_events;
+    summary.nonfinite_law_values = counts.nonfinite_events;
+    // Frames refused for a non-finite or out-of-range value; not those refused for a
+    // foreign echo (a finite frame that answers someone else).
+    summary.nonfinite_frames = counts.frames_rejected - counts.foreign_echoes;
     if let Some(d) = end.diverged {
         summary.diverged = true;
         summary.diverged_reason = Some(d.to_string());
     }
+    summary.interrupted = end.end == runtime::RunEnd::Interrupted;
+    summary.wall_time_exceeded = end.end == runtime::RunEnd::WallTime;
+    summary.no_plant_frame = counts.frames_ok == 0;
     let series = recorder.finish(&mut summary)?;
+    summary.covered_s = summary.steps as f64 * s.period_s();
+    if summary.no_plant_frame {
+        summary.warn(format!(
+            "no plant frame arrived in {:.1} s of wall time: nothing was controlled",
+            end.elapsed_s
+        ));
+    }
+    if summary.interrupted {
+        summary.warn(format!(
+            "interrupted after {:.3} s of {} s",
+            summary.covered_s, s.duration_s
+        ));
+    }
+    if summary.wall_time_exceeded {
+        summary.warn(format!(
+            "ended on wall time ({:.1} s) with {:.3} s of {} s of plant time covered",
+            end.elapsed_s, summary.covered_s, s.duration_s
+        ));
+    }
     summary.clamp_saturated = summary.steps > 0 && summary.clamp_events >= summary.steps;
     summary.realtime_factor = if end.elapsed_s > 0.0 {
         summary.steps as f64 * s.period_s() / end.elapsed_s
@@ -259,7 +373,7 @@ where
     summary.watchdog = Some(serde_json::json!({
         "transitions": transitions,
         "counts": end.watchdog_counts,
-        "supervisor_stalls": end.stalls,
+        "supervisor_stalls": stalls,
     }));
     summary.timing = Some(serde_json::to_value(end.timing)?);
     report::write_summary(&setup.out, &summary)?;
@@ -275,7 +389,7 @@ pub(crate) fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 }
 
 /// `resync sil`.
-pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
+pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
     controller::rtsys::install_shutdown_signals()?;
@@ -284,7 +398,15 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let result = match actuation {
-        Some(act) => run_sil_lockstep_actuation(&s, &out, a.require_rt, act)?,
+        Some(act) => run_sil_inner(
+            &s,
+            SilMode::Lockstep,
+            &out,
+            a.require_rt,
+            None,
+            act,
+            Some("sil"),
+        )?,
         None => {
             let spec = a
                 .faults
@@ -292,7 +414,15 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
                 .map(str::parse::<hil_bridge::fault::FaultSpec>)
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
-            run_sil_with_faults(&s, a.mode, &out, a.require_rt, spec)?
+            run_sil_inner(
+                &s,
+                a.mode,
+                &out,
+                a.require_rt,
+                spec,
+                ActuationFaults::default(),
+                Some("sil"),
+            )?
         }
     };
     if !a.no_plots {
@@ -303,11 +433,11 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<()> {
         crate::plot::plot_run(&out, &label, &result.series)
             .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
     }
-    crate::cmd::sim::print_summary(&out, &result.summary);
+    crate::cmd::sim::print_summary(&out, &result.summary)?;
     if let Some(t) = &result.summary.timing {
-        println!("timing: {t}");
+        outln!("timing: {t}")?;
     }
-    Ok(())
+    Ok(Status::of(&result.summary))
 }
 
 /// The SIL run itself (for the binary and the tests): `op5650-emu` in a thread pinned to CPU 1,
@@ -329,7 +459,7 @@ pub fn run_sil_lockstep_actuation(
     require_rt: bool,
     faults: ActuationFaults,
 ) -> anyhow::Result<RunResult> {
-    run_sil_inner(s, SilMode::Lockstep, out, require_rt, None, faults)
+    run_sil_inner(s, SilMode::Lockstep, out, require_rt, None, faults, None)
 }
 
 /// [`run_sil`] with the controller's link wrapped in a [`hil_bridge::fault::FaultyTransport`]
@@ -341,23 +471,39 @@ pub fn run_sil_with_faults(
     require_rt: bool,
     faults: Option<hil_bridge::fault::FaultSpec>,
 ) -> anyhow::Result<RunResult> {
-    run_sil_inner(s, mode, out, require_rt, faults, ActuationFaults::default())
+    run_sil_inner(
+        s,
+        mode,
+        out,
+        require_rt,
+        faults,
+        ActuationFaults::default(),
+        None,
+    )
 }
 
-fn run_sil_inner(
+/// The SIL run of [`run_sil_with_faults`] and [`run_sil_lockstep_actuation`], with a
+/// progress bar labelled `progress` on a terminal (the `sil` and `soak` commands; the library
+/// functions draw none).
+pub(crate) fn run_sil_inner(
     s: &Scenario,
     mode: SilMode,
     out: &Path,
     require_rt: bool,
     faults: Option<hil_bridge::fault::FaultSpec>,
     actuation: ActuationFaults,
+    progress: Option<&'static str>,
 ) -> anyhow::Result<RunResult> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = op5650_emu::EmuConfig::new(
         s.plant.clone(),
         LinkConfig::new(emu_addr, ctrl_addr, Format::OpalAsyncIp),
     );
-    emu_cfg.attack = s.attack.clone();
+    // With `[attack] at = "controller"` the controller adds μ; the twin must then add none.
+    emu_cfg.attack = match s.attack.at {
+        AttackSite::Plant => s.attack.clone(),
+        AttackSite::Controller => Default::default(),
+    };
     // The emulator speaks the scenario's signal maps, as an OPAL model built from the same
     // file would.
     emu_cfg.plant_map = Some(s.signals.plant_to_controller().clone());
@@ -397,6 +543,13 @@ fn run_sil_inner(
         },
         out: out.to_path_buf(),
         steps: s.steps(),
+        // Lockstep runs as fast as the CPU allows, slower than real time on a busy machine:
+        // it ends on plant time alone (its plant cannot fall silent: it is in this process).
+        wall_limit: match mode {
+            SilMode::Realtime => wall_limit(s.duration_s, DEFAULT_GRACE_S),
+            SilMode::Lockstep => None,
+        },
+        progress,
     };
     if mode == SilMode::Realtime {
         // Let the emulator start its clock and send its first frames.
@@ -421,7 +574,7 @@ fn run_sil_inner(
 }
 
 /// `resync run`.
-pub fn run(a: &RunArgs) -> anyhow::Result<()> {
+pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
     let path = a.config.to_string_lossy().to_string();
     let s = Scenario::load(&path)?;
     let s = match a.duration {
@@ -453,30 +606,21 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         },
         out: a.out.clone(),
         steps: s.steps(),
+        wall_limit: wall_limit(s.duration_s, a.grace),
+        progress: Some("run"),
     };
     controller::rtsys::install_shutdown_signals()?;
     let result = run_firmware(&s, setup, controller::rtsys::shutdown_flag())?;
-    crate::cmd::sim::print_summary(&a.out, &result.summary);
-    Ok(())
+    crate::cmd::sim::print_summary(&a.out, &result.summary)?;
+    Ok(Status::of(&result.summary))
 }
 
-/// `resync opal-map`: the signal table and ports for the OPAL-RT blocks.
+/// `resync opal-map`: the signal table and ports for the OPAL-RT blocks, in the sizes of the
+/// configured format. Refuses a map the format cannot carry (nothing is printed then).
 pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     let s = Scenario::load(&a.config)?;
-    if let Some(l) = &s.link {
-        println!(
-            "controller (resync) at {} ⇄ OP5650 at {}, format {:?}",
-            l.local, l.remote, l.format
-        );
-        println!(
-            "OpIPSocketCtrl: remote = {} (resync), local port = {}",
-            l.local,
-            l.remote.port()
-        );
-    } else {
-        println!("(no [link] table: ports not configured; format opal-asyncip)");
-    }
-    for (title, map) in [
+    let format = s.link.as_ref().map_or(Format::OpalAsyncIp, |l| l.format);
+    let maps = [
         (
             "OP5650 → resync (OpAsyncSend)",
             s.signals.plant_to_controller(),
@@ -485,15 +629,57 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
             "resync → OP5650 (OpAsyncRecv)",
             s.signals.controller_to_plant(),
         ),
-    ] {
-        println!(
-            "\n{title}: {} signals, {} data bytes (msg_len)",
-            map.len(),
-            8 * map.len()
-        );
-        println!("{:>5}  {:<14} {:<8}", "index", "name", "unit");
+    ];
+    // Check every map before printing anything.
+    let mut sizes = Vec::with_capacity(maps.len());
+    for (title, map) in &maps {
+        let bytes = format.buffer_len(map.len()).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{title}: {} signals, more than one {format} datagram carries ({})",
+                map.len(),
+                format.max_values()
+            )
+        })?;
+        sizes.push(bytes);
+    }
+    if let Some(l) = &s.link {
+        outln!(
+            "controller (resync) at {} ⇄ OP5650 at {}, format {format}",
+            l.local,
+            l.remote
+        )?;
+        let target = if l.local.ip().is_unspecified() {
+            format!(
+                "this controller host's address on the OP5650's network, port {} (resync \
+                 listens on every interface: {} is not an address to send to)",
+                l.local.port(),
+                l.local
+            )
+        } else {
+            l.local.to_string()
+        };
+        outln!("OpIPSocketCtrl: remote = {target}")?;
+        outln!("OpIPSocketCtrl: local port = {}", l.remote.port())?;
+    } else {
+        outln!("(no [link] table: ports not configured; format {format})")?;
+    }
+    for ((title, map), bytes) in maps.iter().zip(sizes) {
+        let detail = match format {
+            Format::OpalAsyncIp => format!("{} data bytes (msg_len)", 8 * map.len()),
+            Format::VillasBinary => format!(
+                "{} bytes of f32 values after a {}-byte header",
+                4 * map.len(),
+                hil_bridge::wire::villas::HEADER_LEN
+            ),
+            Format::Raw { width, .. } => format!("{} bytes per value", width.bytes()),
+        };
+        outln!(
+            "\n{title}: {} signals, a {bytes}-byte datagram ({detail})",
+            map.len()
+        )?;
+        outln!("{:>5}  {:<14} {:<8}", "index", "name", "unit")?;
         for (i, sg) in map.signals().iter().enumerate() {
-            println!("{:>5}  {:<14} {:<8}", i, sg.name, sg.unit);
+            outln!("{:>5}  {:<14} {:<8}", i, sg.name, sg.unit)?;
         }
     }
     Ok(())

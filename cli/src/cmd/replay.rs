@@ -23,6 +23,7 @@
 //! the original byte for byte when the replay matches), `timeseries.csv` and `replay.json`.
 use crate::cmd::hil::RunSink;
 use crate::cmd::sim::ScenarioArgs;
+use crate::exit::Status;
 use crate::report::{Recorder, Summary};
 use crate::scenario::Scenario;
 use anyhow::Context;
@@ -102,6 +103,8 @@ pub struct ReplayReport {
     pub plant_restarts: u64,
     /// Every controller frame matched and none is missing or extra.
     pub identical: bool,
+    /// SIGINT/SIGTERM stopped the replay before the record's end (`identical` is then false).
+    pub interrupted: bool,
     pub telemetry_dropped: u64,
     /// The replayed watchdog's transitions (`{t, from, to, reason}`, as summary.json's
     /// `watchdog.transitions`; Degraded/OnTime need the ticks' overrun flags, which the record
@@ -428,8 +431,23 @@ pub fn replay(
         header.period_ns,
         period.0
     );
+    anyhow::ensure!(
+        s.attack.at == plant_model::attack::AttackSite::Plant,
+        "the scenario has [attack] at = \"controller\": its record holds the frames as they \
+         went on the wire, with μ added, and replay does not add it again (not supported)"
+    );
     let maps = &s.signals;
     let link = ReplayTransport::new(reader, maps)?;
+    if link.peek().is_none() {
+        match link.read_error() {
+            Some(e) => anyhow::bail!("{}: {e}", record.display()),
+            None => anyhow::bail!(
+                "{} holds only its header: no frame to replay (the run it records never \
+                 exchanged a datagram)",
+                record.display()
+            ),
+        }
+    }
     let lockstep_start = link.peek().map(|p| p.0) == Some(Direction::ControllerToPlant)
         && link.next_mode() == Some(mode::SYNC);
     let clocking = match clocking {
@@ -446,7 +464,7 @@ pub fn replay(
     let timeouts = wd_cfg
         .validate(period)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    std::fs::create_dir_all(out)?;
+    crate::report::prepare_out_dir(out)?;
     let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
     let recorder = Recorder::create(out, &m_p, &s.report, s.duration_s, s.steps())?
         .carrying(maps.plant_layout());
@@ -490,7 +508,13 @@ pub fn replay(
     let mut k: u64 = 0;
     let mut stopped = false;
     let mut synced = false;
+    let stop = controller::rtsys::shutdown_flag();
+    let mut interrupted = false;
     while let Some((dir, t)) = cycle.link().peek() {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
         let (before, _) = cycle.link().progress();
         match dir {
             Direction::PlantToController => {
@@ -570,9 +594,16 @@ pub fn replay(
         ..
     } = end.sink;
     transitions.extend(late);
+    // Relative to the session's start, as summary.json's.
     report.transitions = transitions
         .iter()
-        .map(|t| serde_json::to_value(t).unwrap_or_default())
+        .map(|t| {
+            let rel = controller::watchdog::Transition {
+                t: Nanos(t.t.0.saturating_sub(header.start_mono_ns)),
+                ..*t
+            };
+            serde_json::to_value(rel).unwrap_or_default()
+        })
         .collect();
     if let Some(e) = error {
         return Err(e).context("writing the replay's files");
@@ -585,7 +616,9 @@ pub fn replay(
     report.law_steps = counts.law_steps;
     report.plant_restarts = counts.plant_restarts;
     report.telemetry_dropped = drops.get();
-    report.identical = report.mismatched == 0
+    report.interrupted = interrupted;
+    report.identical = !interrupted
+        && report.mismatched == 0
         && report.structural == 0
         && report.matched == report.controller_frames
         && read_error.is_none();
@@ -600,11 +633,20 @@ pub fn replay(
 }
 
 /// `resync replay`.
-pub fn run(a: &ReplayArgs) -> anyhow::Result<()> {
+pub fn run(a: &ReplayArgs) -> anyhow::Result<Status> {
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
+    controller::rtsys::install_shutdown_signals()?;
     let r = replay(&s, &a.record, &out, a.clocking)?;
-    println!(
+    if r.interrupted {
+        outln!(
+            "replay INTERRUPTED after {} entries; wrote {}",
+            r.entries,
+            out.display()
+        )?;
+        return Ok(Status::Interrupted);
+    }
+    outln!(
         "replay ({}): {} entries, {} plant frames, {} controller frames: {} identical, {} \
          differ, {} missing/extra; {} law steps; {}",
         r.clocking,
@@ -620,16 +662,19 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<()> {
         } else {
             "DIFFERENT"
         }
-    );
+    )?;
     if let Some(m) = &r.first_mismatch {
-        println!(
+        outln!(
             "first difference at entry {} (t = {} ns): recorded {:?}, replayed {:?}",
-            m.entry, m.t_ns, m.recorded, m.replayed
-        );
+            m.entry,
+            m.t_ns,
+            m.recorded,
+            m.replayed
+        )?;
     }
-    println!("wrote {}", out.display());
+    outln!("wrote {}", out.display())?;
     if !r.identical {
         anyhow::bail!("the replay differs from the record");
     }
-    Ok(())
+    Ok(Status::Ok)
 }

@@ -43,5 +43,7 @@ pub fn run_setup(
         clocking,
         out: out.to_path_buf(),
         steps: s.steps(),
+        wall_limit: None,
+        progress: None,
     }
 }
