@@ -2,31 +2,21 @@
 //! speaking opal-asyncip as an OP5650's AsyncIP block does, with a toy plant. It also sends a
 //! malformed datagram, a NaN frame and a frame from a foreign port; each must be counted, none
 //! may reach the law, and every reply must be well-formed and finite.
-use resync_tests::free_port;
+use resync_tests::{peer_lab, python3_available, PeerLab};
 use std::process::Command;
 
 #[test]
 fn resync_run_serves_a_python_opal_asyncip_peer() {
-    if Command::new("python3").arg("--version").output().is_err() {
+    if !python3_available() {
         eprintln!("SKIP: python3 is not installed; the peer script cannot run");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let (ctrl_port, peer_port) = (free_port().port(), free_port().port());
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
-    let paper = std::fs::read_to_string(format!("{root}/scenarios/paper.toml")).unwrap();
-    let cfg = paper
-        .replace(
-            "plant = \"paper-plant.toml\"",
-            &format!("plant = \"{root}/scenarios/paper-plant.toml\""),
-        )
-        .replace("preset = \"table1\"", "preset = \"none\"")
-        + &format!(
-            "\n[link]\nlocal = \"127.0.0.1:{ctrl_port}\"\nremote = \"127.0.0.1:{peer_port}\"\n\
-             format = \"opal-asyncip\"\n\n[executor]\nmode = \"on-frame\"\npriority = 0\nmlockall = false\n"
-        );
-    let cfg_path = dir.path().join("lab.toml");
-    std::fs::write(&cfg_path, cfg).unwrap();
+    let PeerLab {
+        ctrl_port,
+        peer_port,
+        config: cfg_path,
+    } = peer_lab(dir.path(), "format = \"opal-asyncip\"");
     let out = dir.path().join("out");
     let mut controller = Command::new(env!("CARGO_BIN_EXE_resync"))
         .args(["run", "--config"])

@@ -6,32 +6,24 @@
 //! slot and from t_sim (issue 12, items 10–13 and 16).
 use controller::record::{Direction, RecordReader};
 use hil_bridge::wire::Format;
-use resync_tests::free_port;
+use resync_tests::{peer_lab, python3_available, PeerLab};
 use std::process::Command;
 
 #[test]
 fn resync_run_counts_what_a_villas_plant_really_sends() {
-    if Command::new("python3").arg("--version").output().is_err() {
+    if !python3_available() {
         eprintln!("SKIP: python3 is not installed; the peer script cannot run");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let (ctrl_port, peer_port) = (free_port().port(), free_port().port());
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
-    let paper = std::fs::read_to_string(format!("{root}/scenarios/paper.toml")).unwrap();
-    let cfg = paper
-        .replace(
-            "plant = \"paper-plant.toml\"",
-            &format!("plant = \"{root}/scenarios/paper-plant.toml\""),
-        )
-        .replace("preset = \"table1\"", "preset = \"none\"")
-        + &format!(
-            "\n[link]\nlocal = \"127.0.0.1:{ctrl_port}\"\nremote = \"127.0.0.1:{peer_port}\"\n\
-             format = \"villas-binary\"\ndev_id = 7\npeer_id = 3\n\n\
-             [executor]\nmode = \"on-frame\"\npriority = 0\nmlockall = false\n"
-        );
-    let cfg_path = dir.path().join("lab.toml");
-    std::fs::write(&cfg_path, cfg).unwrap();
+    let PeerLab {
+        ctrl_port,
+        peer_port,
+        config: cfg_path,
+    } = peer_lab(
+        dir.path(),
+        "format = \"villas-binary\"\ndev_id = 7\npeer_id = 3",
+    );
     let out = dir.path().join("out");
     // The peer binds first and waits for the controller's first frame, so none is lost.
     let peer = Command::new("python3")

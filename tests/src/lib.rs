@@ -4,7 +4,8 @@
 //! - [`alloc`]: the counting global allocator of the "allocates nothing" tests;
 //! - [`net`]: free loopback ports;
 //! - [`emu`]: the `op5650-emu` binary, built and waited for;
-//! - [`run`]: reading a run's `summary.json` and `timeseries.csv`, one run at a time.
+//! - [`run`]: reading a run's `summary.json` and `timeseries.csv`, one run at a time;
+//! - [`peer`]: a lab file for `resync run` against a peer script.
 //!
 //! Every workspace crate takes it as a dev-dependency, so its normal dependencies include
 //! no workspace crate (a crate whose tests use the kit): that would be a dependency cycle.
@@ -15,9 +16,11 @@
 pub mod alloc;
 pub mod emu;
 pub mod net;
+pub mod peer;
 pub mod run;
 
 pub use alloc::{count, CountingAllocator};
 pub use emu::{emulator_binary, wait_listening};
 pub use net::free_port;
+pub use peer::{peer_lab, python3_available, PeerLab};
 pub use run::{json_u64, last_row_t, one_at_a_time, stop_flag, summary_json};
