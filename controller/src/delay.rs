@@ -53,7 +53,7 @@ impl RateHistory {
         })
     }
 
-    /// Forgets everything: the plant holds zero rates (Holding, FailSafe, restart). O(HISTORY).
+    /// Forgets everything: the plant holds zero rates (FailSafe, a plant restart). O(HISTORY).
     pub fn clear(&mut self) {
         *self = RateHistory::default();
     }
