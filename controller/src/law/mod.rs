@@ -292,8 +292,9 @@ impl Law {
 
     /// The actuation residual r = (x_k − x_{k−1})/h − u_{k−1} of agent i (frequency, voltage),
     /// with u_{k−1−L} the rate the plant applied and averaged with the last estimate when
-    /// delay-aware (returned first; the period's own value second), limited to ±rate_max; the held estimate when the last step is distrusted, zero after a
-    /// reset or when prediction is off. O(1).
+    /// delay-aware (returned first; the period's own value second), limited to ±rate_max,
+    /// taken over the `gap` periods since the last step; the held estimate when the last step
+    /// is distrusted, zero after a reset or when prediction is off. O(1).
     fn actuation_residual(
         &self,
         i: usize,
@@ -376,8 +377,8 @@ impl Law {
     /// CPU late, or the plant ran G periods on our last rate) takes the residual over those
     /// G periods. The delay-aware step also reads the lag of [`Law::note_applied`].
     /// O(N·(degree + lag) + horizon_lag_window), lag < [`HISTORY`]; no allocation, no lock,
-    /// no clock. A non-finite intermediate never
-    /// leaves: that agent's rate is set to 0 and counted.
+    /// no clock. A non-finite intermediate never leaves: that agent's rate is set to 0 and
+    /// counted.
     pub fn step(
         &mut self,
         t: f64,
