@@ -16,7 +16,17 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         ctrl_port,
         peer_port,
         config: cfg_path,
-    } = peer_lab(dir.path(), "format = \"opal-asyncip\"");
+    } = peer_lab(
+        dir.path(),
+        // The peer is paced by our replies, so its plant time runs at the round trip's pace,
+        // not the wall clock's: on a busy machine it pauses for milliseconds and then runs
+        // ahead. With the default watchdog, pauses restarted FailSafe's 50 ms (wall-clock)
+        // recovery count and the run's 500 plant periods went by in FailSafe (seen with two
+        // CPU hogs: 248 and 511 fail-safe replies). This test is about the peer's wire, not
+        // the watchdog's timing (`fault_sil` and `e2e_sil` test that): a pause of up to 20
+        // periods is not silence here, and 10 ms of healthy frames end FailSafe.
+        "format = \"opal-asyncip\"\n\n[watchdog]\nhold_after_periods = 20\nrecover_after_ms = 10.0",
+    );
     let out = dir.path().join("out");
     let mut controller = Command::new(env!("CARGO_BIN_EXE_resync"))
         .args(["run", "--config"])
@@ -57,7 +67,7 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         .map(|r| (r[0].as_str().unwrap().to_owned(), r[1].as_u64().unwrap()))
         .collect();
     assert!(
-        runs.len() == 2 || runs[2..] == [("2".to_owned(), 1)],
+        runs.len() == 2 || runs.get(2..) == Some(&[("2".to_owned(), 1)][..]),
         "{report}"
     );
     assert_eq!(
@@ -83,11 +93,19 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
         s["link"]["cycles"]
     );
     // On-frame, the law's time is the peer's t_sim (= seq · h): the run ends when 500 periods
-    // of it have passed; the law does not step while FailSafe recovers (50 ms of frames).
+    // of it have passed; the law does not step while FailSafe recovers (10 ms of frames), and
+    // steps on every other period whose frame it took (a busy machine lets the cycle
+    // supersede some: those are `plant_periods_missed`).
     let steps = s["steps"].as_u64().unwrap();
-    assert!((440..500).contains(&steps), "{steps} law steps");
+    let missed = s["link"]["cycles"]["plant_periods_missed"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        (440..500).contains(&(steps + missed)),
+        "{steps} law steps, {missed} plant periods missed"
+    );
     // The peer starts on the controller's first fail-safe frame (100 ms of silence), and the
-    // watchdog returns to Normal once frames have been healthy for 50 ms.
+    // watchdog returns to Normal once frames have been healthy for 10 ms.
     let tr = s["watchdog"]["transitions"].as_array().unwrap();
     assert!(
         tr.iter()
