@@ -72,11 +72,11 @@ pub const MAX_LAG_WINDOW: usize = 256;
 #[derive(Clone, Copy, Debug)]
 pub struct FrameWindow {
     buf: [u8; MAX_LAG_WINDOW],
-    /// Frames watched (0: none; the spread is then 0).
+    /// Steps watched (0: none; the spread and the maximum are then 0).
     len: usize,
     /// Entries written so far, up to `len`.
     filled: usize,
-    /// Where the next lag goes.
+    /// Where the next count goes.
     next: usize,
 }
 
@@ -92,11 +92,11 @@ impl FrameWindow {
     }
 
     /// Records one step's count (saturated at 255). O(1).
-    pub fn push(&mut self, lag: usize) {
+    pub fn push(&mut self, count: usize) {
         if self.len == 0 {
             return;
         }
-        self.buf[self.next] = lag.min(u8::MAX as usize) as u8;
+        self.buf[self.next] = count.min(u8::MAX as usize) as u8;
         self.next = (self.next + 1) % self.len;
         self.filled = (self.filled + 1).min(self.len);
     }
