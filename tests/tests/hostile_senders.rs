@@ -62,6 +62,27 @@ struct Sent {
     flood_dup: u64,
     flood_foreign: u64,
     flood_zero: u64,
+    /// Datagrams the kernel dropped at the controller's socket (its receive buffer was full),
+    /// read from `/proc/net/udp` once every hostile datagram had been sent and read.
+    kernel_drops: u64,
+}
+
+/// The `drops` column of `/proc/net/udp` for the socket bound to 127.0.0.1:`port` (0 if the
+/// file or the line is not there: not Linux, or the socket is gone).
+fn kernel_drops(port: u16) -> u64 {
+    let table = std::fs::read_to_string("/proc/net/udp").unwrap_or_default();
+    let local = format!("0100007F:{port:04X}");
+    table
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            if f.get(1) == Some(&local.as_str()) {
+                f.last()?.parse::<u64>().ok()
+            } else {
+                None
+            }
+        })
+        .sum()
 }
 
 /// The script's measurement for DG i: constant.
@@ -146,8 +167,14 @@ fn script(
     };
     while !done.load(Ordering::SeqCst) && start.elapsed() < Duration::from_secs(60) {
         read_answers(&mut answered, &mut echo);
-        let send = |b: &[u8]| {
-            let _ = sock.send_to(b, ctrl);
+        // The socket is non-blocking (for the answers): a send the kernel cannot take yet
+        // (the controller has not read enough of its queue, so this socket's buffer is full)
+        // is retried, never counted as sent without being sent.
+        let send = |b: &[u8]| loop {
+            match sock.send_to(b, ctrl) {
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::yield_now(),
+                _ => break,
+            }
         };
         // The period's valid frame.
         let valid_seq = seq;
@@ -156,11 +183,22 @@ fn script(
         history.push(buf[..n].to_vec());
         s.valid += 1;
         seq += 1;
+        if answered < 0 {
+            // Until the controller has taken a frame its socket may not be bound yet: the
+            // kernel refuses a datagram sent then (port unreachable) and nobody can count it.
+            // The hostile schedule starts after the first answer.
+            next += Duration::from_millis(1);
+            if let Some(d) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+            continue;
+        }
         if k >= HOSTILE_PERIODS {
             // The quiet tail: once a frame sent after every hostile datagram is answered, the
             // controller has read them all.
             let first_quiet = *first_quiet.get_or_insert(valid_seq);
             if answered >= i64::from(first_quiet) {
+                s.kernel_drops = kernel_drops(ctrl.port());
                 stop.store(true, Ordering::SeqCst);
             }
             k += 1;
@@ -325,9 +363,16 @@ fn hostile_run(clocking: Clocking) {
         "{} law steps",
         result.summary.steps
     );
-    // Counted exactly: the run ended after the controller had read every hostile datagram.
+    // Counted exactly: the run ended after the controller had read every hostile datagram
+    // that reached its socket. A loaded machine can let the kernel drop a few when the socket's
+    // buffer is full (the kernel counts them, `/proc/net/udp`): every datagram sent was either
+    // read or dropped there, and a class can be short by at most the drops.
+    let drops = sent.kernel_drops;
     let about = |counted: u64, sent: u64, what: &str| {
-        assert_eq!(counted, sent, "{what}: counted {counted}, sent {sent}");
+        assert!(
+            counted <= sent && counted + drops >= sent,
+            "{what}: counted {counted}, sent {sent}, dropped by the kernel {drops}"
+        );
     };
     // Foreign: every datagram from another address or port, and only those.
     about(
@@ -365,11 +410,11 @@ fn hostile_run(clocking: Clocking) {
     let seq = &st["seq"];
     assert_eq!(u(&seq["restarts"]), 0, "{seq}");
     assert!(
-        u(&seq["stale"]) >= sent.back_stale + sent.replay_stale,
+        u(&seq["stale"]) + drops >= sent.back_stale + sent.replay_stale,
         "{seq}"
     );
     assert!(
-        u(&seq["duplicated"]) >= sent.back_dup + sent.replay_dup + sent.flood_dup,
+        u(&seq["duplicated"]) + drops >= sent.back_dup + sent.replay_dup + sent.flood_dup,
         "{seq}"
     );
     // Every datagram read is accounted for.
