@@ -169,10 +169,15 @@ fn script(
         read_answers(&mut answered, &mut echo);
         // The socket is non-blocking (for the answers): a send the kernel cannot take yet
         // (the controller has not read enough of its queue, so this socket's buffer is full)
-        // is retried, never counted as sent without being sent.
+        // is retried, never counted as sent without being sent (until the run is over).
         let send = |b: &[u8]| loop {
             match sock.send_to(b, ctrl) {
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::yield_now(),
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if done.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    std::thread::yield_now();
+                }
                 _ => break,
             }
         };
