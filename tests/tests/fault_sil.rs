@@ -170,7 +170,9 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         "{} law steps",
         r.summary.steps
     );
-    // The one long pause of the law is the cut plus the recovery: ≥ 500 + 50 periods.
+    // The one long pause of the law is the cut plus the recovery, 500 + 50 ms of wall time;
+    // in the law's time (the plant's) a few ms less when the twin missed periods meanwhile
+    // (seen: 0.547 s), so at least the cut's 500 periods.
     let csv = std::fs::read_to_string(dir.path().join("timeseries.csv")).unwrap();
     let ts: Vec<f64> = csv
         .lines()
@@ -179,7 +181,7 @@ fn realtime_cut_holds_fails_safe_and_recovers() {
         .collect();
     let longest = ts.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     assert!(
-        (0.549..=0.75).contains(&longest),
+        (0.5..=0.75).contains(&longest),
         "the law's longest pause was {longest} s"
     );
     assert_eq!(r.summary.nonfinite_law_values, 0);
