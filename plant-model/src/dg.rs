@@ -89,11 +89,11 @@ pub struct Dg {
 }
 
 impl Dg {
-    /// The constants of one DG from its parameters; `omega_b` = 2π·f_nominal [rad/s] (the
-    /// decoupling terms' ω_b).
-    pub fn new(p: &DgParams, omega_b: f64) -> Self {
+    /// The constants of one DG from its parameters and its bus (0-based); `omega_b` =
+    /// 2π·f_nominal [rad/s] (the decoupling terms' ω_b).
+    pub fn new(p: &DgParams, bus: usize, omega_b: f64) -> Self {
         Dg {
-            bus: p.bus - 1,
+            bus,
             m_p: p.m_p,
             n_q: p.n_q,
             omega_c: p.omega_c_rad_s,

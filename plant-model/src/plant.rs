@@ -110,7 +110,8 @@ impl Model {
             s.inj[2 * b] += id;
             s.inj[2 * b + 1] += iq;
         }
-        self.net.accumulate(&y[nb..], &mut s.rhs, &mut s.inj);
+        self.net
+            .accumulate(omega_com, &y[nb..], &mut s.rhs, &mut s.inj);
         self.net.solve(omega_com, &mut s.rhs, &s.inj, &mut s.v);
         omega_com
     }
@@ -179,7 +180,10 @@ impl Plant {
     pub fn new(p: &PlantParams) -> Result<Plant, PlantError> {
         p.validate()?;
         let omega_b = p.omega_b();
-        let dgs: Vec<Dg> = p.dg.iter().map(|d| Dg::new(d, omega_b)).collect();
+        let dgs: Vec<Dg> =
+            p.dg.iter()
+                .map(|d| Dg::new(d, p.bus_index(&d.bus).expect("validated"), omega_b))
+                .collect();
         let net = Network::new(p)?;
         let n = dgs.len();
         let scratch = Scratch {
@@ -206,6 +210,7 @@ impl Plant {
             y[i * BLOCK + dg::OMEGA_N] = 2.0 * PI * d.f_n0_hz;
             y[i * BLOCK + dg::V_N] = d.v_n0_v;
         }
+        model.net.initial_state(&mut y[n * BLOCK..]);
         let mut plant = Plant {
             params: p.clone(),
             model,
@@ -378,10 +383,8 @@ impl Plant {
         let nb = self.n_dg() * BLOCK;
         if index < nb {
             dg::NAMES[index % BLOCK]
-        } else if (index - nb) & 1 == 0 {
-            "branch i_d"
         } else {
-            "branch i_q"
+            self.model.net.state_name(index - nb)
         }
     }
 
@@ -460,14 +463,11 @@ impl Plant {
             pb.p_coupling += d.rlc * (x[dg::IO_D].powi(2) + x[dg::IO_Q].powi(2));
         }
         let nb = self.n_dg() * BLOCK;
-        for (k, b) in self.model.net.branches.iter().enumerate() {
-            let p = b.r * (self.y[nb + 2 * k].powi(2) + self.y[nb + 2 * k + 1].powi(2));
-            if b.to.is_some() {
-                pb.p_line += p;
-            } else {
-                pb.p_load += p;
-            }
-        }
+        let omega_com = self.model.dgs.first().map_or(0.0, |d| {
+            self.y[dg::OMEGA_N].clamp(self.model.omega_n_lo, self.model.omega_n_hi)
+                - d.m_p * self.y[dg::P]
+        });
+        (pb.p_line, pb.p_load) = self.model.net.active_power(omega_com, &self.y[nb..]);
         pb
     }
 }
