@@ -437,6 +437,19 @@ impl Plant {
         self.model.derivative(self.time(), y, dy);
     }
 
+    /// DG `i`'s terminal (filter-capacitor) voltage and output current `([v_d, v_q], [i_d, i_q])`
+    /// in the common frame at the current state (its own frame rotated by e^{jδ}). The
+    /// instantaneous output power is `v·i` (dq; three-phase: 3/2 of it). Panics if `i >= n_dg`.
+    pub fn dg_terminal(&self, i: usize) -> ([f64; 2], [f64; 2]) {
+        let x = &self.y[i * BLOCK..(i + 1) * BLOCK];
+        let (sn, cs) = x[dg::DELTA].sin_cos();
+        let rot = |d: f64, q: f64| [cs * d - sn * q, sn * d + cs * q];
+        (
+            rot(x[dg::VO_D], x[dg::VO_Q]),
+            rot(x[dg::IO_D], x[dg::IO_Q]),
+        )
+    }
+
     /// Bus voltages `[v_d, v_q]` per bus in the common frame at the current state. Allocates
     /// nothing; O(states + buses²). Fills `min(out.len(), n_bus)` entries.
     pub fn bus_voltages(&self, out: &mut [[f64; 2]]) {
