@@ -1,6 +1,6 @@
 //! `resync`, the command-line tool around the firmware library (`controller`): scenarios
 //! (loading and validating `scenarios/*.toml`), what a run leaves behind (`report`, `plot`), the
-//! single-threaded simulation (`sim`), the commands (`cmd`) and the timing benchmarks (`bench`).
+//! single-threaded simulation (`sim`), the plant's export (`export`), the commands (`cmd`) and the timing benchmarks (`bench`).
 
 #![deny(unsafe_code)]
 
@@ -8,6 +8,7 @@
 pub mod exit;
 pub mod bench;
 pub mod cmd;
+pub mod export;
 pub mod inject;
 pub mod plot;
 pub mod progress;

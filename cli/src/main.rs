@@ -34,6 +34,8 @@ enum Command {
     Soak(resync::cmd::soak::SoakArgs),
     /// Feed a session record's plant frames through the law offline; compare bit for bit
     Replay(resync::cmd::replay::ReplayArgs),
+    /// Export the plant: network.json, steady.json, network.dss (OpenDSS), single-line.png
+    Plant(resync::cmd::plant::PlantArgs),
 }
 
 /// Runs the command and maps how it ended to the exit codes of [`resync::exit`].
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => resync::bench::run(&a),
         Command::Soak(a) => resync::cmd::soak::run(&a),
         Command::Replay(a) => resync::cmd::replay::run(&a),
+        Command::Plant(a) => resync::cmd::plant::run(&a),
     };
     match result {
         Ok(status) => status.into(),

@@ -2,6 +2,7 @@
 
 pub mod frame;
 pub mod hil;
+pub mod plant;
 pub mod replay;
 pub mod sim;
 pub mod soak;
