@@ -76,37 +76,60 @@ pub fn layout(n: usize, edges: &[(usize, usize)]) -> Layout {
         // Stable: equal heights keep the branches' order.
         c.sort_by_key(|&b| std::cmp::Reverse(height[b]));
     }
-    let mut cells = vec![Cell { col: 0, row: 0 }; n];
-    let mut next_row = 0;
+    let mut placer = Placer {
+        children: &children,
+        height: &height,
+        depth: &depth,
+        cells: vec![Cell { col: 0, row: 0 }; n],
+        bottom: Vec::new(),
+    };
     for &r in &roots {
-        // Depth-first, explicit stack: (bus, row it was given).
-        let mut stack = vec![(r, next_row)];
-        next_row += 1;
-        while let Some((b, row)) = stack.pop() {
-            cells[b] = Cell { col: depth[b], row };
-            // Push the later children first so the first child is visited next; each later
-            // child's row is allotted when it is visited (below the first child's subtree).
-            let kids = &children[b];
-            for &k in kids.iter().skip(1).rev() {
-                stack.push((k, usize::MAX));
-            }
-            if let Some(&first) = kids.first() {
-                stack.push((first, row));
-            }
-            if let Some(top) = stack.last_mut() {
-                if top.1 == usize::MAX {
-                    top.1 = next_row;
-                    next_row += 1;
-                }
-            }
-        }
+        let row = placer.bottom.iter().copied().max().map_or(0, |b| b + 1);
+        placer.place(r, row);
     }
+    let cells = placer.cells;
+    let rows = cells.iter().map(|c| c.row + 1).max().unwrap_or(0);
     let cols = cells.iter().map(|c| c.col + 1).max().unwrap_or(0);
     Layout {
         cells,
         parent,
-        rows: next_row,
+        rows,
         cols,
+    }
+}
+
+/// Places subtrees row by row: a subtree's first branch continues its parent's row, every
+/// other one goes to the first row below everything already drawn in the columns it spans,
+/// from its parent's column (where its elbow runs down) to its deepest bus.
+struct Placer<'a> {
+    children: &'a [Vec<usize>],
+    height: &'a [usize],
+    depth: &'a [usize],
+    cells: Vec<Cell>,
+    /// Per column: the lowest row used so far.
+    bottom: Vec<usize>,
+}
+
+impl Placer<'_> {
+    fn place(&mut self, b: usize, row: usize) {
+        let col = self.depth[b];
+        self.cells[b] = Cell { col, row };
+        if self.bottom.len() <= col {
+            self.bottom.resize(col + 1, 0);
+        }
+        self.bottom[col] = self.bottom[col].max(row);
+        let kids = &self.children[b];
+        if let Some(&first) = kids.first() {
+            self.place(first, row);
+        }
+        for &k in kids.iter().skip(1) {
+            let span = col..=(col + 1 + self.height[k]);
+            let below = span
+                .filter_map(|c| self.bottom.get(c).copied())
+                .max()
+                .unwrap_or(row);
+            self.place(k, below.max(row) + 1);
+        }
     }
 }
 
@@ -156,6 +179,24 @@ mod tests {
                 assert!(l.cells[b].row >= l.cells[*p].row);
             }
         }
-        assert_eq!(l.rows, 4);
+        // An elbow runs down just right of its parent's column: no bus there in the rows it
+        // crosses, but for the parent's other laterals.
+        for (b, p) in l.parent.iter().enumerate() {
+            let Some(p) = *p else { continue };
+            let (cp, cb) = (l.cells[p], l.cells[b]);
+            for (o, c) in l.cells.iter().enumerate() {
+                let crossed = c.row > cp.row && c.row < cb.row;
+                if crossed && c.col == cp.col {
+                    panic!("bus {o} at {c:?} under the elbow {p}→{b}");
+                }
+                if crossed && c.col == cp.col + 1 {
+                    assert_eq!(l.parent[o], Some(p), "bus {o} at {c:?} across the elbow {p}→{b}");
+                }
+            }
+        }
+        // Packed: bus 5 (a lateral of 1) fits beside the lateral 6-7, 8 below it.
+        assert_eq!(l.rows, 3);
+        assert_eq!(l.cells[5].row, 1);
+        assert_eq!(l.cells[8].row, 2);
     }
 }
