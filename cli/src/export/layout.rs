@@ -190,7 +190,11 @@ mod tests {
                     panic!("bus {o} at {c:?} under the elbow {p}→{b}");
                 }
                 if crossed && c.col == cp.col + 1 {
-                    assert_eq!(l.parent[o], Some(p), "bus {o} at {c:?} across the elbow {p}→{b}");
+                    assert_eq!(
+                        l.parent[o],
+                        Some(p),
+                        "bus {o} at {c:?} across the elbow {p}→{b}"
+                    );
                 }
             }
         }
