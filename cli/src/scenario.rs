@@ -1,7 +1,12 @@
 //! A scenario: graph, law, attack, plant and reporting, loaded from TOML and validated as a
 //! whole at load, so that a bad file is refused with the key and the reason before anything
-//! runs. The paper's case study is embedded (`scenarios/paper.toml`); `--scenario FILE` reads
-//! another one.
+//! runs. The shipped scenarios are embedded (`paper`, `ieee34`, `ieee34-hil`: see
+//! [`EMBEDDED_SCENARIOS`]); `--scenario FILE` reads another one.
+//!
+//! Composition: a scenario file may start from another with `extends = "paper"` (an embedded
+//! name, or a file relative to it) and write only what differs; its tables are merged key by
+//! key over the base's (an array replaces the base's array). A lab file (`scenario = …`) adds
+//! the lab's tables to a scenario it names.
 
 use controller::divergence::{DivergenceConfig, Envelope};
 use controller::graph::{Graph, GraphConfig};
@@ -14,6 +19,47 @@ use std::path::Path;
 
 /// The paper scenario, as shipped.
 pub const PAPER_SCENARIO_TOML: &str = include_str!("../../scenarios/paper.toml");
+
+/// The scenarios shipped in the binary, by the name `--scenario` takes: the paper's case on the
+/// 4-DG microgrid, and on the IEEE 34-bus feeder (Table 1, 20 s; and the paper's HIL case,
+/// 10 s of exponential attacks from t = 5 s).
+pub const EMBEDDED_SCENARIOS: &[(&str, &str)] = &[
+    ("paper", PAPER_SCENARIO_TOML),
+    ("ieee34", include_str!("../../scenarios/ieee34.toml")),
+    (
+        "ieee34-hil",
+        include_str!("../../scenarios/ieee34-hil.toml"),
+    ),
+];
+
+/// The plant files shipped in the binary, by the file name a scenario's `plant` key gives.
+const EMBEDDED_PLANTS: &[(&str, &str)] = &[
+    ("paper-plant.toml", plant_model::PAPER_PLANT_TOML),
+    ("ieee34-plant.toml", plant_model::IEEE34_PLANT_TOML),
+];
+
+/// How deep `extends` may chain (a loop is refused at this depth).
+const MAX_EXTENDS: usize = 4;
+
+fn embedded_scenario(name: &str) -> Option<&'static str> {
+    EMBEDDED_SCENARIOS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, text)| *text)
+}
+
+/// Merges `over` into `base` key by key: tables merge recursively, any other value (an array
+/// included) replaces the base's.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
 
 /// What a run reports and how.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -177,10 +223,10 @@ impl Scenario {
             .expect("the embedded paper scenario is valid")
     }
 
-    /// `paper` (embedded) or a path to a TOML file.
+    /// An embedded scenario by name ([`EMBEDDED_SCENARIOS`]) or a path to a TOML file.
     pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
-        if name_or_path == "paper" {
-            return Ok(Self::paper());
+        if let Some(text) = embedded_scenario(name_or_path) {
+            return Self::from_toml(text, name_or_path, None);
         }
         let path = Path::new(name_or_path);
         let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
@@ -204,19 +250,34 @@ impl Scenario {
         if doc.contains_key("scenario") {
             return Self::from_lab(text, source_name, base_dir);
         }
+        if doc.contains_key("extends") {
+            let merged = Self::resolve_extends(doc, source_name, base_dir, 0)?;
+            let text = toml::to_string(&merged)
+                .map_err(|e| err("extends", format!("cannot re-serialise the merge: {e}")))?;
+            return Self::from_toml(&text, source_name, base_dir);
+        }
         let file: ScenarioFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
         let plant = match &file.plant {
             toml::Value::String(name) => {
-                let plant_text = match base_dir {
-                    None if name == "paper-plant.toml" => plant_model::PAPER_PLANT_TOML.to_string(),
-                    None => {
+                let in_dir = base_dir.map(|d| d.join(name)).filter(|p| p.exists());
+                let embedded = EMBEDDED_PLANTS.iter().find(|(n, _)| n == name);
+                let plant_text = match (in_dir, embedded) {
+                    (Some(path), _) => std::fs::read_to_string(&path)
+                        .map_err(|e| err("plant", format!("{}: {e}", path.display())))?,
+                    (None, Some((_, text))) => text.to_string(),
+                    (None, None) => {
                         return Err(err(
                             "plant",
-                            format!("cannot resolve `{name}` without a directory"),
+                            format!(
+                                "`{name}` is neither a file next to the scenario nor a shipped plant ({})",
+                                EMBEDDED_PLANTS
+                                    .iter()
+                                    .map(|(n, _)| *n)
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
                         ))
                     }
-                    Some(dir) => std::fs::read_to_string(dir.join(name))
-                        .map_err(|e| err("plant", format!("{}: {e}", dir.join(name).display())))?,
                 };
                 PlantParams::from_toml_str(&plant_text).map_err(|e| err("plant", e.to_string()))?
             }
@@ -253,6 +314,48 @@ impl Scenario {
             .resolve_signals()
             .map_err(|(key, reason)| err(&key, reason))?;
         Ok(s)
+    }
+
+    /// The table `doc` with its `extends` chain merged under it (the base first, each file's
+    /// keys over it). The base is an embedded scenario name or a file relative to `base_dir`;
+    /// a lab file as a base, or a chain deeper than [`MAX_EXTENDS`], is refused.
+    fn resolve_extends(
+        mut doc: toml::Table,
+        source_name: &str,
+        base_dir: Option<&Path>,
+        depth: usize,
+    ) -> Result<toml::Table, ScenarioError> {
+        let err = |reason: String| ScenarioError::new(source_name, "extends", reason);
+        let Some(base) = doc.remove("extends") else {
+            return Ok(doc);
+        };
+        let base = base
+            .as_str()
+            .ok_or_else(|| err("must be a scenario name or a file".into()))?
+            .to_string();
+        if depth >= MAX_EXTENDS {
+            return Err(err(format!(
+                "more than {MAX_EXTENDS} levels of `extends` (a loop?) at `{base}`"
+            )));
+        }
+        let (text, dir) = match embedded_scenario(&base) {
+            Some(text) => (text.to_string(), None),
+            None => {
+                let path =
+                    base_dir.map_or_else(|| Path::new(&base).to_path_buf(), |d| d.join(&base));
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| err(format!("{}: {e}", path.display())))?;
+                (text, path.parent().map(Path::to_path_buf))
+            }
+        };
+        let base_doc: toml::Table = toml::from_str(&text)
+            .map_err(|e| err(format!("{base}: {}", toml_error(&e, Some(&text)))))?;
+        if base_doc.contains_key("scenario") {
+            return Err(err(format!("{base} is a lab file; name a scenario")));
+        }
+        let mut merged = Self::resolve_extends(base_doc, &base, dir.as_deref(), depth + 1)?;
+        merge_tables(&mut merged, doc);
+        Ok(merged)
     }
 
     /// The `[signals]` maps, validated: names, duplicates, what the law needs (refused with
@@ -296,8 +399,8 @@ impl Scenario {
     ) -> Result<Self, ScenarioError> {
         let err = |key: &str, reason: String| ScenarioError::new(source_name, key, reason);
         let lab: LabFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
-        let base = if lab.scenario == "paper" {
-            Scenario::paper()
+        let base = if let Some(text) = embedded_scenario(&lab.scenario) {
+            Scenario::from_toml(text, &lab.scenario, None)?
         } else {
             let path = match base_dir {
                 Some(dir) => dir.join(&lab.scenario),

@@ -23,6 +23,8 @@ mod plant;
 pub mod solver;
 
 pub use error::PlantError;
-pub use params::{DgParams, LineParams, LoadParams, PlantParams, PAPER_PLANT_TOML};
+pub use params::{
+    DgParams, LineParams, LoadParams, PlantParams, IEEE34_PLANT_TOML, PAPER_PLANT_TOML,
+};
 pub use plant::{DgMeasurement, Plant, PowerBalance};
 pub use solver::{Rk4, System};

@@ -56,6 +56,8 @@ struct Scratch {
     rhs: Vec<f64>,
     inj: Vec<f64>,
     v: Vec<f64>,
+    /// The rated loads' series voltages `[e_d, e_q]` (see `Network::accumulate`).
+    e: Vec<f64>,
 }
 
 /// The ODE right-hand side of the whole microgrid.
@@ -111,7 +113,7 @@ impl Model {
             s.inj[2 * b + 1] += iq;
         }
         self.net
-            .accumulate(omega_com, &y[nb..], &mut s.rhs, &mut s.inj);
+            .accumulate(omega_com, &y[nb..], &mut s.rhs, &mut s.inj, &mut s.e);
         self.net.solve(omega_com, &mut s.rhs, &s.inj, &mut s.v);
         omega_com
     }
@@ -148,7 +150,7 @@ impl System for Model {
         // The reference DG's angle is identically zero.
         dy[dg::DELTA] = 0.0;
         self.net
-            .derivative(omega_com, &y[nb..], &s.v, &mut dy[nb..]);
+            .derivative(omega_com, &y[nb..], &s.v, &s.e, &mut dy[nb..]);
     }
 }
 
@@ -192,6 +194,7 @@ impl Plant {
             rhs: vec![0.0; 2 * net.n_bus],
             inj: vec![0.0; 2 * net.n_bus],
             v: vec![0.0; 2 * net.n_bus],
+            e: vec![0.0; 2 * net.n_rated()],
         };
         let model = Model {
             dgs,
@@ -417,6 +420,12 @@ impl Plant {
         self.sat_flags.get(i).copied().unwrap_or([false; 2])
     }
 
+    /// Whether the bus voltages are solved by the sparse factor of the bus matrix (a feeder)
+    /// rather than its dense inverse (a few buses); see `network::bus_solver`.
+    pub fn sparse_bus_solve(&self) -> bool {
+        self.model.net.is_sparse()
+    }
+
     /// The full state vector (layout in the type's doc).
     pub fn state(&self) -> &[f64] {
         &self.y
@@ -444,10 +453,7 @@ impl Plant {
         let x = &self.y[i * BLOCK..(i + 1) * BLOCK];
         let (sn, cs) = x[dg::DELTA].sin_cos();
         let rot = |d: f64, q: f64| [cs * d - sn * q, sn * d + cs * q];
-        (
-            rot(x[dg::VO_D], x[dg::VO_Q]),
-            rot(x[dg::IO_D], x[dg::IO_Q]),
-        )
+        (rot(x[dg::VO_D], x[dg::VO_Q]), rot(x[dg::IO_D], x[dg::IO_Q]))
     }
 
     /// Bus voltages `[v_d, v_q]` per bus in the common frame at the current state. Allocates

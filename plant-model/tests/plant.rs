@@ -336,10 +336,20 @@ fn embeds_as_the_plant_table_of_a_scenario() {
         plant: PlantParams,
     }
     let body = PAPER_PLANT_TOML
+        .replace("[[bus]]", "[[plant.bus]]")
         .replace("[[dg]]", "[[plant.dg]]")
         .replace("[[line]]", "[[plant.line]]")
         .replace("[[load]]", "[[plant.load]]");
     let s: Scenario = toml::from_str(&format!("[plant]\n{body}")).unwrap();
     s.plant.validate().unwrap();
     assert_eq!(s.plant, PlantParams::paper_4dg());
+}
+
+/// The feeder's file has every kind of element; it round-trips through TOML like the 4-DG one.
+#[test]
+fn the_feeder_round_trips_through_toml() {
+    let p = PlantParams::ieee34();
+    assert_eq!(PlantParams::from_toml_str(&p.to_toml_string()).unwrap(), p);
+    assert_eq!((p.bus_count(), p.dg.len()), (30, 4));
+    assert_eq!((p.transformer.len(), p.capacitor.len()), (7, 2));
 }

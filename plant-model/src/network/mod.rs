@@ -39,72 +39,74 @@ use nalgebra::DMatrix;
 
 pub use bus_solver::{BusSolver, SolverError};
 
-use crate::params::{LoadKind, PlantParams};
+use crate::params::{base_peak_phase_v, rated_impedance, LoadKind, PlantParams};
 use crate::PlantError;
 
-/// What a branch is, beyond its series R and L.
+/// A line or a transformer (`e` = 0). Its current is network state `2k`, `2k+1` for the k-th.
 #[derive(Clone, Debug)]
-pub enum BranchKind {
-    /// A line or a transformer between two buses (`e` = 0).
-    Series,
-    /// A constant RL load to ground (`e` = 0).
-    Load,
-    /// A constant-current (`m` = 1) or constant-power (`m` = 2) load to ground:
-    /// `e = (Z0·s − R − jω_com L)·i`, `s = clamp(V_f/V0, lo, hi)^m`.
-    Rated {
-        /// Z0's resistance [Ω] (also the branch's R).
-        r0: f64,
-        /// Z0's reactance at the nominal frequency [Ω].
-        x0: f64,
-        /// The branch's series inductance X0/ω_b [H].
-        l: f64,
-        /// The impedance exponent m.
-        m: i32,
-        /// 1 pu [V, peak phase].
-        v0: f64,
-        /// `load_vmin_pu`, `load_vmax_pu`.
-        band: (f64, f64),
-        /// Index of V_f among the network's states.
-        state: usize,
-    },
-    /// A capacitor bank behind its reactor: `e = v_c`, `C dv_c/dt = i − jω_com C v_c`.
-    Capacitor {
-        /// 1/C [1/F].
-        inv_c: f64,
-        /// Index of v_c,d among the network's states (v_c,q follows).
-        state: usize,
-    },
+struct Series {
+    from: usize,
+    to: usize,
+    /// The ratio w on the `from` side (1 for a line).
+    w: f64,
+    r: f64,
+    inv_l: f64,
 }
 
-/// A series RL branch in the common frame.
+/// A constant RL branch to ground (an RL load, or a rated constant-impedance load).
 #[derive(Clone, Debug)]
-pub struct Branch {
-    /// 0-based bus the current leaves.
-    pub from: usize,
-    /// 0-based bus the current enters; `None` for a branch to ground.
-    pub to: Option<usize>,
-    /// The ratio w on the `from` side (1 but for transformers).
-    pub w: f64,
-    /// Series resistance R [Ω].
-    pub r: f64,
-    /// 1/L [1/H].
-    pub inv_l: f64,
-    /// What else the branch is.
-    pub kind: BranchKind,
+struct Shunt {
+    bus: usize,
+    /// Index of its i_d among the network's states.
+    i: usize,
+    r: f64,
+    inv_l: f64,
+}
+
+/// A constant-current (m = 1) or constant-power (m = 2) load to ground:
+/// `e = (Z0·s − R − jω_com L)·i`, `s = clamp(V_f/V0, lo, hi)^m`, R = R0, L = X0/ω_b.
+#[derive(Clone, Debug)]
+struct Rated {
+    bus: usize,
+    i: usize,
+    r0: f64,
+    x0: f64,
+    l: f64,
+    inv_l: f64,
+    /// m = 2 (constant power) rather than 1 (constant current).
+    squared: bool,
+    inv_v0: f64,
+    lo: f64,
+    hi: f64,
+    /// Index of V_f among the network's states.
+    v_f: usize,
+}
+
+/// A capacitor bank behind its reactor: `e = v_c`, `C dv_c/dt = i − jω_com C v_c`.
+#[derive(Clone, Debug)]
+struct Capacitor {
+    bus: usize,
+    i: usize,
+    inv_l: f64,
+    inv_c: f64,
+    /// Index of v_c,d among the network's states (v_c,q follows).
+    v_c: usize,
 }
 
 /// The network's branches and extra states, and the factored bus matrix.
 ///
-/// States (after the DGs'): `[i_d, i_q]` per branch — lines, transformers, loads, capacitors,
-/// each in parameter order — then `[v_c,d, v_c,q]` per capacitor bank and V_f per
+/// States (after the DGs'): `[i_d, i_q]` per branch — lines, transformers, loads, capacitor
+/// banks, each in parameter order — then `[v_c,d, v_c,q]` per capacitor bank and then V_f per
 /// constant-current or constant-power load.
 #[derive(Clone, Debug)]
 pub struct Network {
     /// Number of buses.
     pub n_bus: usize,
-    /// Lines, transformers, loads, capacitors, in that order.
-    pub branches: Vec<Branch>,
-    n_extra: usize,
+    series: Vec<Series>,
+    shunts: Vec<Shunt>,
+    rated: Vec<Rated>,
+    capacitors: Vec<Capacitor>,
+    n_states: usize,
     /// 1/τ of the rated loads' voltage filter [1/s].
     inv_tau_v: f64,
     solver: BusSolver,
@@ -117,104 +119,109 @@ impl Network {
         let omega_b = p.omega_b();
         let bus = |r| p.bus_index(r).expect("validated");
         let kv = |b: usize| p.bus_nominal_kv(b).expect("validated");
-        let mut branches = Vec::new();
-        let mut n_extra = 0;
+        let mut series = Vec::new();
         for l in &p.line {
-            branches.push(Branch {
+            series.push(Series {
                 from: bus(&l.from_bus),
-                to: Some(bus(&l.to_bus)),
+                to: bus(&l.to_bus),
                 w: 1.0,
                 r: l.r_ohm,
                 inv_l: 1.0 / l.l_h,
-                kind: BranchKind::Series,
             });
         }
         for t in &p.transformer {
             let (r, l) = t.series_rl(omega_b);
-            branches.push(Branch {
+            series.push(Series {
                 from: bus(&t.from_bus),
-                to: Some(bus(&t.to_bus)),
+                to: bus(&t.to_bus),
                 w: t.ratio(),
                 r,
                 inv_l: 1.0 / l,
-                kind: BranchKind::Series,
             });
         }
-        for load in &p.load {
-            let from = bus(&load.bus);
-            let branch = match load.kind().expect("validated") {
-                LoadKind::Rl { r_ohm, l_h } => (r_ohm, l_h, BranchKind::Load),
-                LoadKind::Rated { p_w, q_var, model } => {
-                    let (r0, x0) = crate::params::rated_impedance(kv(from), p_w, q_var);
-                    let l = x0 / omega_b;
-                    let m = model.impedance_exponent();
-                    let kind = if m == 0 {
-                        BranchKind::Load
-                    } else {
-                        n_extra += 1;
-                        BranchKind::Rated {
-                            r0,
-                            x0,
-                            l,
-                            m,
-                            v0: crate::params::base_peak_phase_v(kv(from)),
-                            band: (
-                                p.load_vmin_pu.expect("validated"),
-                                p.load_vmax_pu.expect("validated"),
-                            ),
-                            state: usize::MAX,
-                        }
-                    };
-                    (r0, l, kind)
-                }
-            };
-            branches.push(Branch {
-                from,
-                to: None,
-                w: 1.0,
-                r: branch.0,
-                inv_l: 1.0 / branch.1,
-                kind: branch.2,
-            });
-        }
-        for c in &p.capacitor {
-            let from = bus(&c.bus);
-            let (cap, l) = c.per_phase(kv(from), omega_b);
-            n_extra += 2;
-            branches.push(Branch {
-                from,
-                to: None,
-                w: 1.0,
-                r: 0.0,
-                inv_l: 1.0 / l,
-                kind: BranchKind::Capacitor {
-                    inv_c: 1.0 / cap,
-                    state: usize::MAX,
-                },
-            });
-        }
+        let n_branches = series.len() + p.load.len() + p.capacitor.len();
+        let n_rated = p
+            .load
+            .iter()
+            .filter(|l| {
+                matches!(l.kind(), Some(LoadKind::Rated { model, .. }) if model.impedance_exponent() > 0)
+            })
+            .count();
         // Extra states after all branch currents: capacitors first, then rated loads.
-        let mut next = 2 * branches.len();
-        for b in branches.iter_mut() {
-            if let BranchKind::Capacitor { state, .. } = &mut b.kind {
-                *state = next;
-                next += 2;
+        let mut next_v_c = 2 * n_branches;
+        let mut next_v_f = next_v_c + 2 * p.capacitor.len();
+        let (mut shunts, mut rated) = (Vec::new(), Vec::new());
+        for (k, load) in p.load.iter().enumerate() {
+            let b = bus(&load.bus);
+            let i = 2 * (series.len() + k);
+            match load.kind().expect("validated") {
+                LoadKind::Rl { r_ohm, l_h } => shunts.push(Shunt {
+                    bus: b,
+                    i,
+                    r: r_ohm,
+                    inv_l: 1.0 / l_h,
+                }),
+                LoadKind::Rated { p_w, q_var, model } => {
+                    let (r0, x0) = rated_impedance(kv(b), p_w, q_var);
+                    let l = x0 / omega_b;
+                    match model.impedance_exponent() {
+                        0 => shunts.push(Shunt {
+                            bus: b,
+                            i,
+                            r: r0,
+                            inv_l: 1.0 / l,
+                        }),
+                        m => {
+                            rated.push(Rated {
+                                bus: b,
+                                i,
+                                r0,
+                                x0,
+                                l,
+                                inv_l: 1.0 / l,
+                                squared: m == 2,
+                                inv_v0: 1.0 / base_peak_phase_v(kv(b)),
+                                lo: p.load_vmin_pu.expect("validated"),
+                                hi: p.load_vmax_pu.expect("validated"),
+                                v_f: next_v_f,
+                            });
+                            next_v_f += 1;
+                        }
+                    }
+                }
             }
         }
-        for b in branches.iter_mut() {
-            if let BranchKind::Rated { state, .. } = &mut b.kind {
-                *state = next;
-                next += 1;
-            }
+        debug_assert_eq!(rated.len(), n_rated);
+        let mut capacitors = Vec::new();
+        for (k, c) in p.capacitor.iter().enumerate() {
+            let b = bus(&c.bus);
+            let (cap, l) = c.per_phase(kv(b), omega_b);
+            capacitors.push(Capacitor {
+                bus: b,
+                i: 2 * (series.len() + p.load.len() + k),
+                inv_l: 1.0 / l,
+                inv_c: 1.0 / cap,
+                v_c: next_v_c,
+            });
+            next_v_c += 2;
         }
         let mut y = DMatrix::<f64>::zeros(n, n);
-        for b in &branches {
-            y[(b.from, b.from)] += b.w * b.w * b.inv_l;
-            if let Some(t) = b.to {
-                y[(t, t)] += b.inv_l;
-                y[(b.from, t)] -= b.w * b.inv_l;
-                y[(t, b.from)] -= b.w * b.inv_l;
-            }
+        for s in &series {
+            y[(s.from, s.from)] += s.w * s.w * s.inv_l;
+            y[(s.to, s.to)] += s.inv_l;
+            y[(s.from, s.to)] -= s.w * s.inv_l;
+            y[(s.to, s.from)] -= s.w * s.inv_l;
+        }
+        // The shunts in parameter order (the 4-DG microgrid's matrix as before, bit for bit).
+        let mut to_ground: Vec<(usize, usize, f64)> = shunts
+            .iter()
+            .map(|s| (s.i, s.bus, s.inv_l))
+            .chain(rated.iter().map(|r| (r.i, r.bus, r.inv_l)))
+            .chain(capacitors.iter().map(|c| (c.i, c.bus, c.inv_l)))
+            .collect();
+        to_ground.sort_by_key(|&(i, _, _)| i);
+        for (_, b, inv_l) in to_ground {
+            y[(b, b)] += inv_l;
         }
         for d in &p.dg {
             let b = bus(&d.bus);
@@ -233,8 +240,11 @@ impl Network {
         })?;
         Ok(Network {
             n_bus: n,
-            branches,
-            n_extra,
+            series,
+            shunts,
+            rated,
+            capacitors,
+            n_states: next_v_f,
             inv_tau_v: p.load_voltage_tau_s.map_or(0.0, |t| 1.0 / t),
             solver,
         })
@@ -242,7 +252,13 @@ impl Network {
 
     /// Number of network states (2 per branch, 2 per capacitor bank, 1 per rated load).
     pub fn n_states(&self) -> usize {
-        2 * self.branches.len() + self.n_extra
+        self.n_states
+    }
+
+    /// Number of constant-current and constant-power loads: the length of the `e` scratch
+    /// [`Network::accumulate`] and [`Network::derivative`] share is twice this.
+    pub fn n_rated(&self) -> usize {
+        self.rated.len()
     }
 
     /// Whether the bus matrix is solved by its sparse factor (see [`bus_solver`]).
@@ -254,56 +270,76 @@ impl Network {
     /// at its 1 pu. O(branches).
     pub fn initial_state(&self, x: &mut [f64]) {
         x.iter_mut().for_each(|v| *v = 0.0);
-        for b in &self.branches {
-            if let BranchKind::Rated { v0, state, .. } = b.kind {
-                x[state] = v0;
-            }
+        for r in &self.rated {
+            x[r.v_f] = 1.0 / r.inv_v0;
         }
     }
 
-    /// The branch's state-dependent series voltage `e` (module doc). O(1).
+    /// A rated load's series voltage `e` (module doc). O(1).
     #[inline]
-    fn source(b: &Branch, omega_com: f64, x: &[f64], id: f64, iq: f64) -> (f64, f64) {
-        match b.kind {
-            BranchKind::Series | BranchKind::Load => (0.0, 0.0),
-            BranchKind::Capacitor { state, .. } => (x[state], x[state + 1]),
-            BranchKind::Rated {
-                r0,
-                x0,
-                l,
-                m,
-                v0,
-                band,
-                state,
-            } => {
-                let s = (x[state] / v0).clamp(band.0, band.1).powi(m);
-                let a = r0 * (s - 1.0);
-                let bx = x0 * s - omega_com * l;
-                (a * id - bx * iq, a * iq + bx * id)
-            }
-        }
+    fn rated_source(r: &Rated, omega_com: f64, x: &[f64]) -> (f64, f64) {
+        let (id, iq) = (x[r.i], x[r.i + 1]);
+        let u = (x[r.v_f] * r.inv_v0).clamp(r.lo, r.hi);
+        let s = if r.squared { u * u } else { u };
+        let a = r.r0 * (s - 1.0);
+        let bx = r.x0 * s - omega_com * r.l;
+        (a * id - bx * iq, a * iq + bx * id)
     }
 
     /// Add the branches' share of the KCL right-hand side into `rhs` (`[d0, q0, d1, q1, …]`)
-    /// and their injections into `inj` (same layout). `x` are the network's states.
+    /// and their injections into `inj` (same layout); the rated loads' `e` go to `e`
+    /// (`[e_d, e_q]` per rated load, for [`Network::derivative`]). `x` are the network's states.
     /// O(branches), no allocation.
     #[inline]
-    pub fn accumulate(&self, omega_com: f64, x: &[f64], rhs: &mut [f64], inj: &mut [f64]) {
-        for (k, b) in self.branches.iter().enumerate() {
+    pub fn accumulate(
+        &self,
+        omega_com: f64,
+        x: &[f64],
+        rhs: &mut [f64],
+        inj: &mut [f64],
+        e: &mut [f64],
+    ) {
+        #[inline(always)]
+        fn to_ground(b: usize, i: (f64, f64), rd: f64, rq: f64, rhs: &mut [f64], inj: &mut [f64]) {
+            rhs[2 * b] += rd;
+            rhs[2 * b + 1] += rq;
+            inj[2 * b] -= i.0;
+            inj[2 * b + 1] -= i.1;
+        }
+        for (k, s) in self.series.iter().enumerate() {
             let (id, iq) = (x[2 * k], x[2 * k + 1]);
-            let (ed, eq) = Self::source(b, omega_com, x, id, iq);
-            let (rd, rq) = ((b.r * id + ed) * b.inv_l, (b.r * iq + eq) * b.inv_l);
-            let f = b.from;
-            rhs[2 * f] += b.w * rd;
-            rhs[2 * f + 1] += b.w * rq;
-            inj[2 * f] -= b.w * id;
-            inj[2 * f + 1] -= b.w * iq;
-            if let Some(t) = b.to {
-                rhs[2 * t] -= rd;
-                rhs[2 * t + 1] -= rq;
-                inj[2 * t] += id;
-                inj[2 * t + 1] += iq;
-            }
+            let (rd, rq) = (s.r * id * s.inv_l, s.r * iq * s.inv_l);
+            rhs[2 * s.from] += s.w * rd;
+            rhs[2 * s.from + 1] += s.w * rq;
+            inj[2 * s.from] -= s.w * id;
+            inj[2 * s.from + 1] -= s.w * iq;
+            rhs[2 * s.to] -= rd;
+            rhs[2 * s.to + 1] -= rq;
+            inj[2 * s.to] += id;
+            inj[2 * s.to + 1] += iq;
+        }
+        for s in &self.shunts {
+            let (id, iq) = (x[s.i], x[s.i + 1]);
+            to_ground(
+                s.bus,
+                (id, iq),
+                s.r * id * s.inv_l,
+                s.r * iq * s.inv_l,
+                rhs,
+                inj,
+            );
+        }
+        for (r, e) in self.rated.iter().zip(e.chunks_exact_mut(2)) {
+            let (id, iq) = (x[r.i], x[r.i + 1]);
+            let (ed, eq) = Self::rated_source(r, omega_com, x);
+            (e[0], e[1]) = (ed, eq);
+            let (rd, rq) = ((r.r0 * id + ed) * r.inv_l, (r.r0 * iq + eq) * r.inv_l);
+            to_ground(r.bus, (id, iq), rd, rq, rhs, inj);
+        }
+        for c in &self.capacitors {
+            let (id, iq) = (x[c.i], x[c.i + 1]);
+            let (rd, rq) = (x[c.v_c] * c.inv_l, x[c.v_c + 1] * c.inv_l);
+            to_ground(c.bus, (id, iq), rd, rq, rhs, inj);
         }
     }
 
@@ -321,73 +357,95 @@ impl Network {
 
     /// Derivatives of the network's states in the common frame:
     /// `L di/dt = w v_from − v_to − R i − e − j ω_com L i`, the capacitor voltages and the rated
-    /// loads' filtered voltage magnitude. O(branches), no allocation.
+    /// loads' filtered voltage magnitude; `e` as [`Network::accumulate`] left it for the same
+    /// state. O(branches), no allocation.
     #[inline]
-    pub fn derivative(&self, omega_com: f64, x: &[f64], v: &[f64], dx: &mut [f64]) {
-        for (k, b) in self.branches.iter().enumerate() {
-            let (id, iq) = (x[2 * k], x[2 * k + 1]);
-            let (ed, eq) = Self::source(b, omega_com, x, id, iq);
-            let (mut ud, mut uq) = (b.w * v[2 * b.from] - ed, b.w * v[2 * b.from + 1] - eq);
-            if let Some(t) = b.to {
-                ud -= v[2 * t];
-                uq -= v[2 * t + 1];
-            }
-            dx[2 * k] = (ud - b.r * id) * b.inv_l + omega_com * iq;
-            dx[2 * k + 1] = (uq - b.r * iq) * b.inv_l - omega_com * id;
-            match b.kind {
-                BranchKind::Capacitor { inv_c, state } => {
-                    dx[state] = id * inv_c + omega_com * x[state + 1];
-                    dx[state + 1] = iq * inv_c - omega_com * x[state];
-                }
-                BranchKind::Rated { state, .. } => {
-                    let vb = v[2 * b.from].hypot(v[2 * b.from + 1]);
-                    dx[state] = (vb - x[state]) * self.inv_tau_v;
-                }
-                BranchKind::Series | BranchKind::Load => {}
-            }
+    pub fn derivative(&self, omega_com: f64, x: &[f64], v: &[f64], e: &[f64], dx: &mut [f64]) {
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn current(
+            k: usize,
+            ud: f64,
+            uq: f64,
+            r: f64,
+            inv_l: f64,
+            omega_com: f64,
+            x: &[f64],
+            dx: &mut [f64],
+        ) {
+            let (id, iq) = (x[k], x[k + 1]);
+            dx[k] = (ud - r * id) * inv_l + omega_com * iq;
+            dx[k + 1] = (uq - r * iq) * inv_l - omega_com * id;
+        }
+        for (k, s) in self.series.iter().enumerate() {
+            let ud = s.w * v[2 * s.from] - v[2 * s.to];
+            let uq = s.w * v[2 * s.from + 1] - v[2 * s.to + 1];
+            current(2 * k, ud, uq, s.r, s.inv_l, omega_com, x, dx);
+        }
+        for s in &self.shunts {
+            let (ud, uq) = (v[2 * s.bus], v[2 * s.bus + 1]);
+            current(s.i, ud, uq, s.r, s.inv_l, omega_com, x, dx);
+        }
+        for (r, e) in self.rated.iter().zip(e.chunks_exact(2)) {
+            let (vd, vq) = (v[2 * r.bus], v[2 * r.bus + 1]);
+            current(r.i, vd - e[0], vq - e[1], r.r0, r.inv_l, omega_com, x, dx);
+            dx[r.v_f] = ((vd * vd + vq * vq).sqrt() - x[r.v_f]) * self.inv_tau_v;
+        }
+        for c in &self.capacitors {
+            let ud = v[2 * c.bus] - x[c.v_c];
+            let uq = v[2 * c.bus + 1] - x[c.v_c + 1];
+            current(c.i, ud, uq, 0.0, c.inv_l, omega_com, x, dx);
+            dx[c.v_c] = x[c.i] * c.inv_c + omega_com * x[c.v_c + 1];
+            dx[c.v_c + 1] = x[c.i + 1] * c.inv_c - omega_com * x[c.v_c];
         }
     }
 
     /// Active power `(series, loads)` [W, dq: 3/2 of it is three-phase] at the state `x`: the
-    /// series elements' R|i|², and what the loads draw (R|i|² plus the rated loads'
+    /// lines' and transformers' R|i|², and what the loads draw (R|i|² plus the rated loads'
     /// Re(e·i*)). O(branches).
     pub fn active_power(&self, omega_com: f64, x: &[f64]) -> (f64, f64) {
-        let (mut series, mut loads) = (0.0, 0.0);
-        for (k, b) in self.branches.iter().enumerate() {
-            let (id, iq) = (x[2 * k], x[2 * k + 1]);
-            let p = b.r * (id * id + iq * iq);
-            match b.kind {
-                BranchKind::Series => series += p,
-                BranchKind::Load => loads += p,
-                BranchKind::Rated { .. } => {
-                    let (ed, eq) = Self::source(b, omega_com, x, id, iq);
-                    loads += p + ed * id + eq * iq;
-                }
-                BranchKind::Capacitor { .. } => series += p,
-            }
-        }
-        (series, loads)
+        let sq = |i: usize| x[i] * x[i] + x[i + 1] * x[i + 1];
+        let series = self
+            .series
+            .iter()
+            .enumerate()
+            .map(|(k, s)| s.r * sq(2 * k))
+            .sum();
+        let shunts: f64 = self.shunts.iter().map(|s| s.r * sq(s.i)).sum();
+        let rated: f64 = self
+            .rated
+            .iter()
+            .map(|r| {
+                let (ed, eq) = Self::rated_source(r, omega_com, x);
+                r.r0 * sq(r.i) + ed * x[r.i] + eq * x[r.i + 1]
+            })
+            .sum();
+        (series, shunts + rated)
     }
 
     /// Name of network state `index` (for a blow-up report).
     pub fn state_name(&self, index: usize) -> &'static str {
-        if index < 2 * self.branches.len() {
-            match (&self.branches[index / 2].kind, index & 1) {
-                (BranchKind::Capacitor { .. }, 0) => "capacitor i_d",
-                (BranchKind::Capacitor { .. }, _) => "capacitor i_q",
-                (BranchKind::Series, 0) => "branch i_d",
-                (BranchKind::Series, _) => "branch i_q",
-                (_, 0) => "load i_d",
-                (_, _) => "load i_q",
+        let axis = index & 1 == 0;
+        if index < 2 * self.series.len() {
+            if axis {
+                "branch i_d"
+            } else {
+                "branch i_q"
             }
-        } else if self
-            .branches
-            .iter()
-            .any(|b| matches!(b.kind, BranchKind::Rated { state, .. } if state == index))
-        {
-            "load V_f"
-        } else {
+        } else if self.capacitors.iter().any(|c| index & !1 == c.i) {
+            if axis {
+                "capacitor i_d"
+            } else {
+                "capacitor i_q"
+            }
+        } else if self.capacitors.iter().any(|c| index & !1 == c.v_c) {
             "capacitor v_c"
+        } else if self.rated.iter().any(|r| index == r.v_f) {
+            "load V_f"
+        } else if axis {
+            "load i_d"
+        } else {
+            "load i_q"
         }
     }
 }

@@ -113,6 +113,10 @@ pub struct PlantParams {
 /// The scenario file of the paper's plant, as shipped in `scenarios/paper-plant.toml`.
 pub const PAPER_PLANT_TOML: &str = include_str!("../../../scenarios/paper-plant.toml");
 
+/// The paper's own plant, the IEEE 34-bus feeder with four inverters, as shipped in
+/// `scenarios/ieee34-plant.toml` (docs/plant.md, "The IEEE 34-bus feeder").
+pub const IEEE34_PLANT_TOML: &str = include_str!("../../../scenarios/ieee34-plant.toml");
+
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> PlantError {
     PlantError::Invalid {
         key: key.into(),
@@ -142,6 +146,11 @@ impl PlantParams {
     /// [`PAPER_PLANT_TOML`], parsed. The values exist there only, each with its source.
     pub fn paper_4dg() -> Self {
         Self::from_toml_str(PAPER_PLANT_TOML).expect("the embedded paper plant is valid")
+    }
+
+    /// The IEEE 34-bus feeder with four inverters: the embedded [`IEEE34_PLANT_TOML`], parsed.
+    pub fn ieee34() -> Self {
+        Self::from_toml_str(IEEE34_PLANT_TOML).expect("the embedded IEEE 34 plant is valid")
     }
 
     /// Parse and validate. Unknown keys are rejected (a typo is an error, not a default).
