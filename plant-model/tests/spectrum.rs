@@ -1,12 +1,21 @@
-//! The step-size argument, checked: eigenvalues of the paper plant linearised at its t = 0
-//! operating point (finite differences of the RHS), and h·|λ|max inside RK4's stability region.
+//! The step-size argument, checked: eigenvalues of each shipped plant (the paper's 4-DG
+//! microgrid and the IEEE 34-bus feeder) linearised at its t = 0 operating point (finite
+//! differences of the RHS), and h·|λ|max inside RK4's stability region.
 
 use nalgebra::DMatrix;
 use plant_model::{Plant, PlantParams};
 
 #[test]
 fn fastest_mode_fits_the_default_step() {
-    let p = PlantParams::paper_4dg();
+    fastest_mode_fits(PlantParams::paper_4dg());
+}
+
+#[test]
+fn the_feeders_fastest_mode_fits_the_default_step() {
+    fastest_mode_fits(PlantParams::ieee34());
+}
+
+fn fastest_mode_fits(p: PlantParams) {
     let plant = Plant::new(&p).unwrap();
     let n = plant.n_states();
     let y0 = plant.state().to_vec();
