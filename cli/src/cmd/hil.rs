@@ -97,7 +97,7 @@ fn wall_limit(duration_s: f64, grace_s: f64) -> Option<Duration> {
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct OpalMapArgs {
-    /// Scenario TOML (its `[link]` table gives the ports); `paper` prints the defaults.
+    /// Scenario: a shipped name (`paper`, `ieee34`, `ieee34-hil`: no `[link]`, so the default ports) or a TOML file (its `[link]` table gives the ports).
     #[arg(long, default_value = "paper")]
     pub config: String,
 }
