@@ -4,8 +4,7 @@
 //! transformer's voltage ratio and tap, and power conservation through them.
 
 use plant_model::params::{
-    base_peak_phase_v, BusParams, BusRef, CapacitorParams, LoadModel, LoadParams,
-    TransformerParams,
+    base_peak_phase_v, BusParams, BusRef, CapacitorParams, LoadModel, LoadParams, TransformerParams,
 };
 use plant_model::{DgMeasurement, Plant, PlantParams};
 
@@ -122,8 +121,14 @@ fn a_capacitor_bank_delivers_its_rating_through_its_reactor() {
     let (pw, qv, v, omega) = branch_power(&plant, LOAD_I + 2, 0, 0.416);
     let r = omega / p.omega_b();
     let want_q = -10e3 * v * v / (1.0 / r - 0.07 * r);
-    assert!(pw.abs() < 1e-6 * want_q.abs(), "a lossless bank draws P {pw}");
-    assert!((qv - want_q).abs() < 1e-6 * want_q.abs(), "Q {qv}, want {want_q}");
+    assert!(
+        pw.abs() < 1e-6 * want_q.abs(),
+        "a lossless bank draws P {pw}"
+    );
+    assert!(
+        (qv - want_q).abs() < 1e-6 * want_q.abs(),
+        "Q {qv}, want {want_q}"
+    );
 }
 
 #[test]

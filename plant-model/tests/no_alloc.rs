@@ -8,10 +8,17 @@ use resync_tests::alloc::{all_threads, assert_installed, CountingAllocator};
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
+/// One test for both shipped plants: the counter is the whole process's, so the two must not
+/// run at once.
 #[test]
 fn advance_and_measure_allocate_nothing() {
     assert_installed();
-    let mut plant = Plant::new(&PlantParams::paper_4dg()).unwrap();
+    allocate_nothing(PlantParams::paper_4dg());
+    allocate_nothing(PlantParams::ieee34());
+}
+
+fn allocate_nothing(p: PlantParams) {
+    let mut plant = Plant::new(&p).unwrap();
     let mut m = [DgMeasurement::default(); 4];
     let u_f = [0.5, -0.5, 0.0, 0.0];
     let u_v = [0.0, 1.0, -1.0, 0.0];
