@@ -109,11 +109,12 @@ struct ScenarioFile {
 
 /// A lab file: the scenario it runs, by name, and what the lab adds to it. The scenario's own
 /// values (graph, law, attack, plant, report) are not repeated: they exist once, in the named
-/// scenario (`paper` is the embedded `scenarios/paper.toml`).
+/// scenario (a shipped name such as `paper`, the embedded `scenarios/paper.toml`).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LabFile {
-    /// `paper`, or a scenario file, relative to the lab file's directory.
+    /// A shipped scenario name ([`EMBEDDED_SCENARIOS`]), or a scenario file relative to the
+    /// lab file's directory.
     scenario: String,
     /// The lab's name (default: the scenario's).
     #[serde(default)]
