@@ -3,7 +3,7 @@
 //! ```text
 //! op5650-emu --bind ADDR --remote ADDR [--format opal-asyncip] [--rate-hz 1000]
 //!            [--mode realtime|lockstep] [--reply after-step|on-receipt] [--paced-controller]
-//!            [--spin-us 50] [--attack none|table1|exp-only] [--plant FILE]
+//!            [--spin-us 50] [--attack none|table1|exp-only] [--plant paper|ieee34|FILE]
 //!            [--duration S] [--watchdog-ms 50] [--idle-exit-s 5] [--dev-id 0]
 //! ```
 //!
@@ -80,10 +80,10 @@ struct Args {
     /// to `--attack`.
     #[arg(long)]
     attack_file: Option<PathBuf>,
-    /// Plant parameters (TOML, the schema of scenarios/paper-plant.toml); default: the paper's
-    /// 4-DG microgrid.
-    #[arg(long)]
-    plant: Option<PathBuf>,
+    /// The plant: `paper` (the 4-DG microgrid, default), `ieee34` (the IEEE 34-bus feeder with
+    /// four inverters), or a plant TOML file (the schema of scenarios/paper-plant.toml).
+    #[arg(long, default_value = "paper")]
+    plant: String,
     /// Stop after this much plant time [s].
     #[arg(long)]
     duration: Option<f64>,
@@ -124,11 +124,12 @@ fn signal_maps(path: &std::path::Path, format: &Format) -> Result<SignalMaps, St
 }
 
 fn config(a: &Args) -> Result<EmuConfig, String> {
-    let plant = match &a.plant {
-        None => PlantParams::paper_4dg(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            PlantParams::from_toml_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+    let plant = match a.plant.as_str() {
+        "paper" => PlantParams::paper_4dg(),
+        "ieee34" => PlantParams::ieee34(),
+        p => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{p}: {e}"))?;
+            PlantParams::from_toml_str(&text).map_err(|e| format!("{p}: {e}"))?
         }
     };
     let mut attack = match &a.attack_file {
