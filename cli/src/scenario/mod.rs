@@ -1,7 +1,12 @@
 //! A scenario: graph, law, attack, plant and reporting, loaded from TOML and validated as a
 //! whole at load, so that a bad file is refused with the key and the reason before anything
-//! runs. The paper's case study is embedded (`scenarios/paper.toml`); `--scenario FILE` reads
-//! another one.
+//! runs. The shipped scenarios are embedded (`paper`, `ieee34`, `ieee34-hil`: see
+//! [`EMBEDDED_SCENARIOS`]); `--scenario FILE` reads another one.
+//!
+//! Composition: a scenario file may start from another with `extends = "paper"` (an embedded
+//! name, or a file relative to it) and write only what differs; its tables are merged key by
+//! key over the base's (an array replaces the base's array). A lab file (`scenario = …`) adds
+//! the lab's tables to a scenario it names.
 
 use controller::divergence::{DivergenceConfig, Envelope};
 use controller::graph::{Graph, GraphConfig};
@@ -13,7 +18,48 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The paper scenario, as shipped.
-pub const PAPER_SCENARIO_TOML: &str = include_str!("../../scenarios/paper.toml");
+pub const PAPER_SCENARIO_TOML: &str = include_str!("../../../scenarios/paper.toml");
+
+/// The scenarios shipped in the binary, by the name `--scenario` takes: the paper's case on the
+/// 4-DG microgrid, and on the IEEE 34-bus feeder (Table 1, 20 s; and the paper's HIL case,
+/// 10 s of exponential attacks from t = 5 s).
+pub const EMBEDDED_SCENARIOS: &[(&str, &str)] = &[
+    ("paper", PAPER_SCENARIO_TOML),
+    ("ieee34", include_str!("../../../scenarios/ieee34.toml")),
+    (
+        "ieee34-hil",
+        include_str!("../../../scenarios/ieee34-hil.toml"),
+    ),
+];
+
+/// The plant files shipped in the binary, by the file name a scenario's `plant` key gives.
+const EMBEDDED_PLANTS: &[(&str, &str)] = &[
+    ("paper-plant.toml", plant_model::PAPER_PLANT_TOML),
+    ("ieee34-plant.toml", plant_model::IEEE34_PLANT_TOML),
+];
+
+/// How deep `extends` may chain (a loop is refused at this depth).
+const MAX_EXTENDS: usize = 4;
+
+fn embedded_scenario(name: &str) -> Option<&'static str> {
+    EMBEDDED_SCENARIOS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, text)| *text)
+}
+
+/// Merges `over` into `base` key by key: tables merge recursively, any other value (an array
+/// included) replaces the base's.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
 
 /// What a run reports and how.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -63,11 +109,12 @@ struct ScenarioFile {
 
 /// A lab file: the scenario it runs, by name, and what the lab adds to it. The scenario's own
 /// values (graph, law, attack, plant, report) are not repeated: they exist once, in the named
-/// scenario (`paper` is the embedded `scenarios/paper.toml`).
+/// scenario (a shipped name such as `paper`, the embedded `scenarios/paper.toml`).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LabFile {
-    /// `paper`, or a scenario file, relative to the lab file's directory.
+    /// A shipped scenario name ([`EMBEDDED_SCENARIOS`]), or a scenario file relative to the
+    /// lab file's directory.
     scenario: String,
     /// The lab's name (default: the scenario's).
     #[serde(default)]
@@ -177,10 +224,10 @@ impl Scenario {
             .expect("the embedded paper scenario is valid")
     }
 
-    /// `paper` (embedded) or a path to a TOML file.
+    /// An embedded scenario by name ([`EMBEDDED_SCENARIOS`]) or a path to a TOML file.
     pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
-        if name_or_path == "paper" {
-            return Ok(Self::paper());
+        if let Some(text) = embedded_scenario(name_or_path) {
+            return Self::from_toml(text, name_or_path, None);
         }
         let path = Path::new(name_or_path);
         let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
@@ -204,19 +251,34 @@ impl Scenario {
         if doc.contains_key("scenario") {
             return Self::from_lab(text, source_name, base_dir);
         }
+        if doc.contains_key("extends") {
+            let merged = Self::resolve_extends(doc, source_name, base_dir, 0)?;
+            let text = toml::to_string(&merged)
+                .map_err(|e| err("extends", format!("cannot re-serialise the merge: {e}")))?;
+            return Self::from_toml(&text, source_name, base_dir);
+        }
         let file: ScenarioFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
         let plant = match &file.plant {
             toml::Value::String(name) => {
-                let plant_text = match base_dir {
-                    None if name == "paper-plant.toml" => plant_model::PAPER_PLANT_TOML.to_string(),
-                    None => {
+                let in_dir = base_dir.map(|d| d.join(name)).filter(|p| p.exists());
+                let embedded = EMBEDDED_PLANTS.iter().find(|(n, _)| n == name);
+                let plant_text = match (in_dir, embedded) {
+                    (Some(path), _) => std::fs::read_to_string(&path)
+                        .map_err(|e| err("plant", format!("{}: {e}", path.display())))?,
+                    (None, Some((_, text))) => text.to_string(),
+                    (None, None) => {
                         return Err(err(
                             "plant",
-                            format!("cannot resolve `{name}` without a directory"),
+                            format!(
+                                "`{name}` is neither a file next to the scenario nor a shipped plant ({})",
+                                EMBEDDED_PLANTS
+                                    .iter()
+                                    .map(|(n, _)| *n)
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
                         ))
                     }
-                    Some(dir) => std::fs::read_to_string(dir.join(name))
-                        .map_err(|e| err("plant", format!("{}: {e}", dir.join(name).display())))?,
                 };
                 PlantParams::from_toml_str(&plant_text).map_err(|e| err("plant", e.to_string()))?
             }
@@ -253,6 +315,48 @@ impl Scenario {
             .resolve_signals()
             .map_err(|(key, reason)| err(&key, reason))?;
         Ok(s)
+    }
+
+    /// The table `doc` with its `extends` chain merged under it (the base first, each file's
+    /// keys over it). The base is an embedded scenario name or a file relative to `base_dir`;
+    /// a lab file as a base, or a chain deeper than [`MAX_EXTENDS`], is refused.
+    fn resolve_extends(
+        mut doc: toml::Table,
+        source_name: &str,
+        base_dir: Option<&Path>,
+        depth: usize,
+    ) -> Result<toml::Table, ScenarioError> {
+        let err = |reason: String| ScenarioError::new(source_name, "extends", reason);
+        let Some(base) = doc.remove("extends") else {
+            return Ok(doc);
+        };
+        let base = base
+            .as_str()
+            .ok_or_else(|| err("must be a scenario name or a file".into()))?
+            .to_string();
+        if depth >= MAX_EXTENDS {
+            return Err(err(format!(
+                "more than {MAX_EXTENDS} levels of `extends` (a loop?) at `{base}`"
+            )));
+        }
+        let (text, dir) = match embedded_scenario(&base) {
+            Some(text) => (text.to_string(), None),
+            None => {
+                let path =
+                    base_dir.map_or_else(|| Path::new(&base).to_path_buf(), |d| d.join(&base));
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| err(format!("{}: {e}", path.display())))?;
+                (text, path.parent().map(Path::to_path_buf))
+            }
+        };
+        let base_doc: toml::Table = toml::from_str(&text)
+            .map_err(|e| err(format!("{base}: {}", toml_error(&e, Some(&text)))))?;
+        if base_doc.contains_key("scenario") {
+            return Err(err(format!("{base} is a lab file; name a scenario")));
+        }
+        let mut merged = Self::resolve_extends(base_doc, &base, dir.as_deref(), depth + 1)?;
+        merge_tables(&mut merged, doc);
+        Ok(merged)
     }
 
     /// The `[signals]` maps, validated: names, duplicates, what the law needs (refused with
@@ -296,8 +400,8 @@ impl Scenario {
     ) -> Result<Self, ScenarioError> {
         let err = |key: &str, reason: String| ScenarioError::new(source_name, key, reason);
         let lab: LabFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
-        let base = if lab.scenario == "paper" {
-            Scenario::paper()
+        let base = if let Some(text) = embedded_scenario(&lab.scenario) {
+            Scenario::from_toml(text, &lab.scenario, None)?
         } else {
             let path = match base_dir {
                 Some(dir) => dir.join(&lab.scenario),
@@ -552,190 +656,4 @@ impl Scenario {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn embedded_paper_scenario_loads() {
-        let s = Scenario::paper();
-        assert_eq!(s.graph.followers.len(), 4);
-        assert_eq!(s.plant, PlantParams::paper_4dg());
-        assert_eq!(s.law.kind, LawKind::Resilient);
-        assert_eq!(s.graph.leaders.len(), 2);
-        assert_eq!(s.steps(), 20_000);
-    }
-
-    #[test]
-    fn bad_values_are_refused_with_their_key() {
-        let bad = PAPER_SCENARIO_TOML.replace("c = 20.0", "c = -1.0");
-        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
-        assert_eq!(e.key, "law.frequency.c", "{e}");
-        let bad = PAPER_SCENARIO_TOML.replace("rate_hz = 1000.0", "rate_hz = 3000.0");
-        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
-        assert_eq!(e.key, "rate_hz", "{e}");
-        let bad = PAPER_SCENARIO_TOML.replace("log_every = 1", "log_every = 1\nbogus = 2");
-        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
-        assert!(e.to_string().contains("bogus"), "{e}");
-        let bad = PAPER_SCENARIO_TOML.replace("dg1 = 1.0", "dg2 = 1.0");
-        let bad = bad.replace("dg3 = 1.0", "dg2 = 1.0");
-        // Every follower is still reachable via dg2, so this one loads …
-        Scenario::from_toml(&bad, "t", None).unwrap();
-        // … but cutting dg4's inputs leaves it unreachable, named in the error.
-        let bad =
-            PAPER_SCENARIO_TOML.replace("[1.0, 0.0, 1.0, 0.0],\n]", "[0.0, 0.0, 0.0, 0.0],\n]");
-        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
-        assert!(e.reason.contains("dg4"), "{e}");
-    }
-
-    #[test]
-    fn silently_accepted_values_are_refused_with_their_key() {
-        let refused = |from: &str, to: &str| {
-            let bad = PAPER_SCENARIO_TOML.replacen(from, to, 1);
-            assert_ne!(bad, PAPER_SCENARIO_TOML, "{from} not in the paper scenario");
-            Scenario::from_toml(&bad, "t", None).unwrap_err()
-        };
-        let e = refused("band = [57.0, 63.0]", "band = [57.0, 60.0, 63.0]");
-        assert_eq!(e.key, "law.frequency.band", "{e}");
-        assert!(e.reason.contains("two numbers"), "{e}");
-        let e = refused("f_hz = 60.0", "f_hz = 70.0");
-        assert!(
-            e.key.contains("graph.leader") && e.key.ends_with(".f_hz"),
-            "{e}"
-        );
-        assert!(e.reason.contains("law.frequency.band"), "{e}");
-        let e = refused("pins = { dg3 = 1.0 }", "pins = {}");
-        assert!(e.reason.contains("pins: empty"), "{e}");
-        let second = PAPER_SCENARIO_TOML
-            .match_indices("name = \"leader")
-            .nth(1)
-            .expect("two leaders")
-            .0;
-        let mut dup = PAPER_SCENARIO_TOML.to_string();
-        dup.replace_range(
-            second..second + "name = \"leader6\"".len(),
-            "name = \"leader5\"",
-        );
-        let e = Scenario::from_toml(&dup, "t", None).unwrap_err();
-        assert!(e.reason.contains("duplicate name `leader5`"), "{e}");
-    }
-
-    #[test]
-    fn a_toml_error_names_the_key_path_and_the_line() {
-        let bad = PAPER_SCENARIO_TOML.replacen("beta = 350.0", "beta = \"x\"", 1);
-        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
-        assert_eq!(e.key, "law.frequency.beta", "{e}");
-        let line = PAPER_SCENARIO_TOML
-            .lines()
-            .position(|l| l.starts_with("beta = 350.0"))
-            .unwrap()
-            + 1;
-        assert!(e.reason.contains(&format!("line {line}")), "{e}");
-        let bad = PAPER_SCENARIO_TOML.replacen("beta = 350.0", "", 1);
-        let e = Scenario::from_toml(&bad, "t", None).unwrap_err();
-        assert_eq!(e.key, "law.frequency", "{e}");
-        assert!(e.reason.contains("beta"), "{e}");
-    }
-
-    #[test]
-    fn more_dgs_than_the_wire_carries_are_refused_at_load() {
-        let mut s = Scenario::paper();
-        s.graph.followers = (1..=MAX_DG + 1).map(|i| format!("dg{i}")).collect();
-        let (key, reason) = s.validate().unwrap_err();
-        assert_eq!(key, "graph.followers");
-        assert!(reason.contains(&format!("at most {MAX_DG}")), "{reason}");
-    }
-
-    #[test]
-    fn overrides_apply() {
-        let s = Scenario::paper()
-            .with(&Overrides {
-                law: Some(LawKind::Conventional),
-                attack: Some(Preset::ExpOnly),
-                rate_hz: Some(10_000.0),
-                ..Default::default()
-            })
-            .unwrap();
-        assert_eq!(s.law.kind, LawKind::Conventional);
-        assert_eq!(s.attack_label(), "exp-only");
-        assert_eq!(s.steps(), 200_000);
-    }
-
-    /// `opalrt/lab.toml` names the paper scenario and adds the lab's tables: its law, graph,
-    /// attack and report are the embedded scenario's, not a copy.
-    #[test]
-    fn the_lab_file_composes_the_paper_scenario() {
-        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../opalrt");
-        let lab = Scenario::load(&format!("{dir}/lab.toml")).unwrap();
-        let paper = Scenario::paper();
-        assert_eq!(lab.name, "lab");
-        assert_eq!((lab.law, lab.graph), (paper.law, paper.graph));
-        assert_eq!((lab.attack, lab.report), (paper.attack, paper.report));
-        assert_eq!(
-            (lab.rate_hz, lab.duration_s),
-            (paper.rate_hz, paper.duration_s)
-        );
-        let link = lab.link.expect("[link]");
-        assert_eq!(link.dev_id, 1);
-        let e = lab.executor.expect("[executor]");
-        assert_eq!((e.period_us, e.cpu), (1000, Some(1)));
-        assert!(lab.watchdog.is_some());
-    }
-
-    fn lab_in(dir: &Path, text: &str) -> Result<Scenario, ScenarioError> {
-        let path = dir.join("lab.toml");
-        std::fs::write(&path, text).unwrap();
-        Scenario::load(path.to_str().unwrap())
-    }
-
-    #[test]
-    fn a_lab_file_is_refused_with_the_key_and_the_reason() {
-        let dir = tempfile::tempdir().unwrap();
-        // The period set twice, differently.
-        let e = lab_in(
-            dir.path(),
-            "scenario = \"paper\"\n[executor]\nperiod_us = 500\n",
-        )
-        .unwrap_err();
-        assert_eq!(e.key, "executor.period_us", "{e}");
-        assert!(e.reason.contains("set twice"), "{e}");
-        // … set twice, the same: accepted, and the period follows rate_hz.
-        let ok = lab_in(
-            dir.path(),
-            "scenario = \"paper\"\n[executor]\nperiod_us = 1000\n",
-        );
-        assert_eq!(ok.unwrap().executor.unwrap().period_us, 1000);
-        // Only the lab's own keys: the law belongs to the scenario.
-        let e = lab_in(
-            dir.path(),
-            "scenario = \"paper\"\n[law]\nkind = \"resilient\"\n",
-        )
-        .unwrap_err();
-        assert!(e.reason.contains("law"), "{e}");
-        // A lab file naming a lab file.
-        std::fs::write(dir.path().join("inner.toml"), "scenario = \"paper\"\n").unwrap();
-        let e = lab_in(dir.path(), "scenario = \"inner.toml\"\n").unwrap_err();
-        assert_eq!(e.key, "scenario", "{e}");
-        // A scenario file that does not exist, named with its path.
-        let e = lab_in(dir.path(), "scenario = \"missing.toml\"\n").unwrap_err();
-        assert!(e.reason.contains("missing.toml"), "{e}");
-        // Overrides are validated like the command line's.
-        let e = lab_in(dir.path(), "scenario = \"paper\"\nduration_s = -1.0\n").unwrap_err();
-        assert_eq!(e.key, "duration_s", "{e}");
-    }
-
-    #[test]
-    fn a_rate_override_moves_the_executor_period_with_it() {
-        let dir = tempfile::tempdir().unwrap();
-        let lab = lab_in(
-            dir.path(),
-            "scenario = \"paper\"\n[executor]\nmode = \"on-frame\"\n",
-        )
-        .unwrap()
-        .with(&Overrides {
-            rate_hz: Some(10_000.0),
-            ..Default::default()
-        })
-        .unwrap();
-        assert_eq!(lab.executor.unwrap().period_us, 100);
-    }
-}
+mod tests;
