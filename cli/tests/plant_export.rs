@@ -1,6 +1,7 @@
-//! `resync plant` through the real binary: what it writes for the paper's microgrid and for a
-//! small feeder with every element the export knows (`cli/tests/data/feeder-plant.toml`), and
-//! the OpenDSS check (`tests/python/opendss_check.py`, dss-python) on both.
+//! `resync plant` through the real binary: what it writes for the paper's microgrid, the IEEE
+//! 34-bus feeder and a small feeder with every element the export knows
+//! (`cli/tests/data/feeder-plant.toml`), and the OpenDSS check (`tests/python/opendss_check.py`,
+//! dss-python) on each.
 //!
 //! The OpenDSS tests need a Python with `dss` (dss-python): `RESYNC_PYTHON`, else the venv that
 //! `.ci/run` makes (`.ci/venv`). Without one they say why and pass, except under CI (`CI` set),
@@ -136,6 +137,13 @@ fn opendss_check(dir: &Path) -> Option<String> {
 fn the_paper_microgrid_matches_opendss() {
     let dir = tempfile::tempdir().unwrap();
     export("paper", dir.path());
+    opendss_check(dir.path());
+}
+
+#[test]
+fn the_ieee34_feeder_matches_opendss() {
+    let dir = tempfile::tempdir().unwrap();
+    export("ieee34", dir.path());
     opendss_check(dir.path());
 }
 
@@ -406,6 +414,9 @@ fn the_steady_state_obeys_kirchhoff_and_balances_power() {
     export(&s, &dir.path().join("feeder"));
     check_kcl(&dir.path().join("feeder"));
     check_power_balance(&dir.path().join("feeder"));
+    export("ieee34", &dir.path().join("ieee34"));
+    check_kcl(&dir.path().join("ieee34"));
+    check_power_balance(&dir.path().join("ieee34"));
 }
 
 // ---- network.dss ----
@@ -550,6 +561,9 @@ fn the_dss_script_holds_the_expected_elements() {
         assert_eq!(c.get("windings"), "2");
         assert_eq!(c.get("conns"), "[wye wye]");
         assert_eq!(c.get("taps"), format!("[1 {tap}]"));
+        for k in ["%noloadloss", "%imag", "ppm_antifloat"] {
+            assert_eq!(c.get(k), "0", "no shunt at a transformer in the model");
+        }
         assert!((c.num("xhl") * tap * tap - f(&t["x_pct"])).abs() < 1e-12);
     }
     let loads = of("load");
@@ -584,6 +598,11 @@ fn the_dss_script_holds_the_expected_elements() {
     let caps = of("capacitor");
     // c3: 10 kvar at 4.16 kV behind 6 %: XL = 0.06 · 4160²/10e3 Ω.
     assert!((caps[0].num("xl") - 0.06 * 4160.0f64.powi(2) / 1e4).abs() < 1e-9);
+    assert_eq!(
+        caps[0].get("r"),
+        "0",
+        "a lossless reactor (OpenDSS's default R is XL/1000)"
+    );
     let gens = of("generator");
     assert_eq!(gens.len(), count("dgs") - 1);
     for g in gens {

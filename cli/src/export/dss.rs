@@ -22,6 +22,11 @@
 //!     written at the steady frequency (the nominal values in a comment above each).
 //!     Constant-current and constant-power loads (`model=5`, `model=1`) do not depend on the
 //!     frequency, in OpenDSS as in the model.
+//! * A capacitor bank's reactor is lossless in the model: `R=0` is written, since OpenDSS gives
+//!   a bank with an `XL` and no `R` a resistance of XL/1000.
+//! * Transformers have no magnetising branch and no shunt at all in the model: `%noloadloss=0
+//!   %imag=0 ppm_antifloat=0` (OpenDSS's default 1 ppm anti-floating capacitance moved the
+//!   feeders' voltages by 4e-4 %).
 //! * A transformer's `%Rs` and `XHL` are divided by tap²: the model holds the leakage
 //!   impedance at `r_pct`, `x_pct` of kv_to²/kva ohms whatever the tap, while OpenDSS takes a
 //!   percentage on the tapped winding voltage (kv_to·tap)²/kva.
@@ -215,7 +220,8 @@ pub fn script(net: &Network, steady: &Steady) -> Result<String, ExportError> {
             &mut s,
             format!(
                 "New Transformer.{} phases=3 windings=2 buses=[{} {}] conns=[wye wye] kvs=[{} {}] \
-             kvas=[{kva} {kva}] %Rs=[{r} {r}] XHL={} taps=[1 {}] %noloadloss=0 %imag=0",
+             kvas=[{kva} {kva}] %Rs=[{r} {r}] XHL={} taps=[1 {}] %noloadloss=0 %imag=0 \
+             ppm_antifloat=0",
                 t.name,
                 t.from,
                 t.to,
@@ -283,7 +289,7 @@ pub fn script(net: &Network, steady: &Steady) -> Result<String, ExportError> {
         put(
             &mut s,
             format!(
-                "New Capacitor.{} phases=3 conn=wye bus1={} kv={} kvar={} XL={}",
+                "New Capacitor.{} phases=3 conn=wye bus1={} kv={} kvar={} XL={} R=0",
                 c.name,
                 c.bus,
                 num(c.kv),
