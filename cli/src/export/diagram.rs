@@ -173,7 +173,7 @@ pub fn draw(path: &Path, net: &Network, graph: &GraphConfig) -> DrawResult {
             LOAD.filled(),
         ))?;
     }
-    for (k, c) in net.capacitors.iter().enumerate() {
+    for c in &net.capacitors {
         let Some(b) = index(&c.bus) else { continue };
         let (x, y) = pos[b];
         let cx = x + 16;
@@ -187,9 +187,7 @@ pub fn draw(path: &Path, net: &Network, graph: &GraphConfig) -> DrawResult {
                 LOAD.stroke_width(2),
             ))?;
         }
-        if k < 64 {
-            root.draw(&text(&c.name, (cx + 9, y + 18), 11, LOAD))?;
-        }
+        root.draw(&text(&c.name, (cx + 9, y + 18), 11, LOAD))?;
     }
     // DGs: a circle above the bus (several at one bus side by side), named.
     let mut above = vec![0i32; net.buses.len()];
