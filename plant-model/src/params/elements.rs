@@ -97,11 +97,13 @@ pub struct TransformerParams {
     pub kv_from: f64,
     /// Winding-2 rated line-to-line voltage [kV].
     pub kv_to: f64,
-    /// Rating [kVA]: the base of `r_pct`, `x_pct`.
+    /// Rating [kVA]: with `kv_to`, the base `kv_to²/kva` of `r_pct`, `x_pct`.
     pub kva: f64,
-    /// Total winding resistance [% on the rating] (OpenDSS's `%r` of both windings summed).
+    /// Total winding resistance [% of `kv_to²/kva`] (OpenDSS's `%r` of both windings summed,
+    /// at tap 1: OpenDSS takes it on the tapped voltage, and `resync plant` converts).
     pub r_pct: f64,
-    /// Leakage reactance at the nominal frequency [% on the rating] (OpenDSS's `XHL`).
+    /// Leakage reactance at the nominal frequency [% of `kv_to²/kva`] (OpenDSS's `XHL` at tap
+    /// 1, as `r_pct`).
     pub x_pct: f64,
     /// Winding-2 tap [pu of `kv_to`]; 1 unless a regulator's fixed tap.
     #[serde(default = "one", skip_serializing_if = "is_one")]
