@@ -2,11 +2,51 @@
 //! any length never panics.
 
 use hil_bridge::seq::{SeqCounts, SeqTracker};
-use hil_bridge::wire::{opal_asyncip, raw, villas, ByteOrder, Format, Width, WireError};
+use hil_bridge::wire::{
+    opal_asyncip, raw, villas, ByteOrder, Format, Header, IntSlots, Timestamp, Width, WireError,
+};
 use proptest::prelude::*;
 
 fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// `Format::VillasBinary.decode_with` spelled out from the public pieces, as it was before the
+/// decode became one pass: validate every message, parse the first, then read its integer
+/// slots.
+fn villas_decode_reference(
+    bytes: &[u8],
+    out: &mut [f64],
+    ints: IntSlots,
+) -> Result<Header, WireError> {
+    let mut first = None;
+    let mut messages: u16 = 0;
+    for msg in villas::Messages::new(bytes) {
+        first.get_or_insert(msg?);
+        messages = messages.saturating_add(1);
+    }
+    let msg = first.ok_or(WireError::Truncated { needed: 16, got: 0 })?;
+    let r = villas::Repr::parse(&msg, out)?;
+    let (seq, source, sec, nsec, count) = (
+        r.sequence,
+        r.source_index,
+        r.ts_sec,
+        r.ts_nsec,
+        r.values.len(),
+    );
+    for (i, d) in out.iter_mut().enumerate().take(count) {
+        if ints.contains(i) {
+            let w: [u8; 4] = msg.data()[4 * i..4 * i + 4].try_into().unwrap();
+            *d = f64::from(i32::from_be_bytes(w));
+        }
+    }
+    Ok(Header {
+        seq: Some(seq),
+        count,
+        source: i16::from(source),
+        ts: Some(Timestamp { sec, nsec }),
+        messages,
+    })
 }
 
 fn any_format() -> impl Strategy<Value = Format> {
@@ -111,6 +151,53 @@ proptest! {
         // The first message is the frame (as VILLASnode reads a datagram); the others counted.
         prop_assert_eq!(h.seq, seqs.first().copied());
         prop_assert_eq!(usize::from(h.messages), seqs.len());
+    }
+
+    /// The one-pass villas-binary decode gives the header, the values (bit for bit), the
+    /// untouched tail and the error of the reference decode, for datagrams of 0–4 messages
+    /// damaged at random (flags byte, length field, cut short, bytes appended).
+    #[test]
+    fn villas_decode_matches_the_reference(
+        msgs in prop::collection::vec(
+            (any::<u8>(), any::<u32>(), prop::collection::vec(any::<[u8; 4]>(), 0..40)),
+            0..5,
+        ),
+        damage in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..3),
+        cut in prop::option::of(any::<prop::sample::Index>()),
+        tail in prop::collection::vec(any::<u8>(), 0..20),
+        cap in 0usize..48,
+        ints: u64,
+    ) {
+        let mut bytes = Vec::new();
+        for (source, seq, words) in &msgs {
+            let mut head = [0u8; 16];
+            let mut m = villas::Message::new_unchecked(&mut head[..]);
+            m.set_data_flags();
+            m.set_source_index(*source);
+            m.set_sequence(*seq);
+            m.set_length(words.len() as u16);
+            m.set_ts_sec(seq.rotate_left(7));
+            m.set_ts_nsec(seq.rotate_left(13));
+            bytes.extend_from_slice(&head);
+            bytes.extend(words.iter().flatten());
+        }
+        if !bytes.is_empty() {
+            for (at, b) in &damage {
+                let i = at.index(bytes.len());
+                bytes[i] = *b;
+            }
+        }
+        if let Some(c) = cut {
+            bytes.truncate(c.index(bytes.len() + 1));
+        }
+        bytes.extend_from_slice(&tail);
+        let ints = IntSlots(u128::from(ints) | (u128::from(ints) << 64));
+        let mut got = vec![-7.0; cap];
+        let mut want = vec![-7.0; cap];
+        let g = Format::VillasBinary.decode_with(&bytes, &mut got, ints);
+        let w = villas_decode_reference(&bytes, &mut want, ints);
+        prop_assert_eq!(g, w);
+        prop_assert_eq!(bits(&got), bits(&want));
     }
 
     #[test]

@@ -359,12 +359,18 @@ impl Format {
     ///
     /// Every value is read as an f32 (villas-binary); see [`decode_with`](Self::decode_with)
     /// for integer slots. O(n) in values, no allocation, no panic.
+    #[inline]
     pub fn decode(&self, bytes: &[u8], out_values: &mut [f64]) -> Result<Header, WireError> {
         self.decode_with(bytes, out_values, IntSlots::NONE)
     }
 
     /// [`decode`](Self::decode), with the `villas-binary` values of `ints` read as 32-bit
     /// integers (exact, see [`IntSlots`]). O(n) in values, no allocation, no panic.
+    ///
+    /// Inlined so that the [`Header`] is built in the caller's frame: returned through memory
+    /// field by field, a caller that then copies it whole waits on store forwarding (a third
+    /// of the opal-asyncip decode in the wire bench).
+    #[inline]
     pub fn decode_with(
         &self,
         bytes: &[u8],
@@ -384,35 +390,7 @@ impl Format {
                     messages: 1,
                 })
             }
-            Format::VillasBinary => {
-                let mut first = None;
-                let mut messages: u16 = 0;
-                for msg in villas::Messages::new(bytes) {
-                    let msg = msg?;
-                    first.get_or_insert(msg);
-                    messages = messages.saturating_add(1);
-                }
-                // An empty datagram yields no message: report it as truncated.
-                let msg = first.ok_or(WireError::Truncated {
-                    needed: villas::HEADER_LEN,
-                    got: 0,
-                })?;
-                let repr = villas::Repr::parse_checked(&msg, out_values)?;
-                let (sequence, source_index, ts_sec, ts_nsec) =
-                    (repr.sequence, repr.source_index, repr.ts_sec, repr.ts_nsec);
-                let count = repr.values.len();
-                villas::read_int_slots(msg.data(), out_values, count, ints);
-                Ok(Header {
-                    seq: Some(sequence),
-                    count,
-                    source: i16::from(source_index),
-                    ts: Some(Timestamp {
-                        sec: ts_sec,
-                        nsec: ts_nsec,
-                    }),
-                    messages,
-                })
-            }
+            Format::VillasBinary => villas::decode_datagram(bytes, out_values, ints),
             Format::Raw { width, order } => {
                 let n = raw::decode(width, order, bytes, out_values)?;
                 Ok(Header {

@@ -15,7 +15,7 @@
 //! type or reserved bits are rejected. Once [`Message::check_len`] has passed no accessor
 //! panics and every accessor is meaningful; before, accessors still never panic.
 
-use super::{bytes, WireError};
+use super::{bytes, Header, IntSlots, Timestamp, WireError};
 
 /// Header bytes of one message.
 pub const HEADER_LEN: usize = 16;
@@ -246,6 +246,7 @@ impl<'a> Messages<'a> {
 impl<'a> Iterator for Messages<'a> {
     type Item = Result<Message<&'a [u8]>, WireError>;
 
+    #[inline]
     fn next(&mut self) -> Option<Self::Item> {
         if self.failed || self.rest.is_empty() {
             return None;
@@ -285,23 +286,12 @@ impl<'a> Repr<'a> {
         out: &'a mut [f64],
     ) -> Result<Repr<'a>, WireError> {
         msg.check_len()?;
-        Repr::parse_checked(msg, out)
-    }
-
-    /// [`parse`](Self::parse) for a message that already passed `check_len` (as every item
-    /// [`Messages`] yields has). Still panic-free on any input; skips re-checking the header.
-    pub(crate) fn parse_checked<T: AsRef<[u8]>>(
-        msg: &Message<T>,
-        out: &'a mut [f64],
-    ) -> Result<Repr<'a>, WireError> {
         let n = usize::from(msg.length());
         let capacity = out.len();
         let dst = out.get_mut(..n).ok_or(WireError::TooManyValues {
             count: n,
             max: capacity,
         })?;
-        // A truncated buffer (only for an unchecked message) fills fewer than `n` values; a
-        // trailing partial word is ignored.
         decode_values(msg.data(), dst);
         Ok(Repr {
             source_index: msg.source_index(),
@@ -353,11 +343,57 @@ impl<'a> Repr<'a> {
     }
 }
 
+/// [`Format::decode_with`](super::Format::decode_with) for `villas-binary`: every message of
+/// the datagram is validated (the first error refuses the datagram, before any value is
+/// written), the **first** is decoded into `out` (its capacity; more values are
+/// `TooManyValues`), the values of `ints` read as integers, and [`Header::messages`] counts them
+/// all. An empty datagram is `Truncated`. One pass over the headers, O(n) in values, no
+/// allocation, no panic.
+#[inline]
+pub(crate) fn decode_datagram(
+    bytes: &[u8],
+    out: &mut [f64],
+    ints: IntSlots,
+) -> Result<Header, WireError> {
+    let first = Message::new_checked(bytes)?;
+    // `check_len` passed: the first message's bytes are present, so the split is in range.
+    let (frame, rest) = bytes
+        .split_at_checked(first.total_len())
+        .unwrap_or((bytes, &[]));
+    let mut messages: u16 = 1;
+    for m in Messages::new(rest) {
+        m?;
+        messages = messages.saturating_add(1);
+    }
+    // The header's fields at fixed offsets of a fixed-size copy: no bounds checks.
+    let head = Message::new_unchecked(bytes::get::<HEADER_LEN>(frame, 0..HEADER_LEN));
+    let count = usize::from(head.length());
+    let capacity = out.len();
+    let dst = out.get_mut(..count).ok_or(WireError::TooManyValues {
+        count,
+        max: capacity,
+    })?;
+    let data = frame.get(field::DATA..).unwrap_or(&[]);
+    decode_values(data, dst);
+    read_int_slots(data, dst, count, ints);
+    Ok(Header {
+        seq: Some(head.sequence()),
+        count,
+        source: i16::from(head.source_index()),
+        ts: Some(Timestamp {
+            sec: head.ts_sec(),
+            nsec: head.ts_nsec(),
+        }),
+        messages,
+    })
+}
+
 /// Overwrite `dst[i]` for each integer slot `i < count` with the message's value `i` read as a
 /// big-endian two's-complement i32 (VILLASnode's `integer` signal type). `data` is the
 /// message's value bytes. O(integer slots), no allocation, no panic.
-pub(crate) fn read_int_slots(data: &[u8], dst: &mut [f64], count: usize, ints: super::IntSlots) {
-    if ints == super::IntSlots::NONE {
+#[inline]
+pub(crate) fn read_int_slots(data: &[u8], dst: &mut [f64], count: usize, ints: IntSlots) {
+    if ints == IntSlots::NONE {
         return;
     }
     for (i, d) in dst.iter_mut().enumerate().take(count.min(128)) {
@@ -371,8 +407,8 @@ pub(crate) fn read_int_slots(data: &[u8], dst: &mut [f64], count: usize, ints: s
 /// Overwrite the value words of the integer slots in `data` (a message's value bytes) with
 /// `values[i]` as a big-endian 32-bit integer: rounded toward zero, two's complement, so −1
 /// is `ff ff ff ff` and 2³¹ ≤ v < 2³² keeps its 32 bits (a u32 counter). O(integer slots).
-pub(crate) fn write_int_slots(data: &mut [u8], values: &[f64], ints: super::IntSlots) {
-    if ints == super::IntSlots::NONE {
+pub(crate) fn write_int_slots(data: &mut [u8], values: &[f64], ints: IntSlots) {
+    if ints == IntSlots::NONE {
         return;
     }
     for (i, v) in values.iter().enumerate().take(128) {
@@ -384,62 +420,57 @@ pub(crate) fn write_int_slots(data: &mut [u8], values: &[f64], ints: super::IntS
 }
 
 /// Convert big-endian f32 words (`src`, a trailing partial word ignored) into `dst`, as many
-/// as both hold: `dst[i] = f64::from(f32::from_be_bytes(src[4i..4i+4]))`. O(n), no allocation.
+/// as both hold: `dst[i] = f64::from(f32::from_be_bytes(src[4i..4i+4]))`. O(n), no allocation,
+/// no panic.
 ///
-/// At the default x86 / x86-64 target (SSE2) LLVM turns the plain per-word loop into a byte
-/// reversal through `punpck`/`pshuflw`/`pshufhw`/`packuswb` (seven shuffles per four values on
-/// the one shuffle port), and re-discovers that byte reversal in every shift-and-mask spelling
-/// of it. So with SSE2 the bulk runs in 16-byte chunks through `safe_arch` (safe wrappers of the
-/// SSE2 intrinsics): swap the bytes of each u16 and then the u16 halves of each u32 with shifts,
-/// widen with `cvtps2pd`. The last `n mod 4` values, and every value on other targets, take the
-/// scalar path; both give the same bits.
+/// The conversion is the one plain loop of [`be_words_to_f64`], compiled up to three times and
+/// chosen at run time: the default x86-64 target has only SSE2, which has no byte shuffle, so
+/// LLVM vectorises the swap with seven shuffles per four values (≈ 4× a `copy_from_slice` of the
+/// frame). Where the CPU has them, the same loop runs compiled for x86-64-v3 (AVX2 `vpshufb`,
+/// eight values a step) or x86-64-v2 (SSSE3 `pshufb`), through `pulp`'s feature tokens: the CPU
+/// is asked once (cached by `std::is_x86_feature_detected!`), the function pointer is not
+/// indirect, and hil-bridge itself keeps `forbid(unsafe_code)` — the `#[target_feature]`
+/// trampoline is pulp's. The build flags users get are unchanged. Every path gives the same bits
+/// (`cvtps2pd` and `cvtss2sd` are exact, and quiet a NaN alike).
 #[inline]
 pub(crate) fn decode_values(src: &[u8], dst: &mut [f64]) {
-    #[cfg(all(
-        any(target_arch = "x86", target_arch = "x86_64"),
-        target_feature = "sse2"
-    ))]
-    let (src, dst) = {
-        // Whole chunks both sides hold (so the splits are in range, no panic); split first so
-        // that `zip` drops no chunk of either.
-        let chunks = (src.len() / 16).min(dst.len() / 4);
-        let (s_head, s_tail) = src.split_at(16 * chunks);
-        let (d_head, d_tail) = dst.split_at_mut(4 * chunks);
-        for (out, w) in d_head.chunks_exact_mut(4).zip(s_head.chunks_exact(16)) {
-            let w: [u8; 16] = w.try_into().unwrap_or([0; 16]);
-            let (lo, hi) = sse2::be_f32x4_to_f64(w);
-            out[..2].copy_from_slice(&lo);
-            out[2..].copy_from_slice(&hi);
+    #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+    {
+        if let Some(v3) = pulp::x86::V3::try_new() {
+            return v3.vectorize(BeWords { src, dst });
         }
-        (s_tail, d_tail)
-    };
+        if let Some(v2) = pulp::x86::V2::try_new() {
+            return v2.vectorize(BeWords { src, dst });
+        }
+    }
+    be_words_to_f64(src, dst);
+}
+
+/// The conversion loop of [`decode_values`], written so that LLVM vectorises it at whatever
+/// target features it is compiled for. Always inlined: into each `pulp` trampoline, so that it
+/// is compiled with that trampoline's features.
+#[inline(always)]
+fn be_words_to_f64(src: &[u8], dst: &mut [f64]) {
     for (d, w) in dst.iter_mut().zip(src.chunks_exact(4)) {
         let w: [u8; 4] = w.try_into().unwrap_or([0; 4]);
         *d = f64::from(f32::from_be_bytes(w));
     }
 }
 
-#[cfg(all(
-    any(target_arch = "x86", target_arch = "x86_64"),
-    target_feature = "sse2"
-))]
-mod sse2 {
-    use safe_arch::{
-        bitor_m128i, cast_to_m128_from_m128i, convert_to_m128d_from_lower2_m128, m128i,
-        move_high_low_m128, shl_imm_u16_m128i, shl_imm_u32_m128i, shr_imm_u16_m128i,
-        shr_imm_u32_m128i,
-    };
+/// [`be_words_to_f64`] as a `pulp` operation (run with a CPU feature token's target features).
+#[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+struct BeWords<'s, 'd> {
+    src: &'s [u8],
+    dst: &'d mut [f64],
+}
 
-    /// Four big-endian f32 → f64: values 0–1 and 2–3. Five integer ops and two `cvtps2pd`.
+#[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+impl pulp::NullaryFnOnce for BeWords<'_, '_> {
+    type Output = ();
+
     #[inline(always)]
-    pub(super) fn be_f32x4_to_f64(w: [u8; 16]) -> ([f64; 2], [f64; 2]) {
-        let x = m128i::from(w);
-        let x = bitor_m128i(shl_imm_u16_m128i::<8>(x), shr_imm_u16_m128i::<8>(x));
-        let x = bitor_m128i(shl_imm_u32_m128i::<16>(x), shr_imm_u32_m128i::<16>(x));
-        let f = cast_to_m128_from_m128i(x);
-        let lo = convert_to_m128d_from_lower2_m128(f).into();
-        let hi = convert_to_m128d_from_lower2_m128(move_high_low_m128(f, f)).into();
-        (lo, hi)
+    fn call(self) {
+        be_words_to_f64(self.src, self.dst);
     }
 }
 
@@ -542,8 +573,34 @@ mod tests {
         );
     }
 
+    type Convert = Box<dyn Fn(&[u8], &mut [f64])>;
+
+    /// Each conversion path [`decode_values`] may take on this machine, by name.
+    fn conversion_paths() -> Vec<(&'static str, Convert)> {
+        let mut paths: Vec<(&'static str, Convert)> = vec![
+            ("dispatch", Box::new(decode_values)),
+            ("baseline", Box::new(be_words_to_f64)),
+        ];
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        {
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                paths.push((
+                    "x86-64-v3",
+                    Box::new(move |s, d| v3.vectorize(BeWords { src: s, dst: d })),
+                ));
+            }
+            if let Some(v2) = pulp::x86::V2::try_new() {
+                paths.push((
+                    "x86-64-v2",
+                    Box::new(move |s, d| v2.vectorize(BeWords { src: s, dst: d })),
+                ));
+            }
+        }
+        paths
+    }
+
     #[test]
-    fn decode_values_chunks_and_remainder_match_the_scalar_conversion() {
+    fn every_conversion_path_gives_the_scalar_bits_for_any_count_and_capacity() {
         let specials = [
             0.0f32,
             -0.0,
@@ -555,27 +612,54 @@ mod tests {
             f32::INFINITY,
             f32::NEG_INFINITY,
         ];
-        for n in 0..=21 {
-            let vals: Vec<f32> = (0..n)
-                .map(|i| specials[i % specials.len()] * (i as f32 + 1.0))
-                .collect();
-            let mut src: Vec<u8> = vals.iter().flat_map(|v| v.to_be_bytes()).collect();
-            src.extend_from_slice(&[0xAB, 0xCD]); // a trailing partial word is ignored
-            for cap in [n.saturating_sub(3), n, n + 5] {
-                let mut out = vec![f64::NAN; cap];
-                decode_values(&src, &mut out);
-                for (i, d) in out.iter().enumerate() {
-                    match vals.get(i) {
-                        Some(v) => assert_eq!(d.to_bits(), f64::from(*v).to_bits(), "n {n} i {i}"),
-                        None => assert!(d.is_nan(), "n {n} i {i}: untouched past the values"),
+        let paths = conversion_paths();
+        #[cfg(target_arch = "x86_64")]
+        assert!(paths.len() >= 3, "this x86-64 machine has at least SSSE3");
+        for (name, convert) in &paths {
+            for n in 0..=70 {
+                let vals: Vec<f32> = (0..n)
+                    .map(|i| specials[i % specials.len()] * (i as f32 + 1.0))
+                    .collect();
+                let mut src: Vec<u8> = vals.iter().flat_map(|v| v.to_be_bytes()).collect();
+                src.extend_from_slice(&[0xAB, 0xCD]); // a trailing partial word is ignored
+                for cap in [n.saturating_sub(3), n, n + 5] {
+                    let mut out = vec![f64::NAN; cap];
+                    convert(&src, &mut out);
+                    for (i, d) in out.iter().enumerate() {
+                        match vals.get(i) {
+                            Some(v) => assert_eq!(
+                                d.to_bits(),
+                                f64::from(*v).to_bits(),
+                                "{name}: n {n} i {i}"
+                            ),
+                            None => assert!(
+                                d.is_nan(),
+                                "{name}: n {n} i {i}: untouched past the values"
+                            ),
+                        }
                     }
                 }
             }
+            // NaNs, signalling and quiet, with payloads: the bits of the scalar conversion.
+            let nans = [
+                0x7fc0_0000u32,
+                0xffc0_0001,
+                0x7f80_0001,
+                0xff80_1234,
+                0x7fbf_ffff,
+            ];
+            let words: Vec<u32> = (0..37).map(|i| nans[i % nans.len()]).collect();
+            let src: Vec<u8> = words.iter().flat_map(|w| w.to_be_bytes()).collect();
+            let mut out = vec![0.0; words.len()];
+            convert(&src, &mut out);
+            for (d, w) in out.iter().zip(&words) {
+                assert_eq!(
+                    d.to_bits(),
+                    f64::from(f32::from_bits(*w)).to_bits(),
+                    "{name}: {w:#x}"
+                );
+            }
         }
-        let mut out = [0.0; 5];
-        let nan: Vec<u8> = [f32::NAN; 5].iter().flat_map(|v| v.to_be_bytes()).collect();
-        decode_values(&nan, &mut out);
-        assert!(out.iter().all(|d| d.is_nan()));
     }
 
     #[test]
