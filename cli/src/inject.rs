@@ -12,16 +12,16 @@
 //! refuses a scenario with `at = "controller"`; `summary.json` says `"attack_at": "controller"`.
 
 use controller::firmware::mode;
-use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
+use hil_bridge::link::{Received, SendOutcome, Transport, TransportWrapper};
 use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout, MAX_DG};
-use hil_bridge::wire::{Format, Header, WireError};
 use plant_model::attack::Attack;
 
 /// Most values of a controller frame this wrapper copies (the firmware's limit).
 const MAX_VALUES: usize = controller::firmware::MAX_VALUES;
 
 /// The link with μ added to the rates of each RUN frame. Built once; `send_at` and
-/// `recv_latest` are O(values + attack signals), no allocation.
+/// `recv_latest` are O(values + attack signals), no allocation. Everything else is the inner
+/// link's: `sent_bytes` is the datagram as it went on the wire, μ added.
 pub struct ControllerAttack<T: Transport> {
     inner: T,
     attack: Attack,
@@ -59,7 +59,17 @@ impl<T: Transport> ControllerAttack<T> {
     }
 }
 
-impl<T: Transport> Transport for ControllerAttack<T> {
+impl<T: Transport> TransportWrapper for ControllerAttack<T> {
+    type Inner = T;
+
+    fn inner(&self) -> &T {
+        &self.inner
+    }
+
+    fn inner_mut(&mut self) -> &mut T {
+        &mut self.inner
+    }
+
     fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         let r = self.inner.recv_latest(now_ns, values)?;
         if let Some(ts) = self.plant.t_sim(values).filter(|v| v.is_finite()) {
@@ -86,44 +96,5 @@ impl<T: Transport> Transport for ControllerAttack<T> {
             }
         }
         self.inner.send_at(seq, &self.out[..values.len()], now_ns)
-    }
-
-    /// The datagram as it went on the wire: with μ added.
-    fn sent_bytes(&self) -> &[u8] {
-        self.inner.sent_bytes()
-    }
-
-    fn encode(
-        &self,
-        seq: u32,
-        values: &[f64],
-        now_ns: u64,
-        out: &mut [u8],
-    ) -> Result<usize, WireError> {
-        self.inner.encode(seq, values, now_ns, out)
-    }
-
-    fn set_wall_offset(&mut self, offset_ns: i64) {
-        self.inner.set_wall_offset(offset_ns);
-    }
-
-    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
-        self.inner.decode(bytes, out)
-    }
-
-    fn stats(&self) -> LinkStats {
-        self.inner.stats()
-    }
-
-    fn format(&self) -> Format {
-        self.inner.format()
-    }
-
-    fn peer_restarts(&self) -> u64 {
-        self.inner.peer_restarts()
-    }
-
-    fn fault_stats(&self) -> Option<hil_bridge::fault::FaultStats> {
-        self.inner.fault_stats()
     }
 }

@@ -5,9 +5,9 @@
 use super::stats::Samples;
 use controller::firmware::MAX_VALUES;
 use controller::rtsys;
-use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
+use hil_bridge::link::{Received, SendOutcome, Transport, TransportWrapper};
 use hil_bridge::signals::echoed_seq;
-use hil_bridge::wire::{Format, Header, WireError};
+use hil_bridge::wire::Header;
 
 /// Bytes of a received datagram the probe keeps (every firmware frame is ≤ 520 bytes).
 const PROBE_MAX_BYTES: usize = 2048;
@@ -153,7 +153,17 @@ impl<L: Transport> Probe<L> {
     }
 }
 
-impl<L: Transport> Transport for Probe<L> {
+impl<L: Transport> TransportWrapper for Probe<L> {
+    type Inner = L;
+
+    fn inner(&self) -> &L {
+        &self.inner
+    }
+
+    fn inner_mut(&mut self) -> &mut L {
+        &mut self.inner
+    }
+
     fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         if self.record_starts {
             if self.prev != 0 {
@@ -180,24 +190,6 @@ impl<L: Transport> Transport for Probe<L> {
             bytes: &self.bytes[..self.bytes_len],
         })
     }
-    fn sent_bytes(&self) -> &[u8] {
-        self.inner.sent_bytes()
-    }
-    fn encode(
-        &self,
-        seq: u32,
-        values: &[f64],
-        now_ns: u64,
-        out: &mut [u8],
-    ) -> Result<usize, WireError> {
-        self.inner.encode(seq, values, now_ns, out)
-    }
-    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
-        self.inner.decode(bytes, out)
-    }
-    fn set_wall_offset(&mut self, offset_ns: i64) {
-        self.inner.set_wall_offset(offset_ns);
-    }
     fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
         let t = rtsys::monotonic_ns();
         self.sent_at[seq as usize % 64] = (seq, t);
@@ -208,13 +200,7 @@ impl<L: Transport> Transport for Probe<L> {
         }
         out
     }
-    fn stats(&self) -> LinkStats {
-        self.inner.stats()
-    }
     fn peer_restarts(&self) -> u64 {
         self.restarts
-    }
-    fn format(&self) -> Format {
-        self.inner.format()
     }
 }

@@ -6,10 +6,10 @@ use super::queue::{DelayQueue, FAULT_MAX_BYTES, FAULT_MAX_VALUES};
 use super::rng::Rng;
 use super::spec::FaultSpec;
 use super::stats::{FaultSpecSummary, FaultStats};
-use crate::link::{LinkStats, Received, SendOutcome, Transport};
+use crate::link::{Received, SendOutcome, Transport};
 use crate::seq::SeqTracker;
 use crate::signals::slot_u32;
-use crate::wire::{Format, Header, WireError};
+use crate::wire::{Format, Header};
 
 /// The fault-injecting wrapper (see the module doc).
 #[derive(Debug)]
@@ -119,7 +119,17 @@ impl<T: Transport> FaultyTransport<T> {
     }
 }
 
-impl<T: Transport> Transport for FaultyTransport<T> {
+impl<T: Transport> crate::link::TransportWrapper for FaultyTransport<T> {
+    type Inner = T;
+
+    fn inner(&self) -> &T {
+        &self.inner
+    }
+
+    fn inner_mut(&mut self) -> &mut T {
+        &mut self.inner
+    }
+
     /// Takes what the wrapped transport received, injects the rx faults (on its bytes, decoded
     /// again by the wrapped transport's codec), then hands on the newest frame due with its
     /// bytes as delivered. O(queue × values), no allocation.
@@ -270,32 +280,6 @@ impl<T: Transport> Transport for FaultyTransport<T> {
         &self.offered[..self.offered_len]
     }
 
-    fn encode(
-        &self,
-        seq: u32,
-        values: &[f64],
-        now_ns: u64,
-        out: &mut [u8],
-    ) -> Result<usize, WireError> {
-        self.inner.encode(seq, values, now_ns, out)
-    }
-
-    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
-        self.inner.decode(bytes, out)
-    }
-
-    fn set_wall_offset(&mut self, offset_ns: i64) {
-        self.inner.set_wall_offset(offset_ns);
-    }
-
-    fn stats(&self) -> LinkStats {
-        self.inner.stats()
-    }
-
-    fn format(&self) -> Format {
-        self.inner.format()
-    }
-
     fn fault_stats(&self) -> Option<FaultStats> {
         Some(self.faults())
     }
@@ -304,6 +288,8 @@ impl<T: Transport> Transport for FaultyTransport<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::link::LinkStats;
+    use crate::wire::WireError;
 
     /// A transport that records what is sent and serves a scripted receive queue.
     struct Mock {

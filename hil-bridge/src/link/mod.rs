@@ -570,6 +570,105 @@ pub trait Transport {
     }
 }
 
+/// A [`Transport`] around another that changes part of what it does: a fault injector
+/// ([`crate::fault::FaultyTransport`]), the controller-side attack, a measuring probe.
+/// Implementing it implements [`Transport`]: every method the wrapper does not define is the
+/// inner transport's, so a wrapper writes only what it changes. The forwarding is static (no
+/// `dyn`), as cheap as calling the inner transport.
+pub trait TransportWrapper {
+    /// The transport wrapped.
+    type Inner: Transport;
+    /// The transport wrapped.
+    fn inner(&self) -> &Self::Inner;
+    /// The transport wrapped, mutably.
+    fn inner_mut(&mut self) -> &mut Self::Inner;
+    /// [`Transport::recv_latest`]; default: the inner transport's.
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
+        self.inner_mut().recv_latest(now_ns, values)
+    }
+    /// [`Transport::send_at`]; default: the inner transport's.
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
+        self.inner_mut().send_at(seq, values, now_ns)
+    }
+    /// [`Transport::sent_bytes`]; default: the inner transport's.
+    fn sent_bytes(&self) -> &[u8] {
+        self.inner().sent_bytes()
+    }
+    /// [`Transport::encode`]; default: the inner transport's.
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        self.inner().encode(seq, values, now_ns, out)
+    }
+    /// [`Transport::set_wall_offset`]; default: the inner transport's.
+    fn set_wall_offset(&mut self, offset_ns: i64) {
+        self.inner_mut().set_wall_offset(offset_ns);
+    }
+    /// [`Transport::decode`]; default: the inner transport's.
+    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
+        self.inner().decode(bytes, out)
+    }
+    /// [`Transport::stats`]; default: the inner transport's.
+    fn stats(&self) -> LinkStats {
+        self.inner().stats()
+    }
+    /// [`Transport::format`]; default: the inner transport's.
+    fn format(&self) -> Format {
+        self.inner().format()
+    }
+    /// [`Transport::peer_restarts`]; default: the inner transport's.
+    fn peer_restarts(&self) -> u64 {
+        self.inner().peer_restarts()
+    }
+    /// [`Transport::fault_stats`]; default: the inner transport's.
+    fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
+        self.inner().fault_stats()
+    }
+}
+
+impl<W: TransportWrapper> Transport for W {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
+        TransportWrapper::recv_latest(self, now_ns, values)
+    }
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
+        TransportWrapper::send_at(self, seq, values, now_ns)
+    }
+    fn sent_bytes(&self) -> &[u8] {
+        TransportWrapper::sent_bytes(self)
+    }
+    fn encode(
+        &self,
+        seq: u32,
+        values: &[f64],
+        now_ns: u64,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        TransportWrapper::encode(self, seq, values, now_ns, out)
+    }
+    fn set_wall_offset(&mut self, offset_ns: i64) {
+        TransportWrapper::set_wall_offset(self, offset_ns);
+    }
+    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
+        TransportWrapper::decode(self, bytes, out)
+    }
+    fn stats(&self) -> LinkStats {
+        TransportWrapper::stats(self)
+    }
+    fn format(&self) -> Format {
+        TransportWrapper::format(self)
+    }
+    fn peer_restarts(&self) -> u64 {
+        TransportWrapper::peer_restarts(self)
+    }
+    fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
+        TransportWrapper::fault_stats(self)
+    }
+}
+
 impl Transport for Link {
     fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
         Link::recv_latest(self, now_ns, values)
