@@ -2,52 +2,30 @@
 //! speaking opal-asyncip as an OP5650's AsyncIP block does, with a toy plant. It also sends a
 //! malformed datagram, a NaN frame and a frame from a foreign port; each must be counted, none
 //! may reach the law, and every reply must be well-formed and finite.
-use resync_tests::{peer_lab, python3_available, PeerLab};
-use std::process::Command;
+use resync_tests::{peer_lab, peer_report};
 
 #[test]
 fn resync_run_serves_a_python_opal_asyncip_peer() {
-    if !python3_available() {
-        eprintln!("SKIP: python3 is not installed; the peer script cannot run");
-        return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let PeerLab {
-        ctrl_port,
-        peer_port,
-        config: cfg_path,
-    } = peer_lab(
-        dir.path(),
-        // The peer is paced by our replies, so its plant time runs at the round trip's pace,
-        // not the wall clock's: on a busy machine it pauses for milliseconds and then runs
-        // ahead. With the default watchdog, pauses restarted FailSafe's 50 ms (wall-clock)
-        // recovery count and the run's 500 plant periods went by in FailSafe (seen with two
-        // CPU hogs: 248 and 511 fail-safe replies). This test is about the peer's wire, not
-        // the watchdog's timing (`fault_sil` and `e2e_sil` test that): a pause of up to 20
-        // periods is not silence here, and 10 ms of healthy frames end FailSafe.
+    // The peer is paced by our replies, so its plant time runs at the round trip's pace, not
+    // the wall clock's: on a busy machine it pauses for milliseconds and then runs ahead. With
+    // the default watchdog, pauses restarted FailSafe's 50 ms (wall-clock) recovery count and
+    // the run's 500 plant periods went by in FailSafe (seen with two CPU hogs: 248 and 511
+    // fail-safe replies). This test is about the peer's wire, not the watchdog's timing
+    // (`fault_sil` and `e2e_sil` test that): a pause of up to 20 periods is not silence here,
+    // and 10 ms of healthy frames end FailSafe.
+    let Some(lab) = peer_lab(
         "format = \"opal-asyncip\"\n\n[watchdog]\nhold_after_periods = 20\nrecover_after_ms = 10.0",
-    );
-    let out = dir.path().join("out");
-    let mut controller = Command::new(env!("CARGO_BIN_EXE_resync"))
-        .args(["run", "--config"])
-        .arg(&cfg_path)
-        .args(["--duration", "0.5", "--out"])
-        .arg(&out)
+    ) else {
+        return;
+    };
+    let mut controller = lab
+        .controller(env!("CARGO_BIN_EXE_resync"))
         .spawn()
         .unwrap();
-    let peer = Command::new("python3")
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer.py"))
-        .args([peer_port.to_string(), ctrl_port.to_string(), "700".into()])
-        .output()
-        .unwrap();
+    let peer = lab.peer("peer.py", 700).output().unwrap();
     let status = controller.wait().unwrap();
     assert!(status.success(), "resync run failed");
-    assert!(
-        peer.status.success(),
-        "{}",
-        String::from_utf8_lossy(&peer.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
+    let report = peer_report(&peer);
     assert_eq!(report["finite"], true, "{report}");
     assert_eq!(report["bad_length"], 0, "{report}");
     let replies = report["replies"].as_u64().unwrap();
@@ -77,8 +55,7 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
     );
     assert!(runs[1].1 >= 400, "{report}");
 
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = lab.summary();
     let link = &s["link"]["stats"];
     assert!(
         link["malformed"]["bad_msg_len"].as_u64().unwrap()
@@ -117,7 +94,7 @@ fn resync_run_serves_a_python_opal_asyncip_peer() {
             .any(|t| t["from"] == "fail_safe" && t["to"] == "normal"),
         "{tr:?}"
     );
-    let csv = std::fs::read_to_string(out.join("timeseries.csv"))
+    let csv = std::fs::read_to_string(lab.out.join("timeseries.csv"))
         .unwrap()
         .to_lowercase();
     assert!(!csv.contains("nan") && !csv.contains("inf"));

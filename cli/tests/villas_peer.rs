@@ -6,48 +6,28 @@
 //! slot and from t_sim (issue 12, items 10–13 and 16).
 use controller::record::{Direction, RecordReader};
 use hil_bridge::wire::Format;
-use resync_tests::{peer_lab, python3_available, PeerLab};
-use std::process::Command;
+use resync_tests::{peer_lab, peer_report};
+use std::process::Stdio;
 
 #[test]
 fn resync_run_counts_what_a_villas_plant_really_sends() {
-    if !python3_available() {
-        eprintln!("SKIP: python3 is not installed; the peer script cannot run");
+    let Some(lab) = peer_lab("format = \"villas-binary\"\ndev_id = 7\npeer_id = 3") else {
         return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let PeerLab {
-        ctrl_port,
-        peer_port,
-        config: cfg_path,
-    } = peer_lab(
-        dir.path(),
-        "format = \"villas-binary\"\ndev_id = 7\npeer_id = 3",
-    );
-    let out = dir.path().join("out");
+    };
     // The peer binds first and waits for the controller's first frame, so none is lost.
-    let peer = Command::new("python3")
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/villas_peer.py"))
-        .args([peer_port.to_string(), ctrl_port.to_string(), "700".into()])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
+    let peer = lab
+        .peer("villas_peer.py", 700)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let status = Command::new(env!("CARGO_BIN_EXE_resync"))
-        .args(["run", "--config"])
-        .arg(&cfg_path)
-        .args(["--duration", "0.5", "--out"])
-        .arg(&out)
+    let status = lab
+        .controller(env!("CARGO_BIN_EXE_resync"))
         .status()
         .unwrap();
     let peer = peer.wait_with_output().unwrap();
     assert!(status.success(), "resync run failed");
-    assert!(
-        peer.status.success(),
-        "{}",
-        String::from_utf8_lossy(&peer.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
+    let r = peer_report(&peer);
 
     // Our frames, as the plant read them: well formed, finite, our dev_id as the source index
     // (the RecvID VILLAS routes by), the header sequence our own seq, stamped in real time
@@ -73,8 +53,7 @@ fn resync_run_counts_what_a_villas_plant_really_sends() {
     let replies = r["echo_ok"].as_u64().unwrap();
     assert!(replies >= 450, "{r}");
 
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = lab.summary();
     let link = &s["link"]["stats"];
     let cycles = &s["link"]["cycles"];
     // The run ended at t_sim 0.5 s (model step 500), after the skipped steps 100..104 and 250:
@@ -106,7 +85,7 @@ fn resync_run_counts_what_a_villas_plant_really_sends() {
     // session.rec holds the datagrams exactly as on the wire, not re-encoded: VILLAS's header
     // counter (from 1000), its source index and stamps, both messages of the two-message
     // datagram; and our frames with our dev_id and our stamps.
-    let f = std::fs::File::open(out.join("session.rec")).unwrap();
+    let f = std::fs::File::open(lab.out.join("session.rec")).unwrap();
     let reader = RecordReader::new(std::io::BufReader::new(f)).unwrap();
     assert_eq!(reader.header().format, "villas-binary");
     let (mut plant, mut ours, mut pairs) = (0u64, 0u64, 0u64);

@@ -5,7 +5,7 @@
 //! - [`net`]: free loopback ports;
 //! - [`emu`]: the `op5650-emu` binary, built and waited for;
 //! - [`run`]: reading a run's `summary.json` and `timeseries.csv`, one run at a time;
-//! - [`peer`]: a lab file for `resync run` against a peer script.
+//! - [`peer`]: a lab for `resync run` against a peer script (skipped without python3).
 //!
 //! Every workspace crate takes it as a dev-dependency, so its normal dependencies include
 //! no workspace crate (a crate whose tests use the kit): that would be a dependency cycle.
@@ -22,5 +22,5 @@ pub mod run;
 pub use alloc::{count, CountingAllocator};
 pub use emu::{emulator_binary, wait_listening};
 pub use net::free_port;
-pub use peer::{peer_lab, python3_available, PeerLab};
+pub use peer::{peer_lab, peer_report, python3_available, PeerLab};
 pub use run::{json_u64, last_row_t, one_at_a_time, stop_flag, summary_json};
