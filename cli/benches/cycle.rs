@@ -2,27 +2,24 @@
 //! (opal-asyncip bytes), validate it, watchdog, the resilient law on the paper's graph, output
 //! guard, encode the controller datagram, hand a row and two datagram records to telemetry.
 //!
-//! `cargo bench -p controller --bench cycle`. The socket is replaced by an in-process
+//! `cargo bench -p resync --bench cycle`. The socket is replaced by an in-process
 //! [`Transport`] that decodes a pre-encoded plant datagram on every receive (with a fresh
 //! sequence number and the echo of the last controller frame patched into its bytes) and
 //! encodes every send into a byte buffer: the codec work of the real link, without the
 //! system calls (those are `resync bench rtt`'s subject). A logger thread drains the
 //! telemetry to a null sink, as in `resync run`.
 
-use controller::executor::{Cycle, FrameSource};
-use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use controller::telemetry::{self, Logger};
-use controller::time::{Nanos, Tick, Trigger};
-use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use common::{paper_cycle, run_cycle};
 use criterion::{criterion_group, criterion_main, Criterion};
 use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
 use hil_bridge::signals::SignalMap;
-use hil_bridge::wire::{Format, WireError};
+use hil_bridge::wire::Format;
 use plant_model::{DgMeasurement, Plant};
 use resync::scenario::Scenario;
 use std::hint::black_box;
-use std::sync::atomic::AtomicU32;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Bytes in, bytes out, no socket.
@@ -58,16 +55,6 @@ impl Transport for BytesTransport {
 
     fn sent_bytes(&self) -> &[u8] {
         &self.tx_bytes
-    }
-
-    fn encode(
-        &self,
-        seq: u32,
-        values: &[f64],
-        _now_ns: u64,
-        out: &mut [u8],
-    ) -> Result<usize, WireError> {
-        Format::OpalAsyncIp.encode(seq, 0, values, out)
     }
 
     fn send_at(&mut self, seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
@@ -122,49 +109,11 @@ fn bench(c: &mut Criterion) {
         echo_off: 8 + 8 * slot("echo_seq"),
         stats: LinkStats::default(),
     };
-    let period = Nanos(1_000_000);
-    let wd = WatchdogConfig::default();
-    let timeouts = wd.validate(period).expect("default watchdog");
-    let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
-    let logger = Logger::spawn("sink", rx, Duration::from_micros(50), |_t: Telemetry| {})
-        .expect("logger thread");
-    let kinds: Vec<SignalKind> = (0..plant_map.len()).map(|_| SignalKind::Finite).collect();
-    let mut cycle = FirmwareCycle::new(FirmwareParts {
-        link: transport,
-        plant: plant_map.plant_layout().expect("layout"),
-        ctrl: ctrl_map.controller_layout().expect("layout"),
-        kinds,
-        ranges: wd.ranges,
-        law: s.build_law(),
-        watchdog: Watchdog::new(timeouts),
-        clocking: Clocking::OnFrame { resend: false },
-        period_s: s.period_s(),
-        steps_limit: u64::MAX,
-        telemetry: tx,
-        heartbeat: Heartbeat::new(),
-        seq_mirror: Arc::new(AtomicU32::new(0)),
-        envelope: s.report.envelope(),
-    });
+    let (mut cycle, logger) = paper_cycle(&s, transport);
     let mut k = 0u64;
-    let mut one = |cycle: &mut FirmwareCycle<BytesTransport>| {
-        let now = Nanos(1_000_000_000 + k * period.0);
-        let got = cycle.poll(now);
-        let tick = Tick {
-            k,
-            deadline: now,
-            woke: now,
-            unix: None,
-            period,
-            overruns: 0,
-            skipped: 0,
-            trigger: if got {
-                Trigger::Frame
-            } else {
-                Trigger::Timeout
-            },
-        };
+    let mut one = |cycle: &mut _| {
         k += 1;
-        black_box(cycle.run_cycle(&tick))
+        black_box(run_cycle(cycle, k - 1))
     };
     for _ in 0..2000 {
         one(&mut cycle);

@@ -3,21 +3,15 @@
 //! encode, telemetry of a row and two datagrams) after 1 000 cycles of warm-up allocate zero
 //! bytes on the cycle's thread. The plant is an in-process `Plant` behind a `Transport`
 //! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
-use controller::executor::{Cycle, FrameSource};
-use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
-use controller::telemetry::{self, Logger};
-use controller::time::{Nanos, Tick, Trigger};
-use controller::watchdog::{Heartbeat, InputRanges, SignalKind, Watchdog, WatchdogConfig};
+mod common;
+
+use common::{paper_cycle, run_cycle};
 use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
-use hil_bridge::signals::SignalMap;
-use hil_bridge::wire::{Format, Header, WireError};
+use hil_bridge::wire::{Format, Header};
 use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
 use resync::scenario::Scenario;
 use resync_tests::alloc::{assert_installed, this_thread, CountingAllocator};
-use std::sync::atomic::AtomicU32;
-use std::sync::Arc;
-use std::time::Duration;
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -87,16 +81,6 @@ impl Transport for PlantTransport {
         &self.tx_bytes[..self.tx_len]
     }
 
-    fn encode(
-        &self,
-        seq: u32,
-        values: &[f64],
-        _now_ns: u64,
-        out: &mut [u8],
-    ) -> Result<usize, WireError> {
-        Format::OpalAsyncIp.encode(seq, 0, values, out)
-    }
-
     fn send_at(&mut self, seq: u32, values: &[f64], _now_ns: u64) -> SendOutcome {
         self.tx_len = Format::OpalAsyncIp
             .encode(seq, 0, values, &mut self.tx_bytes)
@@ -134,9 +118,6 @@ impl Transport for PlantTransport {
 fn ten_thousand_firmware_cycles_allocate_nothing() {
     assert_installed();
     let s = Scenario::paper();
-    let n = 4;
-    let plant_map = SignalMap::plant_to_controller_default(n);
-    let ctrl_map = SignalMap::controller_to_plant_default(n);
     let plant = Plant::new(&s.plant).unwrap();
     let mut meas = [DgMeasurement::default(); 4];
     plant.measure(&mut meas);
@@ -158,42 +139,8 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
         tx_bytes: [0; 520],
         tx_len: 0,
     };
-    let period = Nanos(1_000_000);
-    let timeouts = WatchdogConfig::default().validate(period).unwrap();
-    let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
-    let logger = Logger::spawn("sink", rx, Duration::from_micros(50), |_t: Telemetry| {}).unwrap();
-    let kinds: Vec<SignalKind> = (0..plant_map.len()).map(|_| SignalKind::Finite).collect();
-    let mut cycle = FirmwareCycle::new(FirmwareParts {
-        link: transport,
-        plant: plant_map.plant_layout().unwrap(),
-        ctrl: ctrl_map.controller_layout().unwrap(),
-        kinds,
-        ranges: InputRanges::default(),
-        law: s.build_law(),
-        watchdog: Watchdog::new(timeouts),
-        clocking: Clocking::OnFrame { resend: false },
-        period_s: s.period_s(),
-        steps_limit: u64::MAX,
-        telemetry: tx,
-        heartbeat: Heartbeat::new(),
-        seq_mirror: Arc::new(AtomicU32::new(0)),
-        envelope: s.report.envelope(),
-    });
-    let mut run = |k: u64| {
-        let now = Nanos(1_000_000_000 + k * period.0);
-        assert!(cycle.poll(now));
-        let tick = Tick {
-            k,
-            deadline: now,
-            woke: now,
-            unix: None,
-            period,
-            overruns: 0,
-            skipped: 0,
-            trigger: Trigger::Frame,
-        };
-        cycle.run_cycle(&tick);
-    };
+    let (mut cycle, logger) = paper_cycle(&s, transport);
+    let mut run = |k: u64| assert!(run_cycle(&mut cycle, k).0, "a frame every cycle");
     // Warm-up: 1 000 cycles (past the start-up transient of the law).
     for k in 0..1_000 {
         run(k);

@@ -289,7 +289,6 @@ impl<T: Transport> crate::link::TransportWrapper for FaultyTransport<T> {
 mod tests {
     use super::*;
     use crate::link::LinkStats;
-    use crate::wire::WireError;
 
     /// A transport that records what is sent and serves a scripted receive queue.
     struct Mock {
@@ -334,15 +333,6 @@ mod tests {
         }
         fn sent_bytes(&self) -> &[u8] {
             &[]
-        }
-        fn encode(
-            &self,
-            seq: u32,
-            values: &[f64],
-            _now: u64,
-            out: &mut [u8],
-        ) -> Result<usize, WireError> {
-            Format::OpalAsyncIp.encode(seq, 0, values, out)
         }
         fn stats(&self) -> LinkStats {
             self.stats

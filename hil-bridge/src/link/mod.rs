@@ -539,14 +539,17 @@ pub trait Transport {
     /// See [`Link::sent_bytes`]: the datagram the last `send_at` sent (a fault injector: the
     /// frame as it offered it to the injected network, before loss, damage or delay).
     fn sent_bytes(&self) -> &[u8];
-    /// See [`Link::encode_frame`] (with `now_ns`).
+    /// See [`Link::encode_frame`] (with `now_ns`). Default: this transport's format, with
+    /// `dev_id` 0, no timestamp and no integer slots (`Format::encode`).
     fn encode(
         &self,
         seq: u32,
         values: &[f64],
-        now_ns: u64,
+        _now_ns: u64,
         out: &mut [u8],
-    ) -> Result<usize, WireError>;
+    ) -> Result<usize, WireError> {
+        self.format().encode(seq, 0, values, out)
+    }
     /// See [`Link::set_wall_offset`]; a transport with no sender timestamps ignores it.
     fn set_wall_offset(&mut self, _offset_ns: i64) {}
     /// Decode a received datagram as this transport does (its format and, for villas-binary,

@@ -1,0 +1,82 @@
+//! The paper firmware cycle around an in-process [`Transport`], for the cycle bench
+//! (`benches/cycle.rs`, which includes this file by path) and the allocation test
+//! (`tests/firmware_alloc.rs`): built as `resync run` builds it, on-frame at 1 kHz with the
+//! default watchdog and maps, and without its threads but the logger's, which drains the
+//! telemetry to a null sink. `controller` and `resync` cannot be normal dependencies of the
+//! shared test kit (`resync_tests`, a dev-dependency of theirs), so this lives beside the tests
+//! of the one package that has both.
+
+use controller::executor::{Cycle, CycleControl, FrameSource};
+use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use controller::telemetry::{self, Logger};
+use controller::time::{Nanos, Tick, Trigger};
+use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
+use hil_bridge::link::Transport;
+use hil_bridge::signals::SignalMap;
+use resync::scenario::Scenario;
+use std::sync::atomic::AtomicU32;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The cycle's period.
+pub const PERIOD: Nanos = Nanos(1_000_000);
+
+/// The logger thread of [`paper_cycle`]: join it after dropping the cycle.
+pub type NullLogger = Logger<fn(Telemetry)>;
+
+/// The firmware cycle of `s` (its law, period and divergence envelope) with the default signal
+/// maps for its DGs, around `link`: every plant slot finite-checked, the default watchdog and
+/// input ranges, on-frame without resend, no step limit.
+pub fn paper_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
+    let n = s.graph.followers.len();
+    let plant_map = SignalMap::plant_to_controller_default(n);
+    let ctrl_map = SignalMap::controller_to_plant_default(n);
+    let wd = WatchdogConfig::default();
+    let timeouts = wd.validate(PERIOD).expect("the default watchdog");
+    let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
+    let sink: fn(Telemetry) = |_| {};
+    let logger =
+        Logger::spawn("sink", rx, Duration::from_micros(50), sink).expect("the logger thread");
+    let cycle = FirmwareCycle::new(FirmwareParts {
+        link,
+        plant: plant_map.plant_layout().expect("the default plant layout"),
+        ctrl: ctrl_map
+            .controller_layout()
+            .expect("the default controller layout"),
+        kinds: vec![SignalKind::Finite; plant_map.len()],
+        ranges: wd.ranges,
+        law: s.build_law(),
+        watchdog: Watchdog::new(timeouts),
+        clocking: Clocking::OnFrame { resend: false },
+        period_s: s.period_s(),
+        steps_limit: u64::MAX,
+        telemetry: tx,
+        heartbeat: Heartbeat::new(),
+        seq_mirror: Arc::new(AtomicU32::new(0)),
+        envelope: s.report.envelope(),
+    });
+    (cycle, logger)
+}
+
+/// Cycle `k` as the on-frame executor runs it at 1 kHz from t = 1 s: a poll, then the cycle
+/// with the tick of that poll (a frame, or the timeout if none came). Returns whether a frame
+/// was taken and what the cycle said.
+pub fn run_cycle<L: Transport>(cycle: &mut FirmwareCycle<L>, k: u64) -> (bool, CycleControl) {
+    let now = Nanos(1_000_000_000 + k * PERIOD.0);
+    let got = cycle.poll(now);
+    let tick = Tick {
+        k,
+        deadline: now,
+        woke: now,
+        unix: None,
+        period: PERIOD,
+        overruns: 0,
+        skipped: 0,
+        trigger: if got {
+            Trigger::Frame
+        } else {
+            Trigger::Timeout
+        },
+    };
+    (got, cycle.run_cycle(&tick))
+}
