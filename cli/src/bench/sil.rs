@@ -3,19 +3,18 @@
 //! firmware's link wrapped in a [`Probe`], and the paper scenario at the bench's rate.
 
 use super::probe::{Probe, ProbeSamples};
-use crate::cmd::hil::{free_ports, run_firmware_with, RunSetup};
+use crate::cmd::hil::{free_ports, run_firmware_with, EmuThread, RunSetup};
 use crate::scenario::{Overrides, Scenario};
 use controller::executor::ExecutorConfig;
 use controller::firmware::Clocking;
-use controller::rtsys::{self, RtRequest};
+use controller::rtsys;
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::LinkConfig;
 use hil_bridge::signals::SignalMap;
 use hil_bridge::wire::Format;
 use serde_json::json;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// The paper scenario at `rate_hz` for `duration_s`.
@@ -60,19 +59,7 @@ pub(super) fn run_sil_probed(
     emu_cfg.attack = s.attack.clone();
     emu_cfg.period_s = s.period_s();
     emu(&mut emu_cfg);
-    let emulator = op5650_emu::Emulator::open(&emu_cfg)?;
-    let emu_stop = Arc::new(AtomicBool::new(false));
-    let emu_stop2 = emu_stop.clone();
-    let emu = std::thread::Builder::new()
-        .name("op5650-emu".into())
-        .spawn(move || {
-            let _ = rtsys::apply(&RtRequest {
-                priority: 70,
-                mlockall: false,
-                cpu: Some(emu_cpu),
-            });
-            emulator.run(&emu_stop2)
-        })?;
+    let emu = EmuThread::spawn(&emu_cfg, emu_cpu)?;
     let cap = (s.steps() as usize)
         .saturating_mul(2)
         .clamp(1024, 20_000_000);
@@ -97,10 +84,7 @@ pub(super) fn run_sil_probed(
     let result = run_firmware_with(s, setup, rtsys::shutdown_flag(), move |link| {
         Probe::new(link, rec2, record_starts, echo_slot, await_reply_ns)
     });
-    emu_stop.store(true, Ordering::SeqCst);
-    let emu_report = emu
-        .join()
-        .map_err(|_| anyhow::anyhow!("the emulator thread panicked"))?;
+    let emu_report = emu.stop()?;
     let result = result?;
     Ok(SilRun {
         summary: result.summary,

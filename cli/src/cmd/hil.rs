@@ -482,6 +482,42 @@ pub fn run_sil_with_faults(
     )
 }
 
+/// An in-process `op5650-emu` on a thread of its own, SCHED_FIFO 70 pinned to one CPU as far
+/// as the machine allows (a refusal is not an error), as `resync sil` and the benches run it.
+pub(crate) struct EmuThread {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<op5650_emu::EmuReport>,
+}
+
+impl EmuThread {
+    /// Opens the emulator of `cfg` — bound, its plant settled, before this returns, so the
+    /// firmware's first frame is not lost — and runs it on CPU `cpu`.
+    pub(crate) fn spawn(cfg: &op5650_emu::EmuConfig, cpu: usize) -> anyhow::Result<EmuThread> {
+        let emulator = op5650_emu::Emulator::open(cfg)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop2 = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("op5650-emu".into())
+            .spawn(move || {
+                let _ = controller::rtsys::apply(&controller::rtsys::RtRequest {
+                    priority: 70,
+                    mlockall: false,
+                    cpu: Some(cpu),
+                });
+                emulator.run(&stop2)
+            })?;
+        Ok(EmuThread { stop, thread })
+    }
+
+    /// Stops the emulator and returns its report.
+    pub(crate) fn stop(self) -> anyhow::Result<op5650_emu::EmuReport> {
+        self.stop.store(true, Ordering::SeqCst);
+        self.thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the emulator thread panicked"))
+    }
+}
+
 /// The SIL run of [`run_sil_with_faults`] and [`run_sil_lockstep_actuation`], with a
 /// progress bar labelled `progress` on a terminal (the `sil` and `soak` commands; the library
 /// functions draw none).
@@ -514,20 +550,7 @@ pub(crate) fn run_sil_inner(
         SilMode::Realtime => op5650_emu::EmuMode::Realtime,
         SilMode::Lockstep => op5650_emu::EmuMode::Lockstep,
     };
-    // Bind (and settle the plant) before the firmware sends its first frame, so none is lost.
-    let emulator = op5650_emu::Emulator::open(&emu_cfg)?;
-    let emu_stop = Arc::new(AtomicBool::new(false));
-    let emu_stop2 = emu_stop.clone();
-    let emu = std::thread::Builder::new()
-        .name("op5650-emu".into())
-        .spawn(move || {
-            let _ = controller::rtsys::apply(&controller::rtsys::RtRequest {
-                priority: 70,
-                mlockall: false,
-                cpu: Some(1),
-            });
-            emulator.run(&emu_stop2)
-        })?;
+    let emu = EmuThread::spawn(&emu_cfg, 1)?;
     let executor = ExecutorConfig {
         cpu: Some(0),
         require_rt,
@@ -561,10 +584,7 @@ pub(crate) fn run_sil_inner(
         }),
         None => run_firmware(s, setup, controller::rtsys::shutdown_flag()),
     };
-    emu_stop.store(true, std::sync::atomic::Ordering::SeqCst);
-    let emu_report = emu
-        .join()
-        .map_err(|_| anyhow::anyhow!("the emulator thread panicked"))?;
+    let emu_report = emu.stop()?;
     let mut result = result?;
     if let Some(link) = result.summary.link.as_mut() {
         link["emulator"] = serde_json::to_value(emu_report)?;
