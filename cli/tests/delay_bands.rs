@@ -7,6 +7,7 @@ use plant_model::actuation::ActuationFaults;
 use resync::report::Summary;
 use resync::scenario::{Overrides, Scenario};
 use resync::sim;
+use resync_tests::assert_bands;
 
 /// The link specs of the issue.
 const SPECS: [&str; 4] = [
@@ -48,19 +49,8 @@ fn run_with(rate_hz: f64, spec: &str, edit: impl FnOnce(&mut Scenario)) -> Summa
 }
 
 /// freq_dev_max ≤ 0.05 Hz, v_od ∈ [327, 353] V, no clamp event after t = 1 s.
-fn assert_bands(s: &Summary, what: &str) {
-    assert!(!s.diverged, "{what}: {:?}", s.diverged_reason);
-    assert!(
-        s.freq_dev_max_hz <= 0.05,
-        "{what}: freq_dev_max {} Hz",
-        s.freq_dev_max_hz
-    );
-    assert!(
-        s.vod_min_v >= 327.0 && s.vod_max_v <= 353.0,
-        "{what}: v_od [{}, {}] V",
-        s.vod_min_v,
-        s.vod_max_v
-    );
+fn assert_tight_bands(s: &Summary, what: &str) {
+    assert_bands(s, 0.05, what);
     assert!(
         s.last_clamp_s.map_or(true, |t| t < 1.0),
         "{what}: clamp event at t = {:?} s ({} in all)",
@@ -72,21 +62,21 @@ fn assert_bands(s: &Summary, what: &str) {
 #[test]
 fn delay_aware_law_holds_the_bands_at_1khz() {
     for spec in SPECS {
-        assert_bands(&run(1000.0, spec, true), &format!("1 kHz {spec}"));
+        assert_tight_bands(&run(1000.0, spec, true), &format!("1 kHz {spec}"));
     }
 }
 
 #[test]
 fn delay_aware_law_holds_the_bands_at_10khz() {
     for spec in SPECS {
-        assert_bands(&run(10_000.0, spec, true), &format!("10 kHz {spec}"));
+        assert_tight_bands(&run(10_000.0, spec, true), &format!("10 kHz {spec}"));
     }
 }
 
 #[test]
 fn delay_aware_law_holds_the_bands_on_a_jittered_link() {
     for spec in JITTER_SPECS {
-        assert_bands(&run(1000.0, spec, true), &format!("1 kHz {spec}"));
+        assert_tight_bands(&run(1000.0, spec, true), &format!("1 kHz {spec}"));
     }
 }
 

@@ -5,6 +5,7 @@ use controller::law::{Discretisation, LawKind};
 use plant_model::attack::Preset;
 use resync::scenario::{Overrides, Scenario};
 use resync::sim;
+use resync_tests::assert_bands;
 use std::path::Path;
 
 fn run(o: Overrides, dir: &Path) -> resync::report::Summary {
@@ -36,18 +37,7 @@ fn assert_files_finite(dir: &Path) {
 fn resilient_table1_implicit_1khz_meets_the_bands() {
     let dir = tempfile::tempdir().unwrap();
     let s = run(Overrides::default(), dir.path());
-    assert!(!s.diverged, "{:?}", s.diverged_reason);
-    assert!(
-        s.freq_dev_max_hz <= 0.2,
-        "freq_dev_max_hz {}",
-        s.freq_dev_max_hz
-    );
-    assert!(
-        s.vod_min_v >= 327.0 && s.vod_max_v <= 353.0,
-        "v_od [{}, {}]",
-        s.vod_min_v,
-        s.vod_max_v
-    );
+    assert_bands(&s, 0.2, "resilient, table 1, implicit, 1 kHz");
     assert!(!s.clamp_saturated);
     assert_eq!(s.steps, 20_000);
     assert_files_finite(dir.path());

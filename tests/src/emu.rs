@@ -3,7 +3,7 @@
 use std::io::{BufRead, BufReader, Read};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::{Child, Command, Stdio};
 
 /// `target/<profile>/op5650-emu`, built with `cargo build -p op5650-emu --bin op5650-emu` in
 /// the profile and target directory of the running test binary (a no-op when up to date).
@@ -41,6 +41,30 @@ pub fn emulator_binary() -> PathBuf {
     let bin = profile_dir.join("op5650-emu");
     assert!(bin.exists(), "{} missing after the build", bin.display());
     bin
+}
+
+/// Starts the emulator process — `run` with the emulator's arguments appended: the binary
+/// itself, or a command that runs it (`ip netns exec NS BIN`) — for the paper's plant under
+/// Table 1's attack, bound to `emu`, answering `ctrl`, paced `mode` (`realtime`, `lockstep`),
+/// its stdout `stdout` (null, or piped for its report), and waits until it has bound
+/// ([`wait_listening`]).
+pub fn spawn_emulator(
+    mut run: Command,
+    emu: SocketAddr,
+    ctrl: SocketAddr,
+    mode: &str,
+    stdout: Stdio,
+) -> Child {
+    let mut child = run
+        .args(["--bind", &emu.to_string(), "--remote", &ctrl.to_string()])
+        .args(["--mode", mode, "--attack", "table1"])
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {run:?}: {e}"));
+    wait_listening(&mut child);
+    child
 }
 
 /// Waits until the emulator process `child` (spawned with `stderr(Stdio::piped())`) prints its

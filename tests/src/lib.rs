@@ -2,6 +2,7 @@
 //! library holds what tests of several crates use:
 //!
 //! - [`alloc`]: the counting global allocator of the "allocates nothing" tests;
+//! - [`bands`]: the paper's bands, asserted on a run's summary;
 //! - [`net`]: free loopback ports;
 //! - [`emu`]: the `op5650-emu` binary, built and waited for;
 //! - [`run`]: reading a run's `summary.json` and `timeseries.csv`, one run at a time;
@@ -14,13 +15,15 @@
 
 #[allow(unsafe_code)]
 pub mod alloc;
+pub mod bands;
 pub mod emu;
 pub mod net;
 pub mod peer;
 pub mod run;
 
 pub use alloc::{count, CountingAllocator};
-pub use emu::{emulator_binary, wait_listening};
+pub use bands::{assert_bands, VOD_BAND_V};
+pub use emu::{emulator_binary, spawn_emulator, wait_listening};
 pub use net::free_port;
 pub use peer::{peer_lab, peer_report, python3_available, PeerLab};
 pub use run::{json_u64, last_row_t, one_at_a_time, stop_flag, summary_json};

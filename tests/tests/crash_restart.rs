@@ -11,33 +11,16 @@ use controller::record::{Direction, RecordReader};
 use hil_bridge::wire::Format;
 use resync::cmd::hil::run_firmware;
 use resync_tests::{
-    emulator_binary, free_port, json_u64 as u, stop_flag, summary_json, wait_listening,
+    emulator_binary, free_port, json_u64 as u, spawn_emulator, stop_flag, summary_json,
 };
 use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-/// Starts the emulator process and waits until it has bound (its `{"listening":…}` line).
-fn spawn_emulator(bin: &Path, emu: SocketAddr, ctrl: SocketAddr) -> Child {
-    let mut child = Command::new(bin)
-        .args([
-            "--bind",
-            &emu.to_string(),
-            "--remote",
-            &ctrl.to_string(),
-            "--mode",
-            "realtime",
-            "--attack",
-            "table1",
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_listening(&mut child);
-    child
+/// The emulator process in real time, bound (its `{"listening":…}` line seen).
+fn start_emulator(bin: &Path, emu: SocketAddr, ctrl: SocketAddr) -> Child {
+    spawn_emulator(Command::new(bin), emu, ctrl, "realtime", Stdio::null())
 }
 
 #[test]
@@ -46,7 +29,7 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     let s = paper_for(4.0);
     let (ctrl, emu) = (free_port(), free_port());
     let dir = tempfile::tempdir().unwrap();
-    let mut first = spawn_emulator(&bin, emu, ctrl);
+    let mut first = start_emulator(&bin, emu, ctrl);
     let setup = run_setup(&s, ctrl, emu, Clocking::Periodic, dir.path());
     let stop = stop_flag();
     let s2 = s.clone();
@@ -55,7 +38,7 @@ fn emulator_sigkilled_and_restarted_is_detected_resynchronised_and_recorded() {
     first.kill().unwrap(); // SIGKILL: no report, no last frame, the socket just goes.
     first.wait().unwrap();
     std::thread::sleep(Duration::from_millis(300));
-    let mut second = spawn_emulator(&bin, emu, ctrl);
+    let mut second = start_emulator(&bin, emu, ctrl);
     let result = fw.join().unwrap().unwrap();
     second.kill().unwrap();
     second.wait().unwrap();

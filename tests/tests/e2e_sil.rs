@@ -9,9 +9,8 @@ use hil_bridge::link::LinkConfig;
 use hil_bridge::wire::Format;
 use op5650_emu::{EmuConfig, EmuMode, EmuReport, Emulator};
 use resync::cmd::hil::{run_firmware, run_sil, SilMode};
-use resync::report::Summary;
 use resync::scenario::Scenario;
-use resync_tests::{free_port, one_at_a_time, stop_flag, summary_json};
+use resync_tests::{assert_bands, free_port, one_at_a_time, stop_flag, summary_json};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -49,21 +48,6 @@ fn assert_no_nonfinite(dir: &Path) {
     }
 }
 
-fn bands(s: &Summary) {
-    assert!(!s.diverged, "{:?}", s.diverged_reason);
-    assert!(
-        s.freq_dev_max_hz <= 0.2,
-        "freq_dev_max_hz {}",
-        s.freq_dev_max_hz
-    );
-    assert!(
-        s.vod_min_v >= 327.0 && s.vod_max_v <= 353.0,
-        "v_od [{}, {}]",
-        s.vod_min_v,
-        s.vod_max_v
-    );
-}
-
 #[test]
 fn lockstep_sil_equals_sim_byte_for_byte() {
     let _one = one_at_a_time();
@@ -99,7 +83,7 @@ fn realtime_sil_meets_the_1khz_bands() {
     let s = Scenario::paper();
     let dir = tempfile::tempdir().unwrap();
     let r = run_sil(&s, SilMode::Realtime, dir.path(), false).unwrap();
-    bands(&r.summary);
+    assert_bands(&r.summary, 0.2, "realtime SIL at 1 kHz");
     // The law's time is the plant's: the run covers 20 s of it, and a frame that came too late
     // for its period (rare on loopback) is a period without a law step.
     assert_plant_time_covered(dir.path(), 20.0);

@@ -15,7 +15,7 @@ use common::run_setup;
 use controller::firmware::Clocking;
 use resync::cmd::hil::{run_firmware, run_sil, SilMode};
 use resync::scenario::Scenario;
-use resync_tests::{emulator_binary, json_u64 as u, stop_flag, wait_listening};
+use resync_tests::{assert_bands, emulator_binary, json_u64 as u, spawn_emulator, stop_flag};
 use serde_json::Value;
 use std::io::Read;
 use std::net::SocketAddr;
@@ -128,25 +128,9 @@ fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
     let s = Scenario::paper();
     let emu: SocketAddr = format!("{ns_ip}:50000").parse().unwrap();
     let ctrl: SocketAddr = format!("{host_ip}:50001").parse().unwrap();
-    let mut child = Command::new("ip")
-        .args(["netns", "exec", &net.ns])
-        .arg(&bin)
-        .args([
-            "--bind",
-            &emu.to_string(),
-            "--remote",
-            &ctrl.to_string(),
-            "--mode",
-            "lockstep",
-            "--attack",
-            "table1",
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_listening(&mut child);
+    let mut ip = Command::new("ip");
+    ip.args(["netns", "exec", &net.ns]).arg(&bin);
+    let mut child = spawn_emulator(ip, emu, ctrl, "lockstep", Stdio::piped());
     let dir = tempfile::tempdir().unwrap();
     let setup = run_setup(
         &s,
@@ -170,10 +154,8 @@ fn lockstep_across_a_netem_veth_pair_keeps_the_bands() {
     let emu_report: Value = serde_json::from_str(report.trim()).unwrap_or(Value::Null);
     eprintln!("emulator: {emu_report}");
     let sm = &r.summary;
-    assert!(!sm.diverged, "{:?}", sm.diverged_reason);
+    assert_bands(sm, 0.2, "lockstep across the netem veth pair");
     assert_eq!(sm.steps, 20_000);
-    assert!(sm.freq_dev_max_hz <= 0.2, "{}", sm.freq_dev_max_hz);
-    assert!(sm.vod_min_v >= 327.0 && sm.vod_max_v <= 353.0);
     let link = sm.link.as_ref().unwrap();
     eprintln!("controller link: {}", link["stats"]);
     eprintln!("controller cycles: {}", link["cycles"]);

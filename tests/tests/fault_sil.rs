@@ -18,7 +18,7 @@ use hil_bridge::fault::FaultSpec;
 use hil_bridge::wire::Format;
 use resync::cmd::hil::{run_sil, run_sil_with_faults, SilMode};
 use resync::scenario::Scenario;
-use resync_tests::{json_u64 as u, one_at_a_time, summary_json};
+use resync_tests::{assert_bands, json_u64 as u, one_at_a_time, summary_json};
 use serde_json::Value;
 use std::path::Path;
 
@@ -64,15 +64,8 @@ fn lockstep_under_loss_dup_reorder_jitter_keeps_the_bands_and_counts_every_fault
     let r = run_sil_with_faults(&s, SilMode::Lockstep, faulty.path(), false, Some(spec)).unwrap();
     let sm = &r.summary;
     // The law issue's 1 kHz bands.
-    assert!(!sm.diverged, "{:?}", sm.diverged_reason);
+    assert_bands(sm, 0.2, "lockstep under loss, dup, reorder and jitter");
     assert_eq!(sm.steps, 20_000);
-    assert!(sm.freq_dev_max_hz <= 0.2, "{}", sm.freq_dev_max_hz);
-    assert!(
-        sm.vod_min_v >= 327.0 && sm.vod_max_v <= 353.0,
-        "v_od [{}, {}]",
-        sm.vod_min_v,
-        sm.vod_max_v
-    );
     // Lockstep keeps the plant's timeline: the faulty run is the clean run, byte for byte.
     let read = |d: &Path| std::fs::read(d.join("timeseries.csv")).unwrap();
     assert!(
