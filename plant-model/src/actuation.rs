@@ -15,11 +15,14 @@
 //! measurement, the sequence of the frame acting at the end of the period ([`DelayLine::echo`],
 //! the protocol's `echo_seq`).
 //!
-//! Every frame draws exactly two values from a SplitMix64 generator seeded by `seed`, so frame
-//! k's fate depends only on the seed and k: runs replay bit for bit.
+//! Every frame draws exactly two values from a SplitMix64 generator (`resync_rng`, the one
+//! `hil_bridge::fault` draws from) seeded by `seed`, so frame k's fate depends only on the
+//! seed and k: runs replay bit for bit.
 
 use std::fmt;
 use std::str::FromStr;
+
+use resync_rng::SplitMix64;
 
 use crate::{Plant, PlantError};
 
@@ -113,25 +116,6 @@ impl FromStr for ActuationFaults {
     }
 }
 
-/// SplitMix64 (the generator of `hil_bridge::fault`).
-#[derive(Clone, Copy, Debug)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Counters of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ActuationStats {
@@ -193,7 +177,7 @@ impl DelayLine {
             applied: vec![(0.0, 0.0); n].into(),
             u_f: vec![0.0; n].into(),
             u_v: vec![0.0; n].into(),
-            rng: SplitMix64(faults.seed),
+            rng: SplitMix64::new(faults.seed),
             stats: ActuationStats::default(),
         })
     }
@@ -226,8 +210,8 @@ impl DelayLine {
     /// is lost. O(DGs); a full line drops its oldest entry (counted).
     pub fn offer(&mut self, k: u64, seq: u32, rates: &[(f64, f64)]) -> bool {
         self.stats.offered += 1;
-        let lost = self.rng.unit() < self.faults.loss;
-        let w = self.rng.unit();
+        let lost = self.rng.next_unit() < self.faults.loss;
+        let w = self.rng.next_unit();
         if lost {
             self.stats.lost += 1;
             return false;

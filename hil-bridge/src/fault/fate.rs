@@ -2,10 +2,10 @@
 //! they and the spec of its direction do to it (cut, lost, corrupted or truncated through the
 //! codec, delayed, reordered, duplicated), counted in its direction's [`DirStats`].
 
-use super::rng::{unit, Rng};
 use super::spec::DirFaults;
 use super::stats::DirStats;
 use crate::wire::{Header, WireError};
+use resync_rng::SplitMix64;
 
 /// The draws of one datagram, taken all at once so each datagram consumes the same amount of
 /// the stream.
@@ -23,17 +23,17 @@ pub(super) struct Draws {
 
 impl Draws {
     /// The next datagram's draws from `r`: the same number of values whatever then happens
-    /// to the datagram.
-    pub(super) fn take(r: &mut Rng) -> Draws {
+    /// to the datagram, so datagram *i*'s fate depends only on the seed and *i*.
+    pub(super) fn take(r: &mut SplitMix64) -> Draws {
         Draws {
-            loss: unit(r.next()),
-            dup: unit(r.next()),
-            reorder: unit(r.next()),
-            corrupt: unit(r.next()),
-            truncate: unit(r.next()),
-            jitter: [r.next(), r.next()],
-            bits: r.next(),
-            cut_len: r.next(),
+            loss: r.next_unit(),
+            dup: r.next_unit(),
+            reorder: r.next_unit(),
+            corrupt: r.next_unit(),
+            truncate: r.next_unit(),
+            jitter: [r.next_u64(), r.next_u64()],
+            bits: r.next_u64(),
+            cut_len: r.next_u64(),
         }
     }
 }

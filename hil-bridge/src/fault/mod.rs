@@ -32,8 +32,8 @@
 //! newest of each socket drain.
 //!
 //! The parts, one concept each: `spec` ([`FaultSpec`], the `--faults` spec and its parser),
-//! `rng` (the seeded SplitMix64 stream), `fate` (one datagram's draws, and what they and the
-//! spec do to it), `queue` (the delay queue of held datagrams), `stats` ([`FaultStats`]) and
+//! `fate` (one datagram's draws from its direction's seeded stream — `resync_rng`'s SplitMix64,
+//! one per direction, seeded from [`FaultSpec::seed`] — and what they and the spec do to it), `queue` (the delay queue of held datagrams), `stats` ([`FaultStats`]) and
 //! `transport` ([`FaultyTransport`], the `impl Transport`).
 //!
 //! [`Transport`]: crate::link::Transport
@@ -45,7 +45,6 @@
 
 mod fate;
 mod queue;
-mod rng;
 mod spec;
 mod stats;
 mod transport;

@@ -3,21 +3,21 @@
 
 use super::fate::{judge, Datagram, Draws, Fate};
 use super::queue::{DelayQueue, FAULT_MAX_BYTES, FAULT_MAX_VALUES};
-use super::rng::Rng;
 use super::spec::FaultSpec;
 use super::stats::{FaultSpecSummary, FaultStats};
 use crate::link::{Received, SendOutcome, Transport};
 use crate::seq::SeqTracker;
 use crate::signals::slot_u32;
 use crate::wire::{Format, Header};
+use resync_rng::SplitMix64;
 
 /// The fault-injecting wrapper (see the module doc).
 #[derive(Debug)]
 pub struct FaultyTransport<T: Transport> {
     inner: T,
     spec: FaultSpec,
-    rng_tx: Rng,
-    rng_rx: Rng,
+    rng_tx: SplitMix64,
+    rng_rx: SplitMix64,
     stats: FaultStats,
     tx_q: DelayQueue,
     rx_q: DelayQueue,
@@ -41,8 +41,8 @@ impl<T: Transport> FaultyTransport<T> {
         FaultyTransport {
             inner,
             spec,
-            rng_tx: Rng::new(spec.seed ^ 0x7478_7478_7478_7478),
-            rng_rx: Rng::new(spec.seed ^ 0x7278_7278_7278_7278),
+            rng_tx: SplitMix64::new(spec.seed ^ 0x7478_7478_7478_7478),
+            rng_rx: SplitMix64::new(spec.seed ^ 0x7278_7278_7278_7278),
             stats: FaultStats {
                 seed: spec.seed,
                 spec: Some(FaultSpecSummary {
