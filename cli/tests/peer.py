@@ -17,6 +17,8 @@ report of the replies on stdout.
 """
 import json, math, socket, struct, sys
 
+from toy_plant import h, integrate, measurements
+
 bind_port, ctrl_port, frames = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 ctrl = ("127.0.0.1", ctrl_port)
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -25,19 +27,8 @@ sock.settimeout(0.2)
 foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 foreign.bind(("127.0.0.1", 0))
 
-m_p = [9.4e-5, 9.4e-5, 18.8e-5, 18.8e-5]
-n_q = [1.3e-3, 1.3e-3, 2.6e-3, 2.6e-3]
-p = [21396.0, 21396.0, 10698.0, 10698.0]
-q = [9722.0, 7205.0, 16506.0, 12691.0]
-w_n = [2 * math.pi * 60.0] * 4
-v_n = [352.0, 352.0, 376.0, 376.0]
-h = 1e-3
-
 def frame(seq, echo, poison=False):
-    vals = [float(seq), seq * h, float(echo)]
-    for i in range(4):
-        v_od = v_n[i] - n_q[i] * q[i]
-        vals += [w_n[i] - m_p[i] * p[i], float("nan") if poison and i == 1 else v_od, p[i], q[i], w_n[i], v_n[i]]
+    vals = [float(seq), seq * h, float(echo)] + measurements(nan_v_od_of=1 if poison else None)
     return struct.pack("<hih", 1, seq, 8 * len(vals)) + struct.pack("<%dd" % len(vals), *vals)
 
 def drain():
@@ -95,9 +86,7 @@ for k in range(frames):
     else:
         runs.append([mode, 1])
     echo = int(vals[0])
-    for i in range(4):
-        u_f, u_v = vals[2 + 2 * i], vals[3 + 2 * i]
-        report["max_abs_rate"] = max(report["max_abs_rate"], abs(u_f), abs(u_v))
-        w_n[i] += h * u_f
-        v_n[i] += h * u_v
+    rates = vals[2:10]
+    report["max_abs_rate"] = max([report["max_abs_rate"]] + [abs(u) for u in rates])
+    integrate(rates)
 print(json.dumps(report))

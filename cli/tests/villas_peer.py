@@ -17,6 +17,8 @@ Prints a JSON report of the controller's frames on stdout.
 """
 import json, math, socket, struct, sys, time
 
+from toy_plant import h, integrate, measurements
+
 bind_port, ctrl_port, frames = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 ctrl = ("127.0.0.1", ctrl_port)
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -24,21 +26,12 @@ sock.bind(("127.0.0.1", bind_port))
 
 SEQ0, SOURCE, SKIP = (1 << 24) - 200, 3, set(range(100, 105)) | {250}
 INT_SLOTS_P2C, INT_SLOTS_C2P = {0, 2}, {0, 1, 10}
-m_p = [9.4e-5, 9.4e-5, 18.8e-5, 18.8e-5]
-n_q = [1.3e-3, 1.3e-3, 2.6e-3, 2.6e-3]
-p = [21396.0, 21396.0, 10698.0, 10698.0]
-q = [9722.0, 7205.0, 16506.0, 12691.0]
-w_n = [2 * math.pi * 60.0] * 4
-v_n = [352.0, 352.0, 376.0, 376.0]
-h = 1e-3
 header_seq = 1000
 
 
 def message(seq, t_sim, echo, source=SOURCE):
     global header_seq
-    vals = [seq, t_sim, echo]
-    for i in range(4):
-        vals += [w_n[i] - m_p[i] * p[i], v_n[i] - n_q[i] * q[i], p[i], q[i], w_n[i], v_n[i]]
+    vals = [seq, t_sim, echo] + measurements()
     now = time.time_ns()
     out = struct.pack(">BBHIII", 2 << 4, source, len(vals), header_seq & 0xFFFFFFFF,
                       now // 10**9, now % 10**9)
@@ -122,9 +115,7 @@ for k in range(frames):
         echo = vals[0]
         if (vals[1] & 0xFFFFFFFF) == seq:
             report["echo_ok"] += 1
-            for i in range(4):  # a toy plant: the setpoints integrate the rates
-                w_n[i] += h * vals[2 + 2 * i]
-                v_n[i] += h * vals[3 + 2 * i]
+            integrate(vals[2:10])  # a toy plant: the setpoints integrate the rates
             break
         report["other"] += 1
     if done:
