@@ -3,21 +3,21 @@
 
 use super::fate::{judge, Datagram, Draws, Fate};
 use super::queue::{DelayQueue, FAULT_MAX_BYTES, FAULT_MAX_VALUES};
-use super::rng::Rng;
 use super::spec::FaultSpec;
 use super::stats::{FaultSpecSummary, FaultStats};
-use crate::link::{LinkStats, Received, SendOutcome, Transport};
+use crate::link::{Received, SendOutcome, Transport};
 use crate::seq::SeqTracker;
 use crate::signals::slot_u32;
-use crate::wire::{Format, Header, WireError};
+use crate::wire::{Format, Header};
+use resync_rng::SplitMix64;
 
 /// The fault-injecting wrapper (see the module doc).
 #[derive(Debug)]
 pub struct FaultyTransport<T: Transport> {
     inner: T,
     spec: FaultSpec,
-    rng_tx: Rng,
-    rng_rx: Rng,
+    rng_tx: SplitMix64,
+    rng_rx: SplitMix64,
     stats: FaultStats,
     tx_q: DelayQueue,
     rx_q: DelayQueue,
@@ -41,8 +41,8 @@ impl<T: Transport> FaultyTransport<T> {
         FaultyTransport {
             inner,
             spec,
-            rng_tx: Rng::new(spec.seed ^ 0x7478_7478_7478_7478),
-            rng_rx: Rng::new(spec.seed ^ 0x7278_7278_7278_7278),
+            rng_tx: SplitMix64::new(spec.seed ^ 0x7478_7478_7478_7478),
+            rng_rx: SplitMix64::new(spec.seed ^ 0x7278_7278_7278_7278),
             stats: FaultStats {
                 seed: spec.seed,
                 spec: Some(FaultSpecSummary {
@@ -119,7 +119,17 @@ impl<T: Transport> FaultyTransport<T> {
     }
 }
 
-impl<T: Transport> Transport for FaultyTransport<T> {
+impl<T: Transport> crate::link::TransportWrapper for FaultyTransport<T> {
+    type Inner = T;
+
+    fn inner(&self) -> &T {
+        &self.inner
+    }
+
+    fn inner_mut(&mut self) -> &mut T {
+        &mut self.inner
+    }
+
     /// Takes what the wrapped transport received, injects the rx faults (on its bytes, decoded
     /// again by the wrapped transport's codec), then hands on the newest frame due with its
     /// bytes as delivered. O(queue × values), no allocation.
@@ -270,32 +280,6 @@ impl<T: Transport> Transport for FaultyTransport<T> {
         &self.offered[..self.offered_len]
     }
 
-    fn encode(
-        &self,
-        seq: u32,
-        values: &[f64],
-        now_ns: u64,
-        out: &mut [u8],
-    ) -> Result<usize, WireError> {
-        self.inner.encode(seq, values, now_ns, out)
-    }
-
-    fn decode(&self, bytes: &[u8], out: &mut [f64]) -> Result<Header, WireError> {
-        self.inner.decode(bytes, out)
-    }
-
-    fn set_wall_offset(&mut self, offset_ns: i64) {
-        self.inner.set_wall_offset(offset_ns);
-    }
-
-    fn stats(&self) -> LinkStats {
-        self.inner.stats()
-    }
-
-    fn format(&self) -> Format {
-        self.inner.format()
-    }
-
     fn fault_stats(&self) -> Option<FaultStats> {
         Some(self.faults())
     }
@@ -304,6 +288,7 @@ impl<T: Transport> Transport for FaultyTransport<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::link::LinkStats;
 
     /// A transport that records what is sent and serves a scripted receive queue.
     struct Mock {
@@ -348,15 +333,6 @@ mod tests {
         }
         fn sent_bytes(&self) -> &[u8] {
             &[]
-        }
-        fn encode(
-            &self,
-            seq: u32,
-            values: &[f64],
-            _now: u64,
-            out: &mut [u8],
-        ) -> Result<usize, WireError> {
-            Format::OpalAsyncIp.encode(seq, 0, values, out)
         }
         fn stats(&self) -> LinkStats {
             self.stats
