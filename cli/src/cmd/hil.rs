@@ -482,6 +482,9 @@ pub fn run_sil_with_faults(
     )
 }
 
+/// The in-process twin's idle exit: 10⁹ s, i.e. never within a run.
+const IN_PROCESS_IDLE_EXIT_S: f64 = 1.0e9;
+
 /// An in-process `op5650-emu` on a thread of its own, SCHED_FIFO 70 pinned to one CPU as far
 /// as the machine allows (a refusal is not an error), as `resync sil` and the benches run it.
 pub(crate) struct EmuThread {
@@ -492,8 +495,15 @@ pub(crate) struct EmuThread {
 impl EmuThread {
     /// Opens the emulator of `cfg` — bound, its plant settled, before this returns, so the
     /// firmware's first frame is not lost — and runs it on CPU `cpu`.
+    ///
+    /// An in-process twin ends when [`EmuThread::stop`] tells it to, never on its own idle
+    /// timeout (`idle_exit_s`, 5 s for the standalone `op5650-emu`): on a starved machine the
+    /// firmware can be silent that long, and a lockstep firmware whose twin has gone waits for
+    /// an answer that never comes.
     pub(crate) fn spawn(cfg: &op5650_emu::EmuConfig, cpu: usize) -> anyhow::Result<EmuThread> {
-        let emulator = op5650_emu::Emulator::open(cfg)?;
+        let mut cfg = cfg.clone();
+        cfg.idle_exit_s = IN_PROCESS_IDLE_EXIT_S;
+        let emulator = op5650_emu::Emulator::open(&cfg)?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop2 = stop.clone();
         let thread = std::thread::Builder::new()
