@@ -3,8 +3,9 @@
 //! * [`PlantParams`] — the serde schema of `scenarios/paper-plant.toml`, validated on load;
 //!   [`PlantParams::paper_4dg`] is the 4-DG microgrid of Bidram et al. at 60 Hz with the paper's
 //!   droop gains.
-//! * [`Plant`] — N DGs with 13 averaged states each (Pogaku et al. 2007), RL lines and loads, the
-//!   bus voltages solved algebraically (no virtual resistor, see [`network`]), integrated by
+//! * [`Plant`] — N DGs with 13 averaged states each (Pogaku et al. 2007), lines, transformers,
+//!   loads and capacitor banks (the 4-DG microgrid, or a radial feeder such as
+//!   [`PlantParams::ieee34`]), the bus voltages solved algebraically (no virtual resistor, see [`network`]), integrated by
 //!   fixed-step RK4 ([`solver`]). The secondary controller talks to it through
 //!   [`Plant::set_rates`] (ω̇_n = ū_f, V̇_n = ū_v, paper eqs 3–4) and [`Plant::measure`].
 //!

@@ -157,7 +157,9 @@ impl System for Model {
 /// The averaged microgrid, advanced in fixed RK4 steps of `step_size()`.
 ///
 /// State vector: `BLOCK` = 15 values per DG (the 13 model states of `dg.rs`, then ω_n and V_n),
-/// then `[i_d, i_q]` of every line and then every load, in the common frame.
+/// then the network's states in the common frame (`network::Network`: the branch currents —
+/// lines, transformers, loads, capacitor banks — then the capacitor voltages and the rated loads'
+/// filtered voltages).
 #[derive(Debug)]
 pub struct Plant {
     params: PlantParams,
