@@ -51,16 +51,7 @@ pub fn run(a: &PlantArgs) -> anyhow::Result<Status> {
     let png = a.out.join(FILES[3]);
     diagram::draw(&png, &net, &s.graph)
         .map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", png.display()))?;
-    outln!(
-        "{}: {} buses, {} lines, {} transformers, {} loads, {} capacitors, {} DGs",
-        s.name,
-        net.buses.len(),
-        net.lines.len(),
-        net.transformers.len(),
-        net.loads.len(),
-        net.capacitors.len(),
-        net.dgs.len()
-    )?;
+    outln!("{}: {}", s.name, net.element_counts())?;
     let (lo, hi) = st
         .buses
         .0

@@ -98,15 +98,10 @@ pub fn draw(path: &Path, net: &Network, graph: &GraphConfig) -> DrawResult {
     };
     root.draw(&text(
         &format!(
-            "Single-line diagram — scenario `{}`, {} Hz: {} buses, {} lines, {} transformers, {} loads, {} capacitors, {} DGs",
+            "Single-line diagram — scenario `{}`, {} Hz: {}",
             net.scenario,
             net.f_nominal_hz,
-            net.buses.len(),
-            net.lines.len(),
-            net.transformers.len(),
-            net.loads.len(),
-            net.capacitors.len(),
-            net.dgs.len()
+            net.element_counts()
         ),
         (15, 12),
         18,

@@ -225,6 +225,20 @@ pub fn terminal_name(name: &str) -> String {
 }
 
 impl Network {
+    /// `"30 buses, 22 lines, 7 transformers, 29 loads, 2 capacitors, 4 DGs"`: what the command
+    /// prints and the diagram's title says.
+    pub fn element_counts(&self) -> String {
+        format!(
+            "{} buses, {} lines, {} transformers, {} loads, {} capacitors, {} DGs",
+            self.buses.len(),
+            self.lines.len(),
+            self.transformers.len(),
+            self.loads.len(),
+            self.capacitors.len(),
+            self.dgs.len()
+        )
+    }
+
     /// The network of `p`. Every bus needs its nominal voltage ([`ExportError::NoBusKv`]);
     /// a DG's terminal name must not be a bus's.
     pub fn from_params(scenario: &str, p: &PlantParams) -> Result<Network, ExportError> {

@@ -140,13 +140,6 @@ impl Network {
             });
         }
         let n_branches = series.len() + p.load.len() + p.capacitor.len();
-        let n_rated = p
-            .load
-            .iter()
-            .filter(|l| {
-                matches!(l.kind(), Some(LoadKind::Rated { model, .. }) if model.impedance_exponent() > 0)
-            })
-            .count();
         // Extra states after all branch currents: capacitors first, then rated loads.
         let mut next_v_c = 2 * n_branches;
         let mut next_v_f = next_v_c + 2 * p.capacitor.len();
@@ -191,7 +184,6 @@ impl Network {
                 }
             }
         }
-        debug_assert_eq!(rated.len(), n_rated);
         let mut capacitors = Vec::new();
         for (k, c) in p.capacitor.iter().enumerate() {
             let b = bus(&c.bus);
