@@ -120,6 +120,26 @@ pub struct Law {
     band_v: [f64; 2],
 }
 
+/// `present` of [`Law::step_agent`] with every neighbour in.
+pub const ALL_NEIGHBOURS: u64 = u64::MAX;
+
+/// Whether agent `j`'s bit is set in a `present` mask (agents past 64 always are).
+fn is_present(present: u64, j: usize) -> bool {
+    j >= 64 || present & (1 << j) != 0
+}
+
+/// What one loop's rate needs of its own agent's step.
+#[derive(Clone, Copy)]
+struct Own<'a> {
+    i: usize,
+    /// d_i over the neighbours present.
+    d_i: f64,
+    t: f64,
+    dt: f64,
+    freeze: bool,
+    meas: &'a DgMeasurement,
+}
+
 /// Which loop a helper works on.
 #[derive(Clone, Copy)]
 enum Loop {
@@ -344,14 +364,24 @@ impl Law {
         }
     }
 
-    /// ξ_i of eq 9 (frequency) or eq 11 (voltage) from the measurements. O(degree).
-    fn neighbourhood_error(&self, i: usize, meas: &[DgMeasurement], which: Loop) -> f64 {
+    /// ξ_i of eq 9 (frequency) or eq 11 (voltage) from the measurements, over the
+    /// in-neighbours in `present`. O(degree).
+    fn neighbourhood_error(
+        &self,
+        i: usize,
+        meas: &[DgMeasurement],
+        which: Loop,
+        present: u64,
+    ) -> f64 {
         let (own_setpoint, own_output, c) = match which {
             Loop::Frequency => (meas[i].omega_n, meas[i].omega, self.cfg.frequency.c),
             Loop::Voltage => (meas[i].v_n, meas[i].v_od, self.cfg.voltage.c),
         };
         let mut sum = 0.0;
         for e in self.graph.neighbours(i) {
+            if !is_present(present, e.from) {
+                continue;
+            }
             let other = match which {
                 Loop::Frequency => meas[e.from].omega_n,
                 Loop::Voltage => meas[e.from].v_n,
@@ -387,10 +417,42 @@ impl Law {
         rates: &mut [(f64, f64)],
     ) -> StepReport {
         let mut report = StepReport::default();
-        // Periods since the last step (1 unless this step comes late, or the plant ran several
-        // periods on our last rate): the residual is taken over them, and the horizon covers
-        // the longest such run in the window.
-        let gap = match self.last_t {
+        let gap = self.begin_step(t, dt);
+        for i in 0..self.agents.len() {
+            rates[i] = self.step_one(i, t, dt, gap, meas, ALL_NEIGHBOURS, &mut report);
+        }
+        self.end_step(t, dt, gap);
+        report
+    }
+
+    /// One control step of agent `i` alone, as one agent of a distributed controller steps it
+    /// (`docs/distributed.md`): the same arithmetic as [`Law::step`] for row i, so N agents
+    /// each stepping their own row reproduce [`Law::step`] bit for bit. Reads `meas[i]` (the
+    /// own DG's measurement) and, of each in-neighbour j whose bit is set in `present`, only
+    /// `meas[j].omega_n` and `meas[j].v_n` (what the neighbour published). A neighbour whose
+    /// bit is clear (stale, [`crate::neighbour`]) is left out of ξ_i (eqs 9/11) and of d_i.
+    /// Writes only `rates[i]`. O(degree + lag), no allocation, no lock, no clock.
+    pub fn step_agent(
+        &mut self,
+        i: usize,
+        t: f64,
+        dt: f64,
+        meas: &[DgMeasurement],
+        present: u64,
+        rates: &mut [(f64, f64)],
+    ) -> StepReport {
+        let mut report = StepReport::default();
+        let gap = self.begin_step(t, dt);
+        rates[i] = self.step_one(i, t, dt, gap, meas, present, &mut report);
+        self.end_step(t, dt, gap);
+        report
+    }
+
+    /// Periods since the last step (1 unless this step comes late, or the plant ran several
+    /// periods on our last rate): the residual is taken over them, and the horizon covers the
+    /// longest such run in the window. O(horizon_lag_window).
+    fn begin_step(&mut self, t: f64, dt: f64) -> usize {
+        match self.last_t {
             Some(t0) => {
                 let g = ((t - t0) / dt).round();
                 let g = if g.is_finite() {
@@ -403,123 +465,145 @@ impl Law {
                 g as usize
             }
             None => 1,
-        };
-        for i in 0..self.agents.len() {
-            let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency);
-            let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage);
-            let ((r_f, r_v), (raw_f, raw_v)) = self.actuation_residual(i, &meas[i], gap);
-            if self.agents[i].last.valid && self.cfg.predict_actuation {
-                let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
-                let mon = &mut self.agents[i].authority;
-                for (which, r, lim, l) in [
-                    (0, raw_f, lim.0, ActuatorLoop::Frequency),
-                    (1, raw_v, lim.1, ActuatorLoop::Voltage),
-                ] {
-                    if mon.observe(which, r, lim) && report.authority.is_none() {
-                        report.authority = Some(AuthorityEvent {
-                            t_s: t,
-                            dg: i + 1,
-                            which: l,
-                            rate_max: lim,
-                        });
-                    }
-                }
-            }
-            // Delay-aware: what the rates in flight, plus the residual over their periods,
-            // move the own setpoint by (per unit h) before this step's rate acts.
-            let aware = self.delay_aware();
-            let (s_f, s_v) = if aware {
-                let s = self.agents[i].sent.in_flight(self.lag);
-                let l = self.lag as f64;
-                (s.0 + l * r_f, s.1 + l * r_v)
-            } else {
-                (0.0, 0.0)
-            };
-            // φ/φ̂ advance only on a period whose data are consistent (delay-aware).
-            let freeze = aware && !self.agents[i].last.valid;
-            let (u_f, gamma_f) = self.loop_rate(
-                i,
-                Loop::Frequency,
-                xi_f,
-                r_f,
-                s_f,
-                t,
-                dt,
-                freeze,
-                meas,
-                &mut report,
-            );
-            let (u_v, gamma_v) = self.loop_rate(
-                i,
-                Loop::Voltage,
-                xi_v,
-                r_v,
-                s_v,
-                t,
-                dt,
-                freeze,
-                meas,
-                &mut report,
-            );
-            let a = &mut self.agents[i];
-            a.last = LastStep {
-                valid: true,
-                residual: (r_f, r_v),
-                dt,
-                omega_n: meas[i].omega_n,
-                v_n: meas[i].v_n,
-                u_f,
-                u_v,
-            };
-            a.sent.push((u_f, u_v));
-            a.out = AgentOutput {
-                u_f,
-                u_v,
-                xi_f,
-                xi_v,
-                gamma_f,
-                gamma_v,
-                phi_f: a.f.phi,
-                phi_v: a.v.phi,
-            };
-            rates[i] = (u_f, u_v);
         }
-        self.since_reset_s += gap as f64 * dt;
-        self.last_t = Some(t);
-        report
     }
 
-    /// The rate and Γ of one loop of agent i, advancing that loop's φ/φ̂. `residual` is the
-    /// predicted actuation residual (0 unless the implicit step predicts it); `in_flight` the
-    /// own setpoint's predicted move, per unit h, before this step's rate acts (0 unless the
-    /// step is delay-aware). O(1).
+    fn end_step(&mut self, t: f64, dt: f64, gap: usize) {
+        self.since_reset_s += gap as f64 * dt;
+        self.last_t = Some(t);
+    }
+
+    /// Agent i's step (the body of [`Law::step`] for one row); returns its rates. O(degree +
+    /// lag).
     #[allow(clippy::too_many_arguments)]
-    fn loop_rate(
+    fn step_one(
         &mut self,
         i: usize,
+        t: f64,
+        dt: f64,
+        gap: usize,
+        meas: &[DgMeasurement],
+        present: u64,
+        report: &mut StepReport,
+    ) -> (f64, f64) {
+        let xi_f = self.neighbourhood_error(i, meas, Loop::Frequency, present);
+        let xi_v = self.neighbourhood_error(i, meas, Loop::Voltage, present);
+        let ((r_f, r_v), (raw_f, raw_v)) = self.actuation_residual(i, &meas[i], gap);
+        if self.agents[i].last.valid && self.cfg.predict_actuation {
+            let lim = (self.cfg.frequency.rate_max, self.cfg.voltage.rate_max);
+            let mon = &mut self.agents[i].authority;
+            for (which, r, lim, l) in [
+                (0, raw_f, lim.0, ActuatorLoop::Frequency),
+                (1, raw_v, lim.1, ActuatorLoop::Voltage),
+            ] {
+                if mon.observe(which, r, lim) && report.authority.is_none() {
+                    report.authority = Some(AuthorityEvent {
+                        t_s: t,
+                        dg: i + 1,
+                        which: l,
+                        rate_max: lim,
+                    });
+                }
+            }
+        }
+        // Delay-aware: what the rates in flight, plus the residual over their periods,
+        // move the own setpoint by (per unit h) before this step's rate acts.
+        let aware = self.delay_aware();
+        let (s_f, s_v) = if aware {
+            let s = self.agents[i].sent.in_flight(self.lag);
+            let l = self.lag as f64;
+            (s.0 + l * r_f, s.1 + l * r_v)
+        } else {
+            (0.0, 0.0)
+        };
+        // φ/φ̂ advance only on a period whose data are consistent (delay-aware).
+        let freeze = aware && !self.agents[i].last.valid;
+        let d_i = self.self_weight_of(i, present);
+        let own = Own {
+            i,
+            d_i,
+            t,
+            dt,
+            freeze,
+            meas: &meas[i],
+        };
+        let (u_f, gamma_f) = self.loop_rate(&own, Loop::Frequency, xi_f, r_f, s_f, report);
+        let (u_v, gamma_v) = self.loop_rate(&own, Loop::Voltage, xi_v, r_v, s_v, report);
+        let a = &mut self.agents[i];
+        a.last = LastStep {
+            valid: true,
+            residual: (r_f, r_v),
+            dt,
+            omega_n: meas[i].omega_n,
+            v_n: meas[i].v_n,
+            u_f,
+            u_v,
+        };
+        a.sent.push((u_f, u_v));
+        a.out = AgentOutput {
+            u_f,
+            u_v,
+            xi_f,
+            xi_v,
+            gamma_f,
+            gamma_v,
+            phi_f: a.f.phi,
+            phi_v: a.v.phi,
+        };
+        (u_f, u_v)
+    }
+
+    /// d_i of agent i over the neighbours in `present` (all of them: the precomputed
+    /// [`Graph::self_weight`]). O(degree).
+    fn self_weight_of(&self, i: usize, present: u64) -> f64 {
+        if present == ALL_NEIGHBOURS {
+            return self.self_weight[i];
+        }
+        let pins: f64 = self.graph.pins(i).iter().map(|p| p.gain).sum();
+        let edges: f64 = self
+            .graph
+            .neighbours(i)
+            .iter()
+            .filter(|e| is_present(present, e.from))
+            .map(|e| e.weight)
+            .sum();
+        edges + pins
+    }
+
+    /// The rate and Γ of one loop of agent `own.i`, advancing that loop's φ/φ̂. `residual` is
+    /// the predicted actuation residual (0 unless the implicit step predicts it); `in_flight`
+    /// the own setpoint's predicted move, per unit h, before this step's rate acts (0 unless
+    /// the step is delay-aware). O(1).
+    fn loop_rate(
+        &mut self,
+        own: &Own<'_>,
         which: Loop,
         xi: f64,
         residual: f64,
         in_flight: f64,
-        t: f64,
-        dt: f64,
-        freeze: bool,
-        meas: &[DgMeasurement],
         report: &mut StepReport,
     ) -> (f64, f64) {
+        let Own {
+            i,
+            d_i,
+            t,
+            dt,
+            freeze,
+            meas,
+        } = *own;
         let horizon_floor_s = self.horizon_floor_s();
         let (g, gain, band, setpoint) = match which {
             Loop::Frequency => (
                 &self.cfg.frequency,
                 &mut self.agents[i].f,
                 self.band_f,
-                meas[i].omega_n,
+                meas.omega_n,
             ),
             Loop::Voltage => (
                 &self.cfg.voltage,
                 &mut self.agents[i].v,
                 self.band_v,
-                meas[i].v_n,
+                meas.v_n,
             ),
         };
         if !xi.is_finite() {
@@ -528,7 +612,7 @@ impl Law {
         }
         let implicit = self.cfg.discretisation == Discretisation::Implicit;
         let aware = implicit && self.cfg.delay_compensation;
-        let a = g.c * self.self_weight[i] * dt;
+        let a = g.c * d_i * dt;
         // The error the step would end with if we sent no rate: ξ − a·(s + r), s the in-flight
         // move (0 unless delay-aware), r the residual (0 when explicit).
         let xi_free = xi - a * (in_flight + residual);
