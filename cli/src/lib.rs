@@ -1,6 +1,6 @@
 //! `resync`, the command-line tool around the firmware library (`controller`): scenarios
 //! (loading and validating `scenarios/*.toml`), what a run leaves behind (`report`, `plot`), the
-//! single-threaded simulation (`sim`), the plant's export (`export`), the commands (`cmd`) and the timing benchmarks (`bench`).
+//! single-threaded simulation (`sim`), the plant's export (`export`), the commands (`cmd`), the distributed controller's agents and their orchestration (`distributed`) and the timing benchmarks (`bench`).
 
 #![deny(unsafe_code)]
 
@@ -8,6 +8,7 @@
 pub mod exit;
 pub mod bench;
 pub mod cmd;
+pub mod distributed;
 pub mod export;
 pub mod inject;
 pub mod plot;

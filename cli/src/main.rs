@@ -34,6 +34,8 @@ enum Command {
     Soak(resync::cmd::soak::SoakArgs),
     /// Feed a session record's plant frames through the law offline; compare bit for bit
     Replay(resync::cmd::replay::ReplayArgs),
+    /// One DG's controller alone, as one agent of a distributed controller (neighbours over Zenoh)
+    Agent(resync::distributed::agent::AgentArgs),
     /// Export the plant: network.json, steady.json, network.dss (OpenDSS), single-line.png
     Plant(resync::cmd::plant::PlantArgs),
 }
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Soak(a) => resync::cmd::soak::run(&a),
         Command::Replay(a) => resync::cmd::replay::run(&a),
         Command::Plant(a) => resync::cmd::plant::run(&a),
+        Command::Agent(a) => resync::distributed::agent::run(&a),
     };
     match result {
         Ok(status) => status.into(),

@@ -234,6 +234,14 @@ pub struct Summary {
     /// Timing figures (SIL and HIL runs only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub timing: Option<serde_json::Value>,
+    /// A distributed agent's own run (`resync agent`): its DG, process, endpoints, neighbours
+    /// (counters, staleness events) and middleware counters.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub agent: Option<serde_json::Value>,
+    /// A distributed run's agents (`resync sil --distributed`): each one's DG, pid, endpoints,
+    /// exit status and counters.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub agents: Option<Vec<serde_json::Value>>,
 }
 
 /// Writes the CSV and accumulates the summary's figures, one row at a time.
@@ -272,12 +280,25 @@ impl Recorder {
         duration_s: f64,
         expected_steps: u64,
     ) -> std::io::Result<Self> {
+        Self::create_numbered(dir, 1, m_p, cfg, duration_s, expected_steps)
+    }
+
+    /// [`Recorder::create`] for the DGs numbered from `first_dg` (a distributed agent's CSV
+    /// holds its own DG's columns, `dg3_…`).
+    pub fn create_numbered(
+        dir: &Path,
+        first_dg: usize,
+        m_p: &[f64],
+        cfg: &ReportConfig,
+        duration_s: f64,
+        expected_steps: u64,
+    ) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
         let csv_path = dir.join("timeseries.csv");
         let mut csv = BufWriter::new(File::create(&csv_path)?);
         let n = m_p.len();
         let mut header = String::from("t");
-        for i in 1..=n {
+        for i in first_dg..first_dg + n {
             for c in DG_COLUMNS {
                 header.push_str(&format!(",dg{i}_{c}"));
             }

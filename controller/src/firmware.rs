@@ -9,6 +9,7 @@
 use crate::divergence::{Diverged, Envelope};
 use crate::executor::{CycleControl, FrameSource};
 use crate::law::Law;
+use crate::neighbour::{NeighbourReport, Neighbours};
 use crate::record::{Datagram, Direction};
 use crate::telemetry::{DgSample, StepRow, TelemetryTx};
 use crate::time::{Nanos, Tick, Trigger};
@@ -102,6 +103,9 @@ pub struct CycleCounts {
     /// answer another controller (or an earlier run of this one) (also counted in
     /// `frames_rejected`).
     pub foreign_echoes: u64,
+    /// A distributed agent in lockstep: cycles that found the plant frame waiting for a
+    /// neighbour's message of the same period.
+    pub neighbour_waits: u64,
     /// Realtime on-frame with `t_sim` mapped: plant periods whose frame never reached the law,
     /// from the plant's own clock (each gap of k periods between accepted frames counts
     /// k − 1). Loss seen in the plant's data, whatever the datagram headers say.
@@ -128,9 +132,14 @@ pub struct FirmwareCycle<L: Transport = Link> {
     rate_max: (f64, f64),
     rx: [f64; MAX_VALUES],
     tx: [f64; MAX_VALUES],
+    /// Per law agent (all N, whatever the frame carries).
     meas: [DgMeasurement; MAX_DG],
     rates: [(f64, f64); MAX_DG],
+    /// DGs the frames carry: law agents `first..first + n`.
     n: usize,
+    first: usize,
+    /// A distributed agent: its neighbours (`None`: the centralised controller).
+    agent: Option<Neighbours>,
     seq: u32,
     /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
     /// the last `sent` numbers.
@@ -186,13 +195,33 @@ pub struct FirmwareParts<L: Transport = Link> {
     pub seq_mirror: Arc<AtomicU32>,
     /// The divergence envelope (the same as `resync sim`'s).
     pub envelope: Envelope,
+    /// A distributed agent ([`AgentRole`]); `None`: the centralised controller, whose frames
+    /// carry every DG of the law.
+    pub agent: Option<AgentRole>,
+}
+
+/// One agent of a distributed controller (`docs/distributed.md`): the frames carry its own DG
+/// alone (law agent `index`), its neighbours' setpoints come through [`Neighbours`], and the
+/// law steps its own row ([`Law::step_agent`]). The plant map must carry `t_sim` (ages and
+/// lockstep periods are counted in plant time).
+pub struct AgentRole {
+    /// The agent's 0-based follower index in the law's graph.
+    pub index: usize,
+    /// Its in-neighbours and the exchange with its middleware.
+    pub neighbours: Neighbours,
 }
 
 impl<L: Transport> FirmwareCycle<L> {
     /// Builds the cycle. Allocates nothing later.
     pub fn new(p: FirmwareParts<L>) -> Self {
-        let n = p.law.len();
-        assert!(n <= MAX_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
+        let n_law = p.law.len();
+        let n = p.plant.dg.len();
+        let (first, agent) = match p.agent {
+            Some(a) => (a.index, Some(a.neighbours)),
+            None => (0, None),
+        };
+        assert!(n_law <= MAX_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
+        assert!(first + n <= n_law && (agent.is_some() || n == n_law));
         let mut kinds = [SignalKind::Finite; MAX_VALUES];
         for (k, kind) in kinds.iter_mut().zip(&p.kinds) {
             *k = *kind;
@@ -218,6 +247,8 @@ impl<L: Transport> FirmwareCycle<L> {
             meas: [DgMeasurement::default(); MAX_DG],
             rates: [(0.0, 0.0); MAX_DG],
             n,
+            first,
+            agent,
             seq: 0,
             sent: 0,
             last_mode: mode::SYNC,
@@ -250,6 +281,11 @@ impl<L: Transport> FirmwareCycle<L> {
     /// The transport to the plant (for its statistics).
     pub fn link(&self) -> &L {
         &self.link
+    }
+
+    /// A distributed agent's neighbourhood: counters and events. Allocates (end of run).
+    pub fn neighbour_report(&self) -> Option<NeighbourReport> {
+        self.agent.as_ref().map(Neighbours::report)
     }
 
     /// The divergence that stopped the run, if any.
@@ -289,8 +325,43 @@ impl<L: Transport> FirmwareCycle<L> {
         }
         if let Some(d) = got {
             self.emit(Telemetry::Datagram(d));
+            self.publish_own();
         }
         got.is_some()
+    }
+
+    /// A distributed agent: publishes its own DG's setpoints from the frame just received, at
+    /// once (before the cycle steps on it: in lockstep the neighbours wait for them). A frame
+    /// that fails validation, or has no `t_sim`, is not published. O(slots).
+    fn publish_own(&mut self) {
+        let Some(nb) = self.agent.as_ref() else {
+            return;
+        };
+        let Some(t_s) = self.plant.t_sim(&self.rx) else {
+            return;
+        };
+        let len = self.plant.len;
+        if watchdog::validate_frame(&self.rx[..len], &self.kinds[..len], &self.ranges).is_err() {
+            return;
+        }
+        let m = self.plant.dg[0].read(&self.rx);
+        nb.publish(nb.period_of(t_s), t_s, m.omega_n, m.v_n);
+    }
+
+    /// Lockstep agent: a plant frame is here but a neighbour's message of its period is not
+    /// (the law must step on the same values as `resync sim`). O(degree + messages queued).
+    fn awaiting_neighbours(&mut self) -> bool {
+        if self.clocking != (Clocking::OnFrame { resend: true }) || !self.have_frame {
+            return false;
+        }
+        let Some(t_s) = self.plant.t_sim(&self.rx) else {
+            return false;
+        };
+        let Some(nb) = self.agent.as_mut() else {
+            return false;
+        };
+        nb.drain();
+        !nb.ready_for(nb.period_of(t_s))
     }
 
     /// To the logger: never blocking in real time (a full channel drops and counts); in
@@ -306,7 +377,8 @@ impl<L: Transport> FirmwareCycle<L> {
     fn send(&mut self, now: Nanos, mode: f64) {
         self.last_mode = mode;
         let mut flat = [0.0f64; 2 * MAX_DG];
-        for (i, r) in self.rates[..self.n].iter().enumerate() {
+        let own = self.first..self.first + self.n;
+        for (i, r) in self.rates[own.clone()].iter().enumerate() {
             flat[2 * i] = r.0;
             flat[2 * i + 1] = r.1;
         }
@@ -318,7 +390,7 @@ impl<L: Transport> FirmwareCycle<L> {
         }
         self.counts.outputs_sanitized += bad as u64;
         for i in 0..self.n {
-            self.rates[i] = (flat[2 * i], flat[2 * i + 1]);
+            self.rates[self.first + i] = (flat[2 * i], flat[2 * i + 1]);
         }
         self.tx[..self.ctrl.len].fill(0.0);
         self.ctrl.write(
@@ -326,7 +398,7 @@ impl<L: Transport> FirmwareCycle<L> {
             self.seq,
             self.last_plant_seq,
             mode,
-            &self.rates[..self.n],
+            &self.rates[own],
         );
         if let SendOutcome::Sent(_) = self
             .link
@@ -365,12 +437,17 @@ impl<L: Transport> FirmwareCycle<L> {
             };
             self.plant_periods += periods;
             self.counts.plant_periods_missed += periods - 1;
+        } else if self.agent.is_some() {
+            // A distributed agent keeps the plant's own time from its first frame: the agents
+            // (and one restarted mid-run) then share one time base, row for row.
+            self.plant_periods = (ts / self.period_s).round().max(0.0) as u64;
         }
         self.last_t_sim = Some(ts);
     }
 
     /// Realtime on-frame with `t_sim` in the map: the law's time and the run's end follow the
-    /// plant's time. O(1).
+    /// plant's time (from 0 at the first frame; a distributed agent's from the plant's own 0).
+    /// O(1).
     fn plant_timed(&self) -> bool {
         self.clocking == (Clocking::OnFrame { resend: false }) && self.plant.t_sim.is_some()
     }
@@ -392,9 +469,10 @@ impl<L: Transport> FirmwareCycle<L> {
         }
     }
 
+    /// The frame's DGs into `meas` (law agents `first..first + n`). O(n).
     fn read_measurements(&mut self) {
         for i in 0..self.n {
-            self.meas[i] = self.plant.dg[i].read(&self.rx);
+            self.meas[self.first + i] = self.plant.dg[i].read(&self.rx);
         }
     }
 
@@ -403,8 +481,8 @@ impl<L: Transport> FirmwareCycle<L> {
         let mut row = StepRow::new(t, self.n);
         for i in 0..self.n {
             row.dg[i] = DgSample {
-                plant: self.meas[i],
-                law: *self.law.output(i),
+                plant: self.meas[self.first + i],
+                law: *self.law.output(self.first + i),
             };
         }
         row
@@ -417,7 +495,7 @@ impl<L: Transport> FrameSource for FirmwareCycle<L> {
         if self.receive(now) {
             self.have_frame = true;
         }
-        self.have_frame
+        self.have_frame && !self.awaiting_neighbours()
     }
 }
 
@@ -432,6 +510,11 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         let start = *self.start.get_or_insert(tick.deadline);
         self.counts.cycles += 1;
         self.heartbeat.beat();
+        if self.awaiting_neighbours() {
+            // Lockstep: the plant waits for us, we for a neighbour (not a silent link).
+            self.counts.neighbour_waits += 1;
+            return CycleControl::Continue;
+        }
         let mut got = match self.clocking {
             Clocking::Periodic => self.receive(now),
             Clocking::OnFrame { .. } => std::mem::take(&mut self.have_frame),
@@ -531,7 +614,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         match (reaction, status) {
             (Reaction::Run, FrameStatus::Ok) => {
                 self.read_measurements();
-                let m = &self.meas[..self.n];
+                let m = &self.meas[self.first..self.first + self.n];
                 if let Some(d) = self
                     .envelope
                     .check(m.iter().map(|m| (m.omega / TWO_PI, m.v_od)))
@@ -541,9 +624,25 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                     self.send_failsafe(now);
                     return CycleControl::Stop;
                 }
-                let r = self
-                    .law
-                    .step(t, dt, &self.meas[..self.n], &mut self.rates[..self.n]);
+                let n_law = self.law.len();
+                let r = match self.agent.as_mut() {
+                    None => self
+                        .law
+                        .step(t, dt, &self.meas[..n_law], &mut self.rates[..n_law]),
+                    Some(nb) => {
+                        nb.drain();
+                        let t_s = self.plant.t_sim(&self.rx).unwrap_or(t);
+                        let present = nb.fill(t_s, &mut self.meas[..n_law]);
+                        self.law.step_agent(
+                            self.first,
+                            t,
+                            dt,
+                            &self.meas[..n_law],
+                            present,
+                            &mut self.rates[..n_law],
+                        )
+                    }
+                };
                 self.counts.clamp_events += r.clamps as u64;
                 self.counts.nonfinite_events += r.nonfinite as u64;
                 if let Some(e) = r.authority {
@@ -556,10 +655,11 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             }
             (Reaction::Run, _) => {
                 // Normal link, but nothing usable this cycle: the last rates go out again.
-                self.law.repeat(&self.rates[..self.n]);
+                self.law.repeat(&self.rates[..self.law.len()]);
             }
             (Reaction::Hold, _) => {
-                self.law.hold(&mut self.rates[..self.n]);
+                let n_law = self.law.len();
+                self.law.hold(&mut self.rates[..n_law]);
             }
             (Reaction::FailSafe, _) => {
                 self.rates = [(0.0, 0.0); MAX_DG];

@@ -348,6 +348,29 @@ impl Graph {
         }
     }
 
+    /// Assumption 1 on this graph with follower i's incoming edges from `dropped` removed (the
+    /// neighbours agent i has found stale, [`crate::neighbour`]): every follower still has a
+    /// directed path from a leader. Allocates; the agent calls it at start-up for every subset
+    /// of its in-neighbours. O(N + edges).
+    pub fn assumption1_without(&self, i: usize, dropped: &[usize]) -> bool {
+        let n = self.len();
+        let mut reached: Vec<bool> = (0..n).map(|f| !self.pins(f).is_empty()).collect();
+        let mut frontier: Vec<usize> = (0..n).filter(|&f| reached[f]).collect();
+        while let Some(j) = frontier.pop() {
+            for (f, r) in reached.iter_mut().enumerate() {
+                let listens = self
+                    .neighbours(f)
+                    .iter()
+                    .any(|e| e.from == j && !(f == i && dropped.contains(&j)));
+                if !*r && listens {
+                    *r = true;
+                    frontier.push(f);
+                }
+            }
+        }
+        reached.iter().all(|&r| r)
+    }
+
     /// Number of followers N.
     pub fn len(&self) -> usize {
         self.names.len()

@@ -264,6 +264,19 @@ fn kernel_is_preempt_rt() -> bool {
             .unwrap_or(false)
 }
 
+/// Asks process `pid` to end (SIGTERM), as a shell's `kill` would: `resync sil --distributed`
+/// passes its own interrupt on to its agents. An error names the OS's reason (no such
+/// process, not permitted).
+pub fn terminate(pid: u32) -> std::io::Result<()> {
+    let pid =
+        libc::pid_t::try_from(pid).map_err(|_| std::io::Error::from_raw_os_error(libc::ESRCH))?;
+    // SAFETY: kill has no memory preconditions; a bad pid is an error return.
+    if unsafe { libc::kill(pid, libc::SIGTERM) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);
 
 /// Whether the process runs as root (the effective user id is 0). O(1).

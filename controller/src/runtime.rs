@@ -7,11 +7,14 @@
 
 use crate::divergence::{Diverged, Envelope};
 use crate::executor::{Executor, ExecutorConfig, TimingMode, TimingSummary};
-use crate::firmware::{self, Clocking, CycleCounts, FirmwareCycle, FirmwareParts, Telemetry};
+use crate::firmware::{
+    self, AgentRole, Clocking, CycleCounts, FirmwareCycle, FirmwareParts, Telemetry,
+};
 use crate::law::Law;
+use crate::neighbour::NeighbourReport;
 use crate::rtsys::{self, RtReport};
 use crate::telemetry::{self, Logger, Sink};
-use crate::time::{MonotonicClock, Nanos};
+use crate::time::{Clock, MonotonicClock, Nanos, YieldingClock};
 use crate::watchdog::{
     self, Heartbeat, SignalKind, StallEvent, Supervisor, Watchdog, WatchdogConfig, WatchdogCounts,
 };
@@ -46,6 +49,9 @@ pub struct RunSetup {
     /// End the run after this much wall-clock time even if the plant's duration has not
     /// passed (a silent plant never advances plant time); `None`: no limit.
     pub wall_limit: Option<Duration>,
+    /// A distributed agent: its index and neighbours (the signal maps then carry its DG
+    /// alone, with `t_sim`); `None`: the centralised controller.
+    pub agent: Option<AgentRole>,
 }
 
 /// Why a run ended.
@@ -116,6 +122,8 @@ pub struct RunOutcome<S> {
     pub elapsed_s: f64,
     /// Why the run ended.
     pub end: RunEnd,
+    /// A distributed agent's neighbourhood: counters and staleness events.
+    pub neighbours: Option<NeighbourReport>,
 }
 
 /// Runs the firmware until the cycle stops, `stop` is set or the wall limit passes; the opened [`Link`] is wrapped by
@@ -135,11 +143,26 @@ where
     let n = setup.law.len();
     let period = Nanos::from_secs_f64(setup.period_s);
     let config = |e: &dyn std::fmt::Display| RuntimeError::Config(e.to_string());
-    if setup.signals.n_dg() != n {
-        return Err(config(&format!(
-            "the signal maps address {} DGs, the law {n}",
-            setup.signals.n_dg()
-        )));
+    let frame_dgs = setup.signals.n_dg();
+    match &setup.agent {
+        None if frame_dgs != n => {
+            return Err(config(&format!(
+                "the signal maps address {frame_dgs} DGs, the law {n}"
+            )))
+        }
+        Some(a) if frame_dgs != 1 || a.index >= n => {
+            return Err(config(&format!(
+                "agent dg{}: its signal maps must address its own DG alone (they address {frame_dgs}), of the law's {n}",
+                a.index + 1
+            )))
+        }
+        Some(a) if setup.signals.plant_layout().t_sim.is_none() => {
+            return Err(config(&format!(
+                "agent dg{}: signals.plant_to_controller must carry t_sim (neighbour ages are counted in plant time)",
+                a.index + 1
+            )))
+        }
+        _ => {}
     }
     let plant = setup.signals.plant_layout().clone();
     let ctrl = setup.signals.controller_layout().clone();
@@ -169,6 +192,7 @@ where
         .map_err(io("spawning the logger"))?;
 
     let lockstep = setup.clocking == (Clocking::OnFrame { resend: true });
+    let setup_is_agent = setup.agent.is_some();
     let heartbeat = Heartbeat::new();
     let seq_mirror = Arc::new(AtomicU32::new(0));
     let supervisor = spawn_supervisor(
@@ -178,7 +202,7 @@ where
         supervisor_socket,
         &link_cfg,
         &ctrl,
-        n,
+        frame_dgs,
         lockstep,
     )
     .map_err(io("spawning the supervisor"))?;
@@ -197,6 +221,7 @@ where
         heartbeat,
         seq_mirror,
         envelope: setup.envelope,
+        agent: setup.agent,
     });
     let mut exec_cfg = setup.executor.clone();
     exec_cfg.period_us = ((period.0 + 500) / 1_000) as u32;
@@ -215,21 +240,30 @@ where
     let (rt_stop, watcher) = spawn_stop_watcher(stop, setup.wall_limit.map(|d| wall + d))
         .map_err(io("spawning the stop watcher"))?;
     let rt_stop2 = rt_stop.clone();
+    let yielding = lockstep && setup_is_agent;
     let handle = crate::executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
         // Reported once at start, before the loop; a refusal is fatal only with --require-rt.
         eprintln!("real-time: {rt}");
-        let mut ex = Executor::with_timing(timing.for_rt(&rt), MonotonicClock);
-        if require_rt && rt.any_refused() {
-            cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
-            let summary: TimingSummary = ex.summary();
-            return (cycle, summary, rt);
-        }
-        if lockstep {
-            cycle.send_sync(Nanos(rtsys::monotonic_ns()));
-        }
-        ex.run(&mut cycle, &rt_stop2);
-        cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
-        let summary: TimingSummary = ex.summary();
+        let timing = timing.for_rt(&rt);
+        let summary = if yielding {
+            drive(
+                &mut cycle,
+                Executor::with_timing(timing, YieldingClock),
+                &rt,
+                require_rt,
+                lockstep,
+                &rt_stop2,
+            )
+        } else {
+            drive(
+                &mut cycle,
+                Executor::with_timing(timing, MonotonicClock),
+                &rt,
+                require_rt,
+                lockstep,
+                &rt_stop2,
+            )
+        };
         (cycle, summary, rt)
     })
     .map_err(io("spawning the RT thread"))?;
@@ -252,6 +286,7 @@ where
     let late_transitions = cycle.watchdog().transitions().copied().collect();
     let diverged = cycle.diverged();
     let watchdog_counts = cycle.watchdog().counts();
+    let neighbours = cycle.neighbour_report();
     drop(cycle); // drops the telemetry sender: the logger drains and stops
     let end = logger
         .join()
@@ -270,7 +305,30 @@ where
         rt,
         elapsed_s,
         end: run_end,
+        neighbours,
     })
+}
+
+/// The RT thread's body: the fail-safe frame and return if real time was required and
+/// refused; else the lockstep sync frame, the loop, and the fail-safe frame at the end.
+fn drive<C: Clock, L: Transport>(
+    cycle: &mut FirmwareCycle<L>,
+    mut ex: Executor<C>,
+    rt: &RtReport,
+    require_rt: bool,
+    lockstep: bool,
+    stop: &AtomicBool,
+) -> TimingSummary {
+    if require_rt && rt.any_refused() {
+        cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
+        return ex.summary();
+    }
+    if lockstep {
+        cycle.send_sync(Nanos(rtsys::monotonic_ns()));
+    }
+    ex.run(cycle, stop);
+    cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
+    ex.summary()
 }
 
 /// The RT thread's stop flag and the thread that sets it: when the caller's `stop` is set

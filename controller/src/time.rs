@@ -107,6 +107,37 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// [`MonotonicClock`] whose poll between frames yields the CPU instead of spinning: for a
+/// lockstep agent of a distributed controller, which shares the machine with its peers and the
+/// plant and waits on them every period (a spinning poll would hold a core they need).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct YieldingClock;
+
+impl Clock for YieldingClock {
+    #[inline]
+    fn now(&self) -> Nanos {
+        MonotonicClock.now()
+    }
+    #[inline]
+    fn sleep_until(&mut self, t: Nanos) {
+        MonotonicClock.sleep_until(t)
+    }
+    #[inline]
+    fn spin_until(&mut self, t: Nanos) {
+        while self.now() < t {
+            std::thread::yield_now();
+        }
+    }
+    #[inline]
+    fn relax(&mut self) {
+        std::thread::yield_now();
+    }
+    #[inline]
+    fn unix_now(&self) -> Option<Nanos> {
+        MonotonicClock.unix_now()
+    }
+}
+
 /// A deterministic clock for tests: time moves only when someone moves it. Clones share the
 /// same time, so a test's cycle can [`advance`](MockClock::advance) it to simulate compute time.
 #[derive(Debug, Clone)]

@@ -53,8 +53,20 @@ pub struct SilArgs {
     /// of the actuation keys only (`delay-periods=D,delay-us=U,jitter-us=J,loss=P,seed=S`,
     /// `plant_model::actuation`) goes to the emulator instead, deterministic in plant time:
     /// the run then equals `resync sim --faults` with the same spec, byte for byte.
+    ///
+    /// With `--distributed`: faults on the cyber links between agents instead, e.g.
+    /// `link=dg1-dg2:cut=8..10` or `link=dg2>dg1:fdi-omega=exp:0.2:1,fdi-from=10`
+    /// (`docs/distributed.md`; realtime only).
     #[arg(long)]
     pub faults: Option<String>,
+    /// One `resync agent` process per DG, neighbours over Zenoh, each on its own link to the
+    /// twin; their outputs merged (`docs/distributed.md`).
+    #[arg(long)]
+    pub distributed: bool,
+    /// With `--distributed` (realtime): SIGKILL agent DG at T1 s after the twin started, and
+    /// start it again at T2 (`dg2@8..12`; plug and play). Repeatable.
+    #[arg(long, requires = "distributed")]
+    pub kill_agent: Vec<crate::distributed::sil::KillPlan>,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -118,6 +130,9 @@ pub(crate) struct RunSink {
     /// time.
     pub(crate) attack: Attack,
     pub(crate) mu: [(f64, f64); MAX_DG],
+    /// The law agent of the rows' first DG (a distributed agent's own; 0 otherwise): the row's
+    /// μ is the attack's on that DG.
+    pub(crate) first_dg: usize,
     /// The run's progress bar (a terminal only), moved by the steps as they are logged.
     pub(crate) progress: Option<indicatif::ProgressBar>,
     /// Steps logged so far (the bar's position).
@@ -138,6 +153,7 @@ impl RunSink {
             consumed: None,
             attack,
             mu: [(0.0, 0.0); MAX_DG],
+            first_dg: 0,
             progress: None,
             steps_seen: 0,
         }
@@ -148,8 +164,9 @@ impl telemetry::Sink<Telemetry> for RunSink {
     fn put(&mut self, item: Telemetry) {
         let r = match item {
             Telemetry::Step(step) => {
-                self.attack.eval(step.t, &mut self.mu[..step.n]);
-                let row = StepRow::from_firmware(&step, &self.mu);
+                let first = self.first_dg;
+                self.attack.eval(step.t, &mut self.mu[..first + step.n]);
+                let row = StepRow::from_firmware(&step, &self.mu[first..]);
                 crate::progress::update(&self.progress, self.steps_seen, step.t);
                 self.steps_seen += 1;
                 self.recorder.record(&row).map(|_| ())
@@ -220,17 +237,35 @@ where
     F: FnOnce(Link) -> T,
 {
     match s.attack.at {
-        AttackSite::Plant => run_firmware_inner(s, setup, stop, wrap),
+        AttackSite::Plant => run_firmware_inner(s, setup, stop, wrap, None),
         AttackSite::Controller => {
             let n = s.graph.followers.len();
             let plant = s.signals.plant_layout().clone();
             let ctrl = s.signals.controller_layout().clone();
             let attack = s.build_attack();
-            run_firmware_inner(s, setup, stop, move |link| {
-                ControllerAttack::new(wrap(link), attack, plant, ctrl, n)
-            })
+            run_firmware_inner(
+                s,
+                setup,
+                stop,
+                move |link| ControllerAttack::new(wrap(link), attack, plant, ctrl, n),
+                None,
+            )
         }
     }
+}
+
+/// [`run_firmware`] for one agent of a distributed controller (`crate::distributed`): `s`'s
+/// signal maps carry its DG alone; the files report that DG's columns (`dg3_…`).
+pub fn run_firmware_agent(
+    s: &Scenario,
+    setup: RunSetup,
+    stop: &'static AtomicBool,
+    agent: controller::firmware::AgentRole,
+) -> anyhow::Result<RunResult> {
+    if s.attack.at == AttackSite::Controller {
+        anyhow::bail!("attack.at = \"controller\" is not supported by a distributed agent (the plant adds μ)");
+    }
+    run_firmware_inner(s, setup, stop, |link| link, Some(agent))
 }
 
 fn run_firmware_inner<T, F>(
@@ -238,19 +273,28 @@ fn run_firmware_inner<T, F>(
     setup: RunSetup,
     stop: &'static AtomicBool,
     wrap: F,
+    agent: Option<controller::firmware::AgentRole>,
 ) -> anyhow::Result<RunResult>
 where
     T: Transport + Send + 'static,
     F: FnOnce(Link) -> T,
 {
-    let n = s.graph.followers.len();
+    let n = s.signals.n_dg();
+    let first = agent.as_ref().map_or(0, |a| a.index);
     let period = Nanos::from_secs_f64(s.period_s());
-    let m_p: Vec<f64> = s.plant.dg.iter().map(|d| d.m_p).collect();
+    let m_p: Vec<f64> = s.plant.dg[first..first + n].iter().map(|d| d.m_p).collect();
     report::prepare_out_dir(&setup.out)?;
     let csv_path = setup.out.join("timeseries.csv");
-    let recorder = Recorder::create(&setup.out, &m_p, &s.report, s.duration_s, setup.steps)
-        .with_context(|| format!("cannot create {}", csv_path.display()))?
-        .carrying(s.signals.plant_layout());
+    let recorder = Recorder::create_numbered(
+        &setup.out,
+        first + 1,
+        &m_p,
+        &s.report,
+        s.duration_s,
+        setup.steps,
+    )
+    .with_context(|| format!("cannot create {}", csv_path.display()))?
+    .carrying(s.signals.plant_layout());
     let rec_path = setup.out.join("session.rec");
     let rec_file = std::io::BufWriter::new(
         std::fs::File::create(&rec_path)
@@ -273,6 +317,7 @@ where
         progress: setup
             .progress
             .and_then(|what| crate::progress::bar(what, setup.steps)),
+        first_dg: first,
         ..RunSink::new(recorder, writer, s.build_attack())
     };
     let runtime_setup = runtime::RunSetup {
@@ -286,6 +331,7 @@ where
         envelope: s.report.envelope(),
         signals: s.signals.clone(),
         wall_limit: setup.wall_limit,
+        agent,
     };
     let end = runtime::run(runtime_setup, sink, stop, wrap)?;
     let RunSink {
@@ -376,6 +422,9 @@ where
         "supervisor_stalls": stalls,
     }));
     summary.timing = Some(serde_json::to_value(end.timing)?);
+    if let Some(nb) = &end.neighbours {
+        summary.agent = Some(serde_json::json!({ "neighbours": nb }));
+    }
     report::write_summary(&setup.out, &summary)?;
     Ok(RunResult { summary, series })
 }
@@ -390,6 +439,9 @@ pub(crate) fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 
 /// `resync sil`.
 pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
+    if a.distributed {
+        return sil_distributed(a);
+    }
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
     controller::rtsys::install_shutdown_signals()?;
@@ -437,6 +489,30 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     if let Some(t) = &result.summary.timing {
         outln!("timing: {t}")?;
     }
+    Ok(Status::of(&result.summary))
+}
+
+/// `resync sil --distributed` (`crate::distributed::sil`).
+fn sil_distributed(a: &SilArgs) -> anyhow::Result<Status> {
+    controller::rtsys::install_shutdown_signals()?;
+    let out = a.scenario.out.clone();
+    let run = crate::distributed::sil::DistributedRun {
+        scenario: &a.scenario,
+        mode: a.mode,
+        faults: a.faults.clone(),
+        kills: a.kill_agent.clone(),
+        exe: std::env::current_exe().context("the path of the resync binary")?,
+    };
+    let result = crate::distributed::sil::run(&run, &out)?;
+    if !a.no_plots {
+        let label = format!(
+            "SIL distributed {:?}: {} law, {} attack",
+            a.mode, result.summary.law, result.summary.attack
+        );
+        crate::plot::plot_run(&out, &label, &result.series)
+            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+    }
+    crate::cmd::sim::print_summary(&out, &result.summary)?;
     Ok(Status::of(&result.summary))
 }
 

@@ -503,6 +503,7 @@ pub fn replay(
         heartbeat: Heartbeat::new(),
         seq_mirror: Arc::new(AtomicU32::new(0)),
         envelope: s.report.envelope(),
+        agent: None,
     });
 
     let mut k: u64 = 0;

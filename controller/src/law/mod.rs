@@ -418,8 +418,8 @@ impl Law {
     ) -> StepReport {
         let mut report = StepReport::default();
         let gap = self.begin_step(t, dt);
-        for i in 0..self.agents.len() {
-            rates[i] = self.step_one(i, t, dt, gap, meas, ALL_NEIGHBOURS, &mut report);
+        for (i, r) in rates.iter_mut().enumerate().take(self.agents.len()) {
+            *r = self.step_one(i, t, dt, gap, meas, ALL_NEIGHBOURS, &mut report);
         }
         self.end_step(t, dt, gap);
         report

@@ -199,3 +199,88 @@ fn a_law_step_that_comes_late_closes_the_error_without_oscillating() {
         "u_v moves by {du4} V/s per step (gap 1: {du1})"
     );
 }
+
+/// The paper's four agents on a toy plant (each setpoint integrates its rate plus a growing
+/// attack, ω and v_od a fixed droop below it), stepped by `step` (centralised) or by four
+/// laws each stepping its own row with `step_agent` and only its own and its neighbours'
+/// values. Returns every agent's output of every step.
+fn paper_toy_run(
+    split: bool,
+    present: impl Fn(usize) -> u64,
+    graph: &GraphConfig,
+) -> Vec<AgentOutput> {
+    let law = Law::new(crate::paper::law(), Graph::new(graph).unwrap()).unwrap();
+    let mut laws = vec![law.clone(); 4];
+    let mut central = law;
+    let w0 = 2.0 * std::f64::consts::PI * 60.0;
+    let mut x: Vec<(f64, f64)> = (0..4)
+        .map(|i| (w0 - 0.3 * i as f64, 330.0 + 4.0 * i as f64))
+        .collect();
+    let mut rates = [(0.0, 0.0); 4];
+    let h = 1e-3;
+    let mut out = Vec::new();
+    for k in 0..3000 {
+        let t = k as f64 * h;
+        let meas: Vec<DgMeasurement> = x
+            .iter()
+            .map(|&(wn, vn)| DgMeasurement {
+                omega: wn - 0.02,
+                v_od: vn - 1.5,
+                p: 0.0,
+                q: 0.0,
+                omega_n: wn,
+                v_n: vn,
+            })
+            .collect();
+        if split {
+            for (i, l) in laws.iter_mut().enumerate() {
+                // What agent i knows: its own DG, and its neighbours' setpoints only.
+                let mut seen = [DgMeasurement::default(); 4];
+                seen[i] = meas[i];
+                for e in l.graph().neighbours(i) {
+                    seen[e.from].omega_n = meas[e.from].omega_n;
+                    seen[e.from].v_n = meas[e.from].v_n;
+                }
+                l.step_agent(i, t, h, &seen, present(i), &mut rates);
+                out.push(*l.output(i));
+            }
+        } else {
+            central.step(t, h, &meas, &mut rates);
+            out.extend((0..4).map(|i| *central.output(i)));
+        }
+        for (i, (wn, vn)) in x.iter_mut().enumerate() {
+            let mu = (0.1 * t).exp() * 0.01 * (i + 1) as f64;
+            *wn += h * (rates[i].0 + mu);
+            *vn += h * (rates[i].1 + mu);
+        }
+    }
+    out
+}
+
+#[test]
+fn four_agents_stepping_their_own_rows_equal_the_centralised_step_bit_for_bit() {
+    let g = crate::paper::graph();
+    let a = paper_toy_run(false, |_| ALL_NEIGHBOURS, &g);
+    let b = paper_toy_run(true, |_| ALL_NEIGHBOURS, &g);
+    assert_eq!(a.len(), 12_000);
+    assert!(a == b, "the split law differs from the centralised one");
+}
+
+#[test]
+fn a_stale_neighbour_left_out_equals_the_graph_without_that_edge() {
+    // Agent dg1 (index 0) drops dg2 (index 1): as if a₁₂ were 0 — in ξ_1 and in d_1.
+    let mut cut = crate::paper::graph();
+    cut.adjacency[0][1] = 0.0;
+    let a = paper_toy_run(false, |_| ALL_NEIGHBOURS, &cut);
+    let b = paper_toy_run(
+        true,
+        |i| if i == 0 { !(1 << 1) } else { ALL_NEIGHBOURS },
+        &crate::paper::graph(),
+    );
+    assert!(
+        a == b,
+        "dropping a neighbour is not the graph without its edge"
+    );
+    let full = paper_toy_run(false, |_| ALL_NEIGHBOURS, &crate::paper::graph());
+    assert!(full != a, "the edge mattered");
+}

@@ -1,0 +1,208 @@
+//! The deployment file of a distributed controller (`docs/distributed.md`): which scenario the
+//! agents run, how (lockstep or realtime, neighbour staleness, cyber-link faults), and, per DG,
+//! the agent's UDP link to the plant and its Zenoh endpoint. `resync sil --distributed` writes
+//! one (`distributed.toml` in its output directory); a lab writes its own for real boards.
+//!
+//! ```toml
+//! scenario = "paper"               # a shipped name, or a scenario file (relative to this file)
+//! mode = "realtime"                # or "lockstep" (the twin waits for every agent)
+//! stale_after_periods = 2          # a neighbour silent longer is dropped from ξ_i
+//! faults = "link=dg1-dg2:cut=8..10"   # optional, the cyber-link grammar
+//! # optional overrides of the scenario: law, attack, rate_hz, duration_s, discretisation,
+//! # log_every, predict_actuation, delay_compensation
+//! [agents.dg1]
+//! local = "127.0.0.1:9101"         # the agent's end of its link to the plant
+//! remote = "127.0.0.1:9001"        # the plant's end (the OP5650's AsyncIP for dev_id 1)
+//! mesh = "tcp/127.0.0.1:7451"      # its Zenoh endpoint; its neighbours connect to it
+//! ```
+
+use crate::scenario::{Overrides, Scenario};
+use anyhow::{bail, Context};
+use controller::law::{Discretisation, LawKind};
+use controller::neighbour::faults::{parse_link_faults, LinkFault};
+use plant_model::attack::Preset;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// How the agents and the plant are paced.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AgentMode {
+    /// Each agent steps on its plant frames as they come; neighbours' values with their age.
+    #[default]
+    Realtime,
+    /// The plant advances when every agent answered; each agent steps period k only with its
+    /// neighbours' period-k values: the run equals `resync sim`'s bit for bit.
+    Lockstep,
+}
+
+/// One agent's addresses.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentAddrs {
+    /// The agent's end of its UDP link to the plant.
+    pub local: SocketAddr,
+    /// The plant's end.
+    pub remote: SocketAddr,
+    /// Its Zenoh endpoint (`tcp/HOST:PORT`), listened on; its neighbours connect to it.
+    pub mesh: String,
+}
+
+/// The deployment file (module doc).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deployment {
+    /// The scenario: a shipped name or a file, relative to the deployment file.
+    pub scenario: String,
+    /// Pacing.
+    #[serde(default)]
+    pub mode: AgentMode,
+    /// A neighbour is stale when its newest message is more than this many periods old.
+    #[serde(default = "default_stale")]
+    pub stale_after_periods: u64,
+    /// Cyber-link faults (`controller::neighbour::faults`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub faults: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<LawKind>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub attack: Option<Preset>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub discretisation: Option<Discretisation>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_every: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predict_actuation: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_compensation: Option<bool>,
+    /// Per DG (by follower name), its addresses.
+    pub agents: BTreeMap<String, AgentAddrs>,
+}
+
+fn default_stale() -> u64 {
+    controller::neighbour::DEFAULT_STALE_AFTER_PERIODS
+}
+
+/// A deployment with its scenario loaded and everything checked against it.
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    /// The file as read.
+    pub deployment: Deployment,
+    /// The scenario with the deployment's overrides.
+    pub scenario: Scenario,
+    /// The cyber-link faults, per directed link (from, to) by follower index.
+    pub faults: Vec<(usize, usize, LinkFault)>,
+}
+
+impl Deployment {
+    /// Reads and checks `path` (errors name the file, the key and the reason).
+    pub fn load(path: &Path) -> anyhow::Result<Loaded> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let d: Deployment = serde_path_to_error::deserialize(toml::Deserializer::new(&text))
+            .map_err(|e| anyhow::anyhow!("{}: {}: {}", path.display(), e.path(), e.inner().message()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        d.resolve(dir)
+            .with_context(|| format!("{}", path.display()))
+    }
+
+    /// Loads the scenario (a file relative to `dir`) with the overrides and checks the
+    /// agents and faults against its graph.
+    pub fn resolve(self, dir: &Path) -> anyhow::Result<Loaded> {
+        let file = dir.join(&self.scenario);
+        let name = if file.is_file() {
+            file.to_string_lossy().to_string()
+        } else {
+            self.scenario.clone()
+        };
+        let o = Overrides {
+            law: self.law,
+            attack: self.attack,
+            rate_hz: self.rate_hz,
+            duration_s: self.duration_s,
+            discretisation: self.discretisation,
+            log_every: self.log_every,
+            predict_actuation: self.predict_actuation,
+        };
+        let mut s = Scenario::load(&name)?.with(&o)?;
+        if let Some(d) = self.delay_compensation {
+            s.law.delay_compensation = d;
+        }
+        let followers = &s.graph.followers;
+        for name in self.agents.keys() {
+            if !followers.contains(name) {
+                bail!("agents.{name}: not a follower of the scenario's graph ({})", followers.join(", "));
+            }
+        }
+        for f in followers {
+            if !self.agents.contains_key(f) {
+                bail!("agents: no addresses for follower `{f}` (every DG needs its agent)");
+            }
+        }
+        for (name, a) in &self.agents {
+            if !a.mesh.starts_with("tcp/") {
+                bail!("agents.{name}.mesh: `{}` is not a tcp/HOST:PORT endpoint", a.mesh);
+            }
+        }
+        let idx = |n: &str| -> anyhow::Result<usize> {
+            followers
+                .iter()
+                .position(|f| f == n)
+                .ok_or_else(|| anyhow::anyhow!("faults: `{n}` is not a follower ({})", followers.join(", ")))
+        };
+        let mut faults = Vec::new();
+        if let Some(spec) = &self.faults {
+            if self.mode == AgentMode::Lockstep {
+                bail!("faults: cyber-link faults need mode = \"realtime\" (in lockstep an agent waits for every neighbour's message of its period)");
+            }
+            for item in parse_link_faults(spec).map_err(anyhow::Error::msg)? {
+                let (a, b) = (idx(&item.from)?, idx(&item.to)?);
+                faults.push((a, b, item.fault));
+                if item.both {
+                    faults.push((b, a, item.fault));
+                }
+            }
+        }
+        Ok(Loaded {
+            deployment: self,
+            scenario: s,
+            faults,
+        })
+    }
+
+    /// Writes the file (`resync sil --distributed`).
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        let text = toml::to_string(self).context("serialising the deployment")?;
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+    }
+}
+
+impl Loaded {
+    /// Follower index of `dg` (`dg2`), or the error naming the followers.
+    pub fn index_of(&self, dg: &str) -> anyhow::Result<usize> {
+        let f = &self.scenario.graph.followers;
+        f.iter()
+            .position(|x| x == dg)
+            .ok_or_else(|| anyhow::anyhow!("--dg {dg}: not a follower of the scenario ({})", f.join(", ")))
+    }
+
+    /// The faults on the links into agent `i`: (sender j, fault).
+    pub fn faults_into(&self, i: usize) -> Vec<(usize, LinkFault)> {
+        self.faults
+            .iter()
+            .filter(|(_, to, _)| *to == i)
+            .map(|(from, _, f)| (*from, *f))
+            .collect()
+    }
+}
+
+/// Where `sil --distributed` writes agent K's files.
+pub fn agent_dir(out: &Path, dg: &str) -> PathBuf {
+    out.join("agents").join(dg)
+}

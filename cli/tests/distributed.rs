@@ -1,0 +1,144 @@
+//! `resync sil --distributed`: one `resync agent` process per DG, neighbours over Zenoh, each
+//! agent on its own UDP link to the twin (issue 14's must-shows). The runs take real seconds;
+//! they run one at a time.
+
+use resync_tests::bands::assert_bands;
+use resync_tests::run::{one_at_a_time, summary_json};
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+const RESYNC: &str = env!("CARGO_BIN_EXE_resync");
+
+fn resync(args: &[&str], out: &Path) -> Value {
+    let o = Command::new(RESYNC)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--no-plots")
+        .output()
+        .expect("resync runs");
+    assert!(
+        o.status.success(),
+        "resync {args:?}: {}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    summary_json(out)
+}
+
+/// Every agent's neighbour events for DG `dg` (from 1), over all its lives.
+fn events_about(s: &Value, observer: &str, dg: u64) -> Vec<Value> {
+    let agents = s["agents"].as_array().expect("an agents list");
+    let a = agents.iter().find(|a| a["dg"] == observer).expect("the observer");
+    a["lives"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|l| l["neighbours"]["events"].as_array().cloned().unwrap_or_default())
+        .filter(|e| e["dg"].as_u64() == Some(dg))
+        .collect()
+}
+
+#[test]
+fn lockstep_distributed_equals_sim_byte_for_byte() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let (sim, dist) = (dir.path().join("sim"), dir.path().join("dist"));
+    resync(&["sim"], &sim);
+    let s = resync(&["sil", "--distributed", "--mode", "lockstep"], &dist);
+    let a = std::fs::read(sim.join("timeseries.csv")).unwrap();
+    let b = std::fs::read(dist.join("timeseries.csv")).unwrap();
+    assert!(a.len() > 1_000_000, "a whole run: {} bytes", a.len());
+    assert!(a == b, "the merged CSV differs from resync sim's");
+    let agents = s["agents"].as_array().unwrap();
+    assert_eq!(agents.len(), 4);
+    for a in agents {
+        let life = &a["lives"][0];
+        assert!(a["pid"].as_u64().unwrap() > 0);
+        assert_eq!(life["exit"]["code"], 0, "{a}");
+        // Every law step had both neighbours' values of its period: none was ever stale
+        // after the first message.
+        let nb = life["neighbours"]["neighbours"].as_array().unwrap();
+        assert_eq!(nb.len(), 2, "{a}");
+        for n in nb {
+            assert_eq!(n[1]["stale_events"], 0, "{a}");
+        }
+    }
+}
+
+#[test]
+fn realtime_distributed_holds_the_bands() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let s = resync(&["sil", "--distributed"], dir.path());
+    assert_bands(&s, 0.2, "distributed realtime SIL, 4 agents, 20 s");
+    assert!(s["steps"].as_u64().unwrap() > 19_000, "{}", s["steps"]);
+}
+
+#[test]
+fn a_cut_link_keeps_the_bands_the_ring_stays_connected() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let s = resync(
+        &["sil", "--distributed", "--faults", "link=dg1-dg2:cut=8..10"],
+        dir.path(),
+    );
+    assert_bands(&s, 0.2, "distributed realtime, dg1–dg2 cut for 2 s");
+    // Both ends saw the other stale during the cut, with Assumption 1 holding, and back.
+    for (observer, dg) in [("dg1", 2), ("dg2", 1)] {
+        let ev = events_about(&s, observer, dg);
+        let stale: Vec<&Value> = ev.iter().filter(|e| e["stale"] == true).collect();
+        assert!(
+            stale.iter().any(|e| {
+                let t = e["t_s"].as_f64().unwrap();
+                (8.0..8.01).contains(&t) && e["assumption1"] == true
+            }),
+            "{observer} about dg{dg}: {ev:?}"
+        );
+        assert!(
+            ev.iter().any(|e| e["stale"] == false && e["t_s"].as_f64().unwrap() >= 10.0),
+            "{observer} about dg{dg}: back after the cut: {ev:?}"
+        );
+    }
+}
+
+#[test]
+fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let s = resync(
+        &["sil", "--distributed", "--kill-agent", "dg2@8..12"],
+        dir.path(),
+    );
+    assert_bands(&s, 0.2, "distributed realtime, dg2 killed at 8 s and restarted at 12 s");
+    let dg2 = s["agents"].as_array().unwrap().iter().find(|a| a["dg"] == "dg2").unwrap();
+    let lives = dg2["lives"].as_array().unwrap();
+    assert_eq!(lives.len(), 2, "{dg2}");
+    assert_eq!(lives[0]["killed"], true);
+    assert_eq!(lives[0]["exit"]["signal"], 9);
+    assert_eq!(lives[1]["exit"]["code"], 0);
+    // dg1 and dg3 listen to dg2 (dg4 does not, in the paper's ring: it hears dg1 and dg3).
+    for observer in ["dg1", "dg3"] {
+        let ev = events_about(&s, observer, 2);
+        // The spell the kill caused: stale near 8 s, and the next change is dg2 back after
+        // its restart at 12 s (short spells of a busy machine elsewhere are not it).
+        let spell = ev.windows(2).find(|w| {
+            w[0]["stale"] == true
+                && w[1]["stale"] == false
+                && w[1]["t_s"].as_f64().unwrap() >= 12.0
+        });
+        let [gone, back] = spell.unwrap_or_else(|| panic!("{observer}: no stale spell 8–12 s: {ev:?}")) else {
+            unreachable!()
+        };
+        let t = gone["t_s"].as_f64().unwrap();
+        assert!((7.9..8.5).contains(&t), "{observer}: dg2 stale at {t} s");
+        // Seen within 3 periods of dg2's last message.
+        let lag = t - gone["last_msg_t_s"].as_f64().unwrap();
+        assert!(lag <= 0.003 + 1e-9, "{observer}: stale {lag} s after dg2's last message");
+        assert!(back["assumption1"] == true && gone["assumption1"] == true);
+    }
+    // The twin's model-side watchdog held DG2 on primary droop meanwhile.
+    let ports = s["link"]["emulator"]["ports"].as_array().unwrap();
+    assert!(ports[1]["watchdog_trips"].as_u64().unwrap() >= 1, "{}", ports[1]);
+}

@@ -1,0 +1,145 @@
+use super::faults::parse_link_faults;
+use super::*;
+use crate::graph::Graph;
+
+const H: f64 = 1e-3;
+
+fn agent(own: usize, faults: &str) -> (Neighbours, InboxTx, OutboxRx) {
+    let g = Graph::new(&crate::paper::graph()).unwrap();
+    let ex = exchange();
+    let names = ["dg1", "dg2", "dg3", "dg4"];
+    let idx = |n: &str| names.iter().position(|x| *x == n).unwrap();
+    let faults: Vec<(usize, LinkFault)> = parse_link_faults(faults)
+        .unwrap()
+        .into_iter()
+        .flat_map(|it| {
+            let mut v = vec![];
+            if idx(&it.to) == own {
+                v.push((idx(&it.from), it.fault));
+            }
+            if it.both && idx(&it.from) == own {
+                v.push((idx(&it.to), it.fault));
+            }
+            v
+        })
+        .collect();
+    let n = Neighbours::new(&g, own, H, 2, ex.inbox_rx, ex.outbox, &faults).unwrap();
+    (n, ex.inbox_tx, ex.outbox_rx)
+}
+
+fn msg(from: u16, k: u64) -> StateMsg {
+    StateMsg {
+        from,
+        k,
+        t_s: k as f64 * H,
+        omega_n: 300.0 + f64::from(from),
+        v_n: 340.0 + f64::from(from),
+    }
+}
+
+/// Agent dg1 (index 0) listens to dg2 and dg4 (indices 1 and 3) in the paper's ring.
+#[test]
+fn ages_staleness_and_the_mask() {
+    let (mut nb, tx, _out) = agent(0, "");
+    let mut meas = [DgMeasurement::default(); 4];
+    // Nothing heard: both stale, both bits clear.
+    nb.drain();
+    let p = nb.fill(0.0, &mut meas);
+    assert_eq!(p & 0b1010, 0);
+    for k in 0..5 {
+        tx.deliver(msg(1, k));
+        tx.deliver(msg(3, k));
+    }
+    tx.deliver(msg(2, 4)); // dg3 is no in-neighbour of dg1
+    tx.deliver(msg(1, 3)); // older than the newest
+    nb.drain();
+    assert!(nb.ready_for(4) && !nb.ready_for(5));
+    let p = nb.fill(4.0 * H, &mut meas);
+    assert_eq!(p & 0b1010, 0b1010);
+    assert_eq!((meas[1].omega_n, meas[3].v_n), (301.0, 343.0));
+    // dg2 falls silent after k = 4; dg4 goes on. Stale on the third period without news.
+    let mut seen = None;
+    for k in 5..20 {
+        tx.deliver(msg(3, k));
+        nb.drain();
+        let p = nb.fill(k as f64 * H, &mut meas);
+        assert_ne!(p & 0b1000, 0);
+        if p & 0b10 == 0 && seen.is_none() {
+            seen = Some(k);
+        }
+    }
+    assert_eq!(seen, Some(7), "4 + 2 periods held, stale on the third");
+    // dg2 back.
+    tx.deliver(msg(1, 20));
+    tx.deliver(msg(3, 20));
+    nb.drain();
+    assert_ne!(nb.fill(20.0 * H, &mut meas) & 0b10, 0);
+    let r = nb.report();
+    assert_eq!(r.foreign, 1);
+    let dg2 = r.neighbours.iter().find(|(d, ..)| *d == 2).unwrap().1;
+    assert_eq!(dg2.not_newer, 1);
+    assert_eq!((dg2.stale_events, dg2.fresh_events), (1, 2));
+    assert_eq!(dg2.stale_periods, 1 + 13);
+    let dg2_events: Vec<_> = r.events.iter().filter(|e| e.dg == 2).collect();
+    assert_eq!(dg2_events.len(), 3);
+    assert!(dg2_events[1].stale && dg2_events[1].t_s == 7.0 * H);
+    assert_eq!(dg2_events[1].last_msg_t_s, 4.0 * H);
+    assert!(dg2_events.iter().all(|e| e.assumption1));
+    assert!(nb.assumption1_holds());
+}
+
+#[test]
+fn cut_and_delay_on_one_link_only() {
+    let (mut nb, tx, _out) = agent(0, "link=dg1-dg2:cut=0.005..0.010;link=dg4>dg1:delay-ms=2");
+    let mut meas = [DgMeasurement::default(); 4];
+    for k in 0..20u64 {
+        tx.deliver(msg(1, k));
+        tx.deliver(msg(3, k));
+        nb.drain();
+        let p = nb.fill(k as f64 * H, &mut meas);
+        // dg4's value is 2 periods late: fresh from k = 2, age exactly 2.
+        if k >= 2 {
+            assert_ne!(p & 0b1000, 0, "k {k}");
+        }
+        // dg2's messages 5..9 are cut: stale from k = 5 + 2 = 7 until k = 10.
+        assert_eq!(p & 0b10 == 0, (7..10).contains(&k), "k {k}");
+    }
+    let r = nb.report();
+    let c = |d: usize| r.neighbours.iter().find(|(x, ..)| *x == d).unwrap().1;
+    assert_eq!(c(2).fault_cut, 5);
+    assert_eq!(c(4).max_age_periods, 2);
+}
+
+#[test]
+fn a_fault_on_a_link_the_graph_lacks_is_refused() {
+    let g = Graph::new(&crate::paper::graph()).unwrap();
+    let ex = exchange();
+    let f = parse_link_faults("link=dg3>dg1:loss=0.1").unwrap()[0].fault;
+    let e = Neighbours::new(&g, 0, H, 2, ex.inbox_rx, ex.outbox, &[(2, f)]).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "fault on dg3 → dg1: dg1 does not listen to dg3 in the graph"
+    );
+}
+
+#[test]
+fn assumption1_without_in_edges() {
+    let g = Graph::new(&crate::paper::graph()).unwrap();
+    // dg2 (index 1) listens to dg1 and dg3; dropping both leaves it unreachable.
+    assert!(g.assumption1_without(1, &[0]));
+    assert!(!g.assumption1_without(1, &[0, 2]));
+    // dg4 likewise.
+    assert!(!g.assumption1_without(3, &[0, 2]));
+}
+
+#[test]
+fn publish_reaches_the_middleware_side() {
+    let (nb, _tx, out) = agent(2, "");
+    out.register();
+    nb.publish(7, 7.0 * H, 377.0, 340.0);
+    let m = out
+        .next(std::time::Duration::from_secs(5))
+        .unwrap()
+        .unwrap();
+    assert_eq!((m.from, m.k, m.omega_n), (2, 7, 377.0));
+}
