@@ -222,6 +222,24 @@ pub struct SeqCounts {
 }
 
 impl SeqCounts {
+    /// Add another receiver's counters to these (totals over several links). O(1).
+    pub fn merge(&mut self, other: &SeqCounts) {
+        let SeqCounts {
+            in_order,
+            lost,
+            reordered,
+            duplicated,
+            stale,
+            restarts,
+        } = *other;
+        self.in_order += in_order;
+        self.lost += lost;
+        self.reordered += reordered;
+        self.duplicated += duplicated;
+        self.stale += stale;
+        self.restarts += restarts;
+    }
+
     /// Account for one event. O(1).
     pub fn apply(&mut self, event: SeqEvent) {
         match event {

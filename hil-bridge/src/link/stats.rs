@@ -49,6 +49,30 @@ impl MalformedCounts {
         *c += 1;
     }
 
+    /// Add another link's counts to these. O(1).
+    pub fn merge(&mut self, other: &MalformedCounts) {
+        let MalformedCounts {
+            truncated,
+            length_mismatch,
+            bad_msg_len,
+            too_many_values,
+            buffer_too_small,
+            bad_version,
+            bad_type,
+            bad_reserved,
+            field_range,
+        } = *other;
+        self.truncated += truncated;
+        self.length_mismatch += length_mismatch;
+        self.bad_msg_len += bad_msg_len;
+        self.too_many_values += too_many_values;
+        self.buffer_too_small += buffer_too_small;
+        self.bad_version += bad_version;
+        self.bad_type += bad_type;
+        self.bad_reserved += bad_reserved;
+        self.field_range += field_range;
+    }
+
     /// All malformed datagrams.
     pub fn total(&self) -> u64 {
         self.truncated
@@ -84,6 +108,23 @@ impl RttStats {
     /// Mean round trip, if any was measured.
     pub fn mean_ns(&self) -> Option<u64> {
         self.sum_ns.checked_div(self.samples)
+    }
+
+    /// Add another link's round trips to these: counts and sums add, min and max combine,
+    /// `last_ns` becomes `other`'s if it measured any. O(1).
+    pub fn merge(&mut self, other: &RttStats) {
+        if other.samples > 0 {
+            self.min_ns = if self.samples == 0 {
+                other.min_ns
+            } else {
+                self.min_ns.min(other.min_ns)
+            };
+            self.max_ns = self.max_ns.max(other.max_ns);
+            self.last_ns = other.last_ns;
+        }
+        self.samples += other.samples;
+        self.sum_ns = self.sum_ns.saturating_add(other.sum_ns);
+        self.unmatched += other.unmatched;
     }
 }
 
@@ -126,6 +167,21 @@ impl OneWayStats {
     /// Mean delay, if any was measured.
     pub fn mean_ns(&self) -> Option<i64> {
         self.sum_ns.checked_div(self.samples as i64)
+    }
+
+    /// Add another link's delays to these: as [`RttStats::merge`]. O(1).
+    pub fn merge(&mut self, other: &OneWayStats) {
+        if other.samples > 0 {
+            if self.samples == 0 {
+                (self.min_ns, self.max_ns) = (other.min_ns, other.max_ns);
+            } else {
+                self.min_ns = self.min_ns.min(other.min_ns);
+                self.max_ns = self.max_ns.max(other.max_ns);
+            }
+            self.last_ns = other.last_ns;
+        }
+        self.samples += other.samples;
+        self.sum_ns = self.sum_ns.saturating_add(other.sum_ns);
     }
 }
 
@@ -275,6 +331,48 @@ impl LinkStats {
         Some(rtt)
     }
 
+    /// Add another link's counters to these: the totals over several links (an emulator
+    /// serving one link per DG). Counts add; round-trip and one-way extremes combine. The
+    /// sequence tracker and send ring stay this one's. O(1).
+    pub fn merge(&mut self, other: &LinkStats) {
+        let LinkStats {
+            datagrams,
+            foreign,
+            malformed,
+            source_mismatch,
+            received_ok,
+            header_seq_differs,
+            villas_extra_messages,
+            seq,
+            superseded,
+            recv_errors,
+            sent,
+            send_would_block,
+            send_errors,
+            encode_errors,
+            rtt,
+            one_way,
+            tracker: _,
+            ring: _,
+        } = other;
+        self.datagrams += datagrams;
+        self.foreign += foreign;
+        self.malformed.merge(malformed);
+        self.source_mismatch += source_mismatch;
+        self.received_ok += received_ok;
+        self.header_seq_differs += header_seq_differs;
+        self.villas_extra_messages += villas_extra_messages;
+        self.seq.merge(seq);
+        self.superseded += superseded;
+        self.recv_errors += recv_errors;
+        self.sent += sent;
+        self.send_would_block += send_would_block;
+        self.send_errors += send_errors;
+        self.encode_errors += encode_errors;
+        self.rtt.merge(rtt);
+        self.one_way.merge(one_way);
+    }
+
     /// Forget the peer's sequence (counters stay).
     pub fn reset_seq(&mut self) {
         self.tracker.reset();
@@ -316,6 +414,47 @@ mod tests {
         assert_eq!(j["seq"]["lost"], 0);
         assert_eq!(j["malformed"]["truncated"], 0);
         assert!(j.get("tracker").is_none());
+    }
+
+    #[test]
+    fn merge_adds_counts_and_combines_extremes() {
+        let mut a = LinkStats::new(1024, true);
+        a.note_sent(1, 0);
+        a.observe_echo(1, 400);
+        a.count_decoded(Some(5));
+        a.one_way.record(-30);
+        let mut b = LinkStats::new(1024, true);
+        b.note_sent(1, 0);
+        b.observe_echo(1, 100);
+        b.note_sent(2, 0);
+        b.observe_echo(2, 900);
+        b.count_decoded(Some(5));
+        b.count_decoded(Some(5));
+        b.sent = 7;
+        let mut total = LinkStats::default();
+        total.merge(&a);
+        total.merge(&b);
+        assert_eq!(total.received_ok, 3);
+        assert_eq!((total.seq.in_order, total.seq.duplicated), (2, 1));
+        assert_eq!(total.sent, 7);
+        let r = total.rtt;
+        assert_eq!(
+            (r.samples, r.min_ns, r.max_ns, r.last_ns),
+            (3, 100, 900, 900)
+        );
+        assert_eq!(r.sum_ns, 1400);
+        let o = total.one_way;
+        assert_eq!(
+            (o.samples, o.min_ns, o.max_ns, o.last_ns),
+            (1, -30, -30, -30)
+        );
+        // Merging into an empty total gives the other's counters back.
+        let mut only = LinkStats::default();
+        only.merge(&a);
+        assert_eq!(
+            (only.rtt, only.one_way, only.seq),
+            (a.rtt, a.one_way, a.seq)
+        );
     }
 
     #[test]
