@@ -88,8 +88,19 @@ pub struct EmuConfig {
     pub mode: EmuMode,
     /// The UDP link. `remote` must be the controller's address (with its port). If
     /// `echo_slot` is `None` it is set to the controller map's `echo_seq` slot (round trips
-    /// seen from the plant side); for `raw`, `seq_slot` likewise from the map.
+    /// seen from the plant side); for `raw`, `seq_slot` likewise from the map. Unused with
+    /// `per_dg_links`.
     pub link: LinkConfig,
+    /// One link per DG, for a distributed controller (one process per DG, each with its own
+    /// link to the plant). `None` (default): the single `link` carries every DG in one frame.
+    /// `Some(v)`, `v.len()` = the plant's DG count: link i (bound to `v[i].local`, sending to
+    /// `v[i].remote`) carries DG i + 1 alone, with the 1-DG default maps (its DG is `dg1` in
+    /// that link's frames), `dev_id` = i + 1 (overriding `v[i].dev_id` and `dev_id`), and the
+    /// echo and seq slots set as for `link`. Lockstep advances the plant once every link has
+    /// sent its run (or fail-safe) frame for the period; realtime keeps one model-side
+    /// watchdog per link. Not with `plant_map` / `controller_map`, `reply = on-receipt` or
+    /// `actuation` faults ([`EmuError::PerDgLinks`]).
+    pub per_dg_links: Option<Vec<LinkConfig>>,
     /// Plant → controller map; `None` = `SignalMap::plant_to_controller_default(n_dg)`.
     pub plant_map: Option<SignalMap>,
     /// Controller → plant map; `None` = `SignalMap::controller_to_plant_default(n_dg)`.
@@ -101,7 +112,8 @@ pub struct EmuConfig {
     pub duration_s: Option<f64>,
     /// Lockstep: return when no controller frame came for this long [s] of wall time.
     pub idle_exit_s: f64,
-    /// `dev_id` (villas `source_index`) of sent frames; overrides `link.dev_id`.
+    /// `dev_id` (villas `source_index`) of sent frames; overrides `link.dev_id` (with
+    /// `per_dg_links`, link i sends i + 1 instead).
     pub dev_id: i16,
     /// Realtime: spin (yielding) this long before each deadline instead of sleeping [s].
     /// Lockstep with `paced_controller`: poll (yielding) this long before the next frame is
@@ -124,8 +136,8 @@ pub struct EmuConfig {
 }
 
 impl EmuConfig {
-    /// A configuration with the defaults: 1 kHz, realtime, no attack, default maps, 50 ms
-    /// watchdog, no duration, 5 s idle exit, `dev_id` 0, 50 µs spin, answer after the step,
+    /// A configuration with the defaults: 1 kHz, realtime, no attack, one link, default maps,
+    /// 50 ms watchdog, no duration, 5 s idle exit, `dev_id` 0, 50 µs spin, answer after the step,
     /// polling all the time.
     pub fn new(plant: PlantParams, link: LinkConfig) -> EmuConfig {
         EmuConfig {
@@ -134,6 +146,7 @@ impl EmuConfig {
             period_s: 1.0 / DEFAULT_RATE_HZ,
             mode: EmuMode::Realtime,
             link,
+            per_dg_links: None,
             plant_map: None,
             controller_map: None,
             watchdog_after_s: DEFAULT_WATCHDOG_S,
@@ -184,6 +197,62 @@ impl EmuConfig {
         }
         Ok(())
     }
+
+    /// The checks of `per_dg_links` (none without it): one link per DG of the plant, and none
+    /// of the options it does not support.
+    pub(crate) fn check_per_dg_links(&self) -> Result<(), EmuError> {
+        let Some(links) = &self.per_dg_links else {
+            return Ok(());
+        };
+        let dgs = self.plant.dg.len();
+        let refusal = if links.len() != dgs {
+            Some(PerDgLinksError::Count {
+                links: links.len(),
+                dgs,
+            })
+        } else if i16::try_from(dgs).is_err() {
+            Some(PerDgLinksError::DevId { dgs })
+        } else if self.plant_map.is_some() || self.controller_map.is_some() {
+            Some(PerDgLinksError::Maps)
+        } else if self.reply == Reply::OnReceipt {
+            Some(PerDgLinksError::OnReceipt)
+        } else if !self.actuation.is_clean() {
+            Some(PerDgLinksError::Actuation)
+        } else {
+            None
+        };
+        refusal.map_or(Ok(()), |r| Err(EmuError::PerDgLinks(r)))
+    }
+}
+
+/// Why [`EmuConfig::per_dg_links`] was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum PerDgLinksError {
+    /// Not one link per DG.
+    #[error("{links} links for a plant of {dgs} DGs: give one link per DG")]
+    Count {
+        /// Links given.
+        links: usize,
+        /// DGs in the plant.
+        dgs: usize,
+    },
+    /// More DGs than a `dev_id` (i16) can number.
+    #[error("{dgs} DGs: dev_id 1..={dgs} does not fit a 16-bit dev_id")]
+    DevId {
+        /// DGs in the plant.
+        dgs: usize,
+    },
+    /// `plant_map` or `controller_map` set as well.
+    #[error(
+        "each link uses the 1-DG default signal maps; plant_map / controller_map cannot be set"
+    )]
+    Maps,
+    /// `reply = on-receipt`.
+    #[error("reply = on-receipt is not supported (lockstep answers after the step)")]
+    OnReceipt,
+    /// `actuation` faults.
+    #[error("actuation faults (the delay line) are not supported")]
+    Actuation,
 }
 
 /// A configuration the emulator refuses, or a failure to set it up. Found in
@@ -233,6 +302,9 @@ pub enum EmuError {
         /// What is wrong.
         reason: &'static str,
     },
+    /// `per_dg_links` refused.
+    #[error("per_dg_links: {0}")]
+    PerDgLinks(PerDgLinksError),
     /// The socket could not be opened.
     #[error("{0}")]
     Link(#[from] LinkError),

@@ -1,7 +1,13 @@
-//! The frames on the wire, seen from the plant: a controller frame is received, validated
-//! (length, finite values, `mode` word) and counted, and its rates held (ZOH); the plant frame
-//! is filled from the measurement and sent, or the last one sent again for a duplicate.
+//! The frames on the wire, seen from the plant, port by port: a controller frame is received,
+//! validated (length, finite values, `mode` word) and counted, and its rates held (ZOH) for the
+//! port's DGs; the plant frame is filled from the measurement of the port's DGs and sent, or
+//! the last one sent again for a duplicate.
 
+use std::ops::Range;
+
+use plant_model::DgMeasurement;
+
+use crate::port::Port;
 use crate::Emulator;
 
 /// Controller `mode` word: sync (lockstep: answer without advancing; realtime: zero rates).
@@ -53,14 +59,14 @@ enum Refusal {
     Mode,
 }
 
-impl Emulator {
-    /// Validate the frame in `buf.rx[..count]`. O(slots), no allocation.
+impl Port {
+    /// Validate the frame in `rx[..count]`. O(slots), no allocation.
     fn validate(&self, count: usize) -> Result<(u32, Cmd), Refusal> {
         let l = &self.ctrl_layout;
         if count != l.len {
             return Err(Refusal::Length);
         }
-        let v = self.buf.rx.get(..count).ok_or(Refusal::Length)?;
+        let v = self.rx.get(..count).ok_or(Refusal::Length)?;
         if v.iter().any(|x| !x.is_finite()) {
             return Err(Refusal::NonFinite);
         }
@@ -75,11 +81,11 @@ impl Emulator {
         Ok((seq, cmd))
     }
 
-    /// Receive the newest controller frame and validate it; count refusals. No allocation.
+    /// Receive the newest controller frame and validate it; count it. No allocation.
     pub(crate) fn take_frame(&mut self, now_ns: u64) -> Taken {
         let Some(h) = self
             .link
-            .recv_latest(now_ns, &mut self.buf.rx)
+            .recv_latest(now_ns, &mut self.rx)
             .map(|r| r.header)
         else {
             return Taken::Nothing;
@@ -111,21 +117,24 @@ impl Emulator {
         }
     }
 
-    /// Copy the rates of the frame in `buf.rx` into the held `buf.u`. O(DGs).
-    pub(crate) fn hold_rates(&mut self) {
-        for (u, s) in self.buf.u.iter_mut().zip(self.ctrl_layout.dg.iter()) {
-            let get = |i: usize| self.buf.rx.get(i).copied().unwrap_or(0.0);
+    /// Copy the rates of the frame in `rx` into the held rates of the port's DGs, `u` being
+    /// every plant DG's. O(DGs of the port).
+    pub(crate) fn hold_rates(&self, u: &mut [(f64, f64)]) {
+        let Some(u) = u.get_mut(self.dgs.clone()) else {
+            return;
+        };
+        for (u, s) in u.iter_mut().zip(self.ctrl_layout.dg.iter()) {
+            let get = |i: usize| self.rx.get(i).copied().unwrap_or(0.0);
             *u = (get(s.u_f), get(s.u_v));
         }
     }
 
-    /// Measure, fill the plant frame, send it with the next plant `seq`. O(slots), no
-    /// allocation.
-    pub(crate) fn send_measurement(&mut self, now_ns: u64) {
-        self.plant.measure(&mut self.buf.meas);
+    /// Fill the plant frame from `meas` (every plant DG's) for the port's DGs, with `t_sim`
+    /// and `echo`, and send it with the port's next plant `seq`. O(slots), no allocation.
+    fn send(&mut self, now_ns: u64, t_sim: f64, echo: Option<u32>, meas: &[DgMeasurement]) {
         let seq = self.sent as u32;
         let l = &self.plant_layout;
-        let tx = &mut self.buf.tx;
+        let tx = &mut self.tx;
         let mut put = |slot: usize, v: f64| {
             if let Some(d) = tx.get_mut(slot) {
                 *d = v;
@@ -133,17 +142,13 @@ impl Emulator {
         };
         put(l.seq, f64::from(seq));
         if let Some(s) = l.t_sim {
-            put(s, self.k as f64 * self.cfg.period_s);
+            put(s, t_sim);
         }
         if let Some(s) = l.echo_seq {
-            // Through a delay line the echo names the frame acting now, not the last taken.
-            let echo = match &self.line {
-                Some(line) => line.echo(),
-                None => self.last_seq,
-            };
             put(s, echo.map_or(NO_ECHO, f64::from));
         }
-        for (slots, m) in l.dg.iter().zip(self.buf.meas.iter()) {
+        let meas = meas.get(self.dgs.clone()).unwrap_or(&[]);
+        for (slots, m) in l.dg.iter().zip(meas.iter()) {
             let m = measurement(m);
             put(slots.omega, m.omega);
             put(slots.v_od, m.v_od);
@@ -155,8 +160,8 @@ impl Emulator {
             put(slots.omega_n, m.omega_n);
             put(slots.v_n, m.v_n);
         }
-        self.link.send_at(seq, &self.buf.tx, now_ns);
-        self.buf.last_tx.copy_from_slice(&self.buf.tx);
+        self.link.send_at(seq, &self.tx, now_ns);
+        self.last_tx.copy_from_slice(&self.tx);
         self.sent += 1;
     }
 
@@ -167,11 +172,26 @@ impl Emulator {
         }
         let seq = self.sent as u32;
         let slot = self.plant_layout.seq;
-        if let Some(d) = self.buf.last_tx.get_mut(slot) {
+        if let Some(d) = self.last_tx.get_mut(slot) {
             *d = f64::from(seq);
         }
-        self.link.send_at(seq, &self.buf.last_tx, now_ns);
+        self.link.send_at(seq, &self.last_tx, now_ns);
         self.sent += 1;
         self.report.duplicates_replied += 1;
+    }
+}
+
+impl Emulator {
+    /// Measure the plant once and send each port in `ports` its DGs' measurement.
+    /// O(DGs + slots of those ports), no allocation.
+    pub(crate) fn send_measurements(&mut self, ports: Range<usize>, now_ns: u64) {
+        self.plant.measure(&mut self.buf.meas);
+        let t_sim = self.time();
+        // Through a delay line the echo names the frame acting now, not the last taken.
+        let line_echo = self.line.as_ref().map(|line| line.echo());
+        for port in self.ports.get_mut(ports).unwrap_or(&mut []) {
+            let echo = line_echo.unwrap_or(port.last_seq);
+            port.send(now_ns, t_sim, echo, &self.buf.meas);
+        }
     }
 }

@@ -24,6 +24,14 @@
 //! Plant time is `k as f64 * period_s` with k the number of periods advanced (the expression
 //! `resync sim` uses), never a running sum.
 //!
+//! The plant is served on **ports**: by default one port, the single link carrying every DG in
+//! one frame; with [`EmuConfig::per_dg_links`] one port per DG (a distributed controller, one
+//! process per DG), port i carrying DG i + 1 alone under the 1-DG maps with `dev_id = i + 1`.
+//! Then lockstep advances the plant once every port has sent its run or fail-safe frame for
+//! the period and answers each port with its DG's measurement; realtime takes each port's
+//! newest frame every period and keeps one model-side watchdog per port (a silent port's DG
+//! alone falls back to zero rates). Work per period is O(ports · slots) besides the plant.
+//!
 //! Frames from the controller are refused and counted (never applied) when their length is
 //! not the controller map's, a value is not finite, or `mode` is not 0, 1 or 2; in lockstep a
 //! refused frame is answered with the unchanged measurement (`echo_seq` still the last valid
@@ -31,8 +39,8 @@
 //! `echo_seq` is −1 before any valid controller frame.
 //!
 //! The hot loop allocates nothing: every buffer is sized in [`Emulator::open`]. Time comes from
-//! one `Instant` taken at the start of [`Emulator::run`]; the plant, the attack and the link are
-//! handed the time, as everywhere in resync. See `docs/emulator.md`.
+//! one `Instant` taken at the start of [`Emulator::run`]; the plant, the attack and the links
+//! are handed the time, as everywhere in resync. See `docs/emulator.md`.
 
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -40,10 +48,6 @@
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
-
-use hil_bridge::link::{Link, MAX_LINK_VALUES};
-use hil_bridge::signals::{ControllerFrameLayout, PlantFrameLayout, SignalMap, SignalMaps};
-use hil_bridge::wire::Format;
 
 use plant_model::actuation::DelayLine;
 use plant_model::attack::Attack;
@@ -53,25 +57,23 @@ mod clock;
 mod config;
 mod frame;
 mod lockstep;
+mod port;
 mod realtime;
 mod report;
 mod step;
 
 pub use config::{
-    EmuConfig, EmuError, EmuMode, Reply, DEFAULT_IDLE_EXIT_S, DEFAULT_RATE_HZ, DEFAULT_SPIN_S,
-    DEFAULT_WATCHDOG_S,
+    EmuConfig, EmuError, EmuMode, PerDgLinksError, Reply, DEFAULT_IDLE_EXIT_S, DEFAULT_RATE_HZ,
+    DEFAULT_SPIN_S, DEFAULT_WATCHDOG_S,
 };
 pub use frame::{measurement, MODE_FAILSAFE, MODE_RUN, MODE_SYNC, NO_ECHO};
-pub use report::{EmuReport, ExitReason};
+pub use report::{EmuReport, ExitReason, PortReport};
 
-/// Allocated-once working storage.
+use port::Port;
+
+/// Allocated-once working storage of the plant side (every DG); the ports have their own
+/// frame buffers.
 struct Buffers {
-    /// Received controller values (capacity: see `open`).
-    rx: Box<[f64]>,
-    /// Plant frame being sent.
-    tx: Box<[f64]>,
-    /// Last frame sent (lockstep duplicate answers).
-    last_tx: Box<[f64]>,
     meas: Box<[DgMeasurement]>,
     /// Controller rates held (ZOH): (u_f, u_v) per DG.
     u: Box<[(f64, f64)]>,
@@ -80,25 +82,18 @@ struct Buffers {
     u_v: Box<[f64]>,
 }
 
-/// An emulator with its socket bound and everything allocated; [`Emulator::run`] serves it.
+/// An emulator with its sockets bound and everything allocated; [`Emulator::run`] serves it.
 pub struct Emulator {
     cfg: EmuConfig,
     plant: Plant,
     attack: Attack,
-    link: Link,
-    plant_layout: PlantFrameLayout,
-    ctrl_layout: ControllerFrameLayout,
+    /// The links: one carrying every DG, or one per DG in DG order.
+    ports: Vec<Port>,
     buf: Buffers,
     /// Periods advanced (plant time = k · period).
     k: u64,
     /// `duration_s` in periods.
     k_end: Option<u64>,
-    /// Plant frames sent (the next plant `seq`).
-    sent: u64,
-    /// Seq of the last valid controller frame taken.
-    last_seq: Option<u32>,
-    /// Seq of the last lockstep frame that advanced the plant.
-    last_advanced: Option<u32>,
     /// Lockstep with `actuation` faults: the delay line the rates pass through.
     line: Option<DelayLine>,
     report: EmuReport,
@@ -109,6 +104,7 @@ impl std::fmt::Debug for Emulator {
         f.debug_struct("Emulator")
             .field("mode", &self.cfg.mode)
             .field("period_s", &self.cfg.period_s)
+            .field("ports", &self.ports.len())
             .field("local_addr", &self.report.local_addr)
             .finish_non_exhaustive()
     }
@@ -121,10 +117,11 @@ pub fn run(cfg: &EmuConfig, stop: &AtomicBool) -> Result<EmuReport, EmuError> {
 
 impl Emulator {
     /// Validate the configuration, build the plant (including its settle phase), bind the
-    /// socket and allocate every buffer. All configuration errors are found here.
+    /// sockets and allocate every buffer. All configuration errors are found here.
     pub fn open(cfg: &EmuConfig) -> Result<Emulator, EmuError> {
         cfg.check_options()?;
         cfg.plant.validate()?;
+        cfg.check_per_dg_links()?;
         let n = cfg.plant.dg.len();
         let period_err = EmuError::Period {
             period_s: cfg.period_s,
@@ -142,51 +139,8 @@ impl Emulator {
             .then(|| DelayLine::new(cfg.actuation, &plant, cfg.period_s))
             .transpose()?;
         let attack = Attack::new(&cfg.attack, n)?;
-        let pmap = cfg
-            .plant_map
-            .clone()
-            .unwrap_or_else(|| SignalMap::plant_to_controller_default(n));
-        let cmap = cfg
-            .controller_map
-            .clone()
-            .unwrap_or_else(|| SignalMap::controller_to_plant_default(n));
-        let maps = SignalMaps::new(pmap, cmap)?;
-        maps.check_format(&cfg.link.format)?;
-        if maps.n_dg() != n {
-            return Err(EmuError::DgCount {
-                maps: maps.n_dg(),
-                plant: n,
-            });
-        }
-        let plant_layout = maps.plant_layout().clone();
-        let ctrl_layout = maps.controller_layout().clone();
-
-        let mut link_cfg = cfg.link.clone();
-        link_cfg.dev_id = cfg.dev_id;
-        if link_cfg.echo_slot.is_none() {
-            link_cfg.echo_slot = ctrl_layout.echo_seq;
-        }
-        if link_cfg.seq_slot.is_none() {
-            link_cfg.seq_slot = Some(ctrl_layout.seq);
-        }
-        link_cfg.rx_ints = ctrl_layout.int_slots();
-        link_cfg.tx_ints = plant_layout.int_slots();
-        // A restarted controller is answered at once: in lockstep it repeats its first number
-        // until answered, so a confirming run could never form (hil_bridge::seq).
-        link_cfg.confirm_restart = false;
-        let link = Link::open(&link_cfg)?;
-        let local_addr = link.local_addr().ok();
-
-        // Raw frames decode exactly the map's count; the others get room for any legal frame,
-        // so a too-long frame reaches us and is counted as a wrong length.
-        let rx_cap = match cfg.link.format {
-            Format::Raw { .. } => ctrl_layout.len,
-            f => f.max_values().min(MAX_LINK_VALUES).max(ctrl_layout.len),
-        };
+        let ports = port::open_ports(cfg)?;
         let buf = Buffers {
-            rx: vec![0.0; rx_cap].into_boxed_slice(),
-            tx: vec![0.0; plant_layout.len].into_boxed_slice(),
-            last_tx: vec![0.0; plant_layout.len].into_boxed_slice(),
             meas: vec![DgMeasurement::default(); n].into_boxed_slice(),
             u: vec![(0.0, 0.0); n].into_boxed_slice(),
             mu: vec![(0.0, 0.0); n].into_boxed_slice(),
@@ -196,28 +150,36 @@ impl Emulator {
         let k_end = cfg
             .duration_s
             .map(|d| (d / cfg.period_s - 1e-9).ceil().max(0.0) as u64);
-        let report = EmuReport::new(cfg.mode, cfg.period_s, n, link.stats(), local_addr);
+        let local_addr = ports.first().and_then(Port::local_addr);
+        let listed = if cfg.per_dg_links.is_some() {
+            ports.len()
+        } else {
+            0
+        };
+        let report = EmuReport::new(cfg.mode, cfg.period_s, n, listed, local_addr);
         Ok(Emulator {
             cfg: cfg.clone(),
             plant,
             attack,
-            link,
-            plant_layout,
-            ctrl_layout,
+            ports,
             buf,
             k: 0,
             k_end,
-            sent: 0,
-            last_seq: None,
-            last_advanced: None,
             line,
             report,
         })
     }
 
-    /// The bound local address (to learn the port when `link.local` had port 0).
+    /// The bound local address (to learn the port when `link.local` had port 0); with one
+    /// link per DG, the first link's.
     pub fn local_addr(&self) -> Option<SocketAddr> {
         self.report.local_addr
+    }
+
+    /// The bound local address of every link, in DG order with one link per DG (one entry
+    /// with the single link).
+    pub fn local_addrs(&self) -> Vec<Option<SocketAddr>> {
+        self.ports.iter().map(Port::local_addr).collect()
     }
 
     /// The plant (e.g. to read its initial state before serving).
@@ -235,7 +197,9 @@ impl Emulator {
         let unix_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
-        self.link.set_wall_offset(unix_ns);
+        for port in &mut self.ports {
+            port.link.set_wall_offset(unix_ns);
+        }
         let exit = match self.cfg.mode {
             EmuMode::Realtime => self.run_realtime(stop, start),
             EmuMode::Lockstep => self.run_lockstep(stop, start),
@@ -248,12 +212,22 @@ impl Emulator {
         let mut r = self.report;
         r.exit = exit;
         r.wall_s = start.elapsed().as_secs_f64();
-        r.frames_sent = self.sent;
         r.periods = self.k;
         r.final_time_s = final_time_s;
-        r.last_controller_seq = self.last_seq;
         r.saturation_events = self.plant.saturation_events();
-        r.link = self.link.stats();
+        // Totals over the ports; a single port's link counters are its own exactly.
+        for (i, port) in self.ports.iter_mut().enumerate() {
+            let p = port.finish();
+            r.add_port(p);
+            if i == 0 {
+                r.link = p.link;
+            } else {
+                r.link.merge(&p.link);
+            }
+        }
+        if self.cfg.per_dg_links.is_some() {
+            r.ports.extend(self.ports.iter().map(|p| p.report.clone()));
+        }
         self.plant.measure(&mut self.buf.meas);
         r.final_setpoints.clear();
         r.final_setpoints

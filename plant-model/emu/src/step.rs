@@ -4,25 +4,36 @@
 use crate::Emulator;
 
 impl Emulator {
-    /// ū = u + μ(t) (eq 5+), `set_rates`, advance one period. `zero`: u = 0. Returns false if
-    /// the plant diverged (error kept in the report). Cost: one period of RK4 steps.
-    pub(crate) fn step(&mut self, zero: bool) -> bool {
+    /// ū = u + μ(t) (eq 5+), `set_rates`, advance one period. The DGs of a port whose rates
+    /// are zero by command (sync / fail-safe) or by its tripped watchdog get u = 0 (in
+    /// lockstep no port advancing is tripped: its frame for the period re-armed it). Returns
+    /// false if the plant diverged (error kept in the report). Cost: O(ports + DGs), then one
+    /// period of RK4 steps.
+    pub(crate) fn step(&mut self) -> bool {
         let t = self.time();
         self.attack.eval(t, &mut self.buf.mu);
         let advanced = if let Some(line) = self.line.as_mut() {
-            // Lockstep through the delay line: this frame (zero rates for fail-safe) joins
-            // the line, which integrates the period with whatever has arrived.
+            // Lockstep through the delay line (one port: `open` refuses faults with per-DG
+            // links): this frame (zero rates for fail-safe) joins the line, which integrates
+            // the period with whatever has arrived.
+            let (zero, seq) = self
+                .ports
+                .first()
+                .map_or((true, None), |p| (p.zero_cmd || p.tripped, p.last_seq));
             if zero {
                 self.buf.u.iter_mut().for_each(|u| *u = (0.0, 0.0));
             }
-            line.offer(self.k, self.last_seq.unwrap_or(0), &self.buf.u);
+            line.offer(self.k, seq.unwrap_or(0), &self.buf.u);
             line.advance(&mut self.plant, self.k, &self.buf.mu)
         } else {
             let b = &mut self.buf;
-            for i in 0..b.u.len() {
-                let (uf, uv) = if zero { (0.0, 0.0) } else { b.u[i] };
-                b.u_f[i] = uf + b.mu[i].0;
-                b.u_v[i] = uv + b.mu[i].1;
+            for port in &self.ports {
+                let zero = port.zero_cmd || port.tripped;
+                for i in port.dgs.clone() {
+                    let (uf, uv) = if zero { (0.0, 0.0) } else { b.u[i] };
+                    b.u_f[i] = uf + b.mu[i].0;
+                    b.u_v[i] = uv + b.mu[i].1;
+                }
             }
             self.plant.set_rates(&b.u_f, &b.u_v);
             self.plant.advance(self.cfg.period_s)

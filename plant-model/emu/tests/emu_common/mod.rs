@@ -19,6 +19,8 @@ use plant_model::{DgMeasurement, PlantParams};
 pub struct Frame {
     /// Header sequence.
     pub hdr_seq: u32,
+    /// Header `dev_id` (villas `source_index`).
+    pub source: i16,
     pub values: Vec<f64>,
 }
 
@@ -48,6 +50,55 @@ impl Running {
     }
 }
 
+/// An emulator with one link per DG, and one test controller per link (DG order).
+pub struct RunningPorts {
+    pub ctrls: Vec<TestCtrl>,
+    pub stop: Arc<AtomicBool>,
+    pub handle: JoinHandle<EmuReport>,
+}
+
+impl RunningPorts {
+    pub fn stop_and_join(self) -> (Vec<TestCtrl>, EmuReport) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let r = self.handle.join().expect("emulator thread panicked");
+        (self.ctrls, r)
+    }
+}
+
+/// The paper plant with one link per DG: bind one test controller per DG, open the emulator
+/// (after `tweak`) with `per_dg_links` towards them, start it in a thread. Each test
+/// controller speaks the 1-DG default maps.
+pub fn start_ports(tweak: impl FnOnce(&mut EmuConfig)) -> RunningPorts {
+    let plant = PlantParams::paper_4dg();
+    let n = plant.dg.len();
+    let socks: Vec<UdpSocket> = (0..n)
+        .map(|_| UdpSocket::bind("127.0.0.1:0").expect("bind test controller"))
+        .collect();
+    let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let links: Vec<LinkConfig> = socks
+        .iter()
+        .map(|s| LinkConfig::new(any, s.local_addr().unwrap(), Format::OpalAsyncIp))
+        .collect();
+    let mut cfg = EmuConfig::new(plant, LinkConfig::new(any, any, Format::OpalAsyncIp));
+    cfg.per_dg_links = Some(links);
+    tweak(&mut cfg);
+    let emu = Emulator::open(&cfg).expect("open emulator");
+    let addrs = emu.local_addrs();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let handle = std::thread::spawn(move || emu.run(&s2));
+    let ctrls = socks
+        .into_iter()
+        .zip(addrs)
+        .map(|(sock, a)| TestCtrl::new(sock, a.expect("bound"), Format::OpalAsyncIp, 1))
+        .collect();
+    RunningPorts {
+        ctrls,
+        stop,
+        handle,
+    }
+}
+
 /// Bind the test controller, open the emulator (after `tweak`) towards it, start it in a
 /// thread.
 pub fn start(tweak: impl FnOnce(&mut EmuConfig)) -> Running {
@@ -67,11 +118,21 @@ pub fn start(tweak: impl FnOnce(&mut EmuConfig)) -> Running {
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
     let handle = std::thread::spawn(move || emu.run(&s2));
-    let maps = SignalMaps::default_for(n_dg);
     Running {
-        ctrl: TestCtrl {
+        ctrl: TestCtrl::new(sock, emu_addr, format, n_dg),
+        stop,
+        handle,
+    }
+}
+
+impl TestCtrl {
+    /// A test controller on `sock` talking to the emulator at `emu`, with the default maps
+    /// of `n_dg` DGs.
+    pub fn new(sock: UdpSocket, emu: SocketAddr, format: Format, n_dg: usize) -> TestCtrl {
+        let maps = SignalMaps::default_for(n_dg);
+        TestCtrl {
             sock,
-            emu: emu_addr,
+            emu,
             format,
             plant: maps.plant_layout().clone(),
             ctrl: maps.controller_layout().clone(),
@@ -79,13 +140,9 @@ pub fn start(tweak: impl FnOnce(&mut EmuConfig)) -> Running {
             tx: vec![0; 65536],
             rx: vec![0; 65536],
             vals: vec![0.0; 64],
-        },
-        stop,
-        handle,
+        }
     }
-}
 
-impl TestCtrl {
     /// Send a frame of the default controller map. No allocation.
     pub fn send(&mut self, seq: u32, mode: f64, rates: &[(f64, f64)]) {
         let len = self.ctrl.len;
@@ -114,8 +171,17 @@ impl TestCtrl {
             .expect("emulator sent a frame its own codec refuses");
         Some(Frame {
             hdr_seq: h.seq.unwrap_or(0),
+            source: h.source,
             values: self.vals[..h.count].to_vec(),
         })
+    }
+
+    /// True if no datagram is waiting on the socket now (a non-blocking look; not a wait).
+    pub fn nothing_queued(&mut self) -> bool {
+        self.sock.set_nonblocking(true).unwrap();
+        let r = self.sock.peek_from(&mut self.rx);
+        self.sock.set_nonblocking(false).unwrap();
+        matches!(r, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
     }
 
     /// Receive until a frame echoing `echo` arrives (panics after 10 s).
