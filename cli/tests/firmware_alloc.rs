@@ -5,7 +5,10 @@
 //! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
 mod common;
 
-use common::{paper_cycle, run_cycle};
+use common::{agent_cycle, paper_cycle, run_cycle};
+use controller::firmware::AgentRole;
+use controller::graph::Graph;
+use controller::neighbour::{exchange, InboxTx, Neighbours, StateMsg};
 use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
 use hil_bridge::wire::{Format, Header};
 use plant_model::attack::Attack;
@@ -158,6 +161,141 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
         allocations, 0,
         "the firmware cycle allocated {allocations} times"
     );
+    drop(cycle);
+    logger.join().unwrap();
+}
+
+/// Agent dg2's side of the wire, in-process: the plant with the other DGs' rates zero, a
+/// frame of DG 2 alone (seq, t_sim, echo, its six values), and after each period the
+/// messages of dg2's in-neighbours dg1 and dg3 into its inbox, as their agents would publish
+/// them.
+struct AgentTransport {
+    inner: PlantTransport,
+    inbox: InboxTx,
+}
+
+impl Transport for AgentTransport {
+    fn recv_latest(&mut self, now_ns: u64, values: &mut [f64]) -> Option<Received<'_>> {
+        let p = &mut self.inner;
+        if !std::mem::take(&mut p.pending) {
+            return None;
+        }
+        let m = p.meas[1];
+        values[..9].copy_from_slice(&[
+            p.seq as f64,
+            p.k as f64 * p.period,
+            p.echo,
+            m.omega,
+            m.v_od,
+            m.p,
+            m.q,
+            m.omega_n,
+            m.v_n,
+        ]);
+        for j in [0usize, 2] {
+            self.inbox.deliver(StateMsg {
+                from: j as u16,
+                k: p.k,
+                t_s: p.k as f64 * p.period,
+                omega_n: p.meas[j].omega_n,
+                v_n: p.meas[j].v_n,
+            });
+        }
+        let _ = now_ns;
+        p.stats.received_ok += 1;
+        p.rx_len = Format::OpalAsyncIp
+            .encode(p.seq, 0, &values[..9], &mut p.rx_bytes)
+            .ok()?;
+        Some(Received {
+            header: Header {
+                seq: Some(p.seq),
+                count: 9,
+                source: 0,
+                ts: None,
+                messages: 1,
+            },
+            bytes: &p.rx_bytes[..p.rx_len],
+        })
+    }
+
+    fn sent_bytes(&self) -> &[u8] {
+        self.inner.sent_bytes()
+    }
+
+    fn send_at(&mut self, seq: u32, values: &[f64], now_ns: u64) -> SendOutcome {
+        // Controller frame of one DG: seq, echo_seq, u_f, u_v, mode → DG 2's rates.
+        let mut full = [0.0; 11];
+        full[0] = values[0];
+        full[1] = values[1];
+        full[4] = values[2];
+        full[5] = values[3];
+        full[10] = values[4];
+        self.inner.send_at(seq, &full, now_ns)
+    }
+
+    fn stats(&self) -> LinkStats {
+        self.inner.stats
+    }
+
+    fn format(&self) -> Format {
+        Format::OpalAsyncIp
+    }
+}
+
+#[test]
+fn an_agents_cycle_allocates_nothing() {
+    assert_installed();
+    let s = Scenario::paper();
+    let plant = Plant::new(&s.plant).unwrap();
+    let mut meas = [DgMeasurement::default(); 4];
+    plant.measure(&mut meas);
+    let ex = exchange();
+    let graph = Graph::new(&s.graph).unwrap();
+    let neighbours =
+        Neighbours::new(&graph, 1, s.period_s(), 2, ex.inbox_rx, ex.outbox, &[]).unwrap();
+    let transport = AgentTransport {
+        inner: PlantTransport {
+            plant,
+            attack: s.build_attack(),
+            period: s.period_s(),
+            k: 0,
+            seq: 0,
+            echo: -1.0,
+            meas,
+            mu: [(0.0, 0.0); 4],
+            u_f: [0.0; 4],
+            u_v: [0.0; 4],
+            pending: true,
+            stats: LinkStats::default(),
+            rx_bytes: [0; 520],
+            rx_len: 0,
+            tx_bytes: [0; 520],
+            tx_len: 0,
+        },
+        inbox: ex.inbox_tx,
+    };
+    let role = AgentRole {
+        index: 1,
+        neighbours,
+    };
+    let (mut cycle, logger) = agent_cycle(&s, transport, role);
+    let mut run = |k: u64| assert!(run_cycle(&mut cycle, k).0, "a frame every cycle");
+    for k in 0..1_000 {
+        run(k);
+    }
+    let before = calls();
+    for k in 1_000..11_000 {
+        run(k);
+    }
+    let allocations = calls() - before;
+    assert_eq!(cycle.counts().law_steps, 11_000, "every cycle ran the law");
+    let report = cycle.neighbour_report().unwrap();
+    // Both neighbours were heard every period: fresh once, never stale after.
+    for (dg, c, _) in &report.neighbours {
+        assert_eq!((c.fresh_events, c.stale_events), (1, 0), "dg{dg}: {c:?}");
+        assert_eq!(c.accepted, 11_000, "dg{dg}");
+    }
+    assert_eq!(allocations, 0, "the agent's cycle allocated {allocations} times");
     drop(cycle);
     logger.join().unwrap();
 }

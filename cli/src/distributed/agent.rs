@@ -112,9 +112,14 @@ pub fn run_agent(
     link.dev_id = (i + 1) as i16;
     let mut executor = s.executor.clone().unwrap_or_default();
     executor.require_rt |= require_rt;
-    // Agents share the machine with their peers and the plant: no pinning unless the
-    // scenario asks for it.
     let lockstep = d.mode == AgentMode::Lockstep;
+    if lockstep {
+        // Lockstep is not real time: an agent waits on its peers and the plant every period
+        // (yielding, `controller::time::YieldingClock`), and SCHED_FIFO agents yielding to one
+        // another would keep the plant and the mesh off the CPUs.
+        executor.priority = 0;
+        executor.mlockall = false;
+    }
     let setup = RunSetup {
         link,
         executor,

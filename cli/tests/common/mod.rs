@@ -7,7 +7,7 @@
 //! of the one package that has both.
 
 use controller::executor::{Cycle, CycleControl, FrameSource};
-use controller::firmware::{Clocking, FirmwareCycle, FirmwareParts, Telemetry};
+use controller::firmware::{AgentRole, Clocking, FirmwareCycle, FirmwareParts, Telemetry};
 use controller::telemetry::{self, Logger};
 use controller::time::{Nanos, Tick, Trigger};
 use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
@@ -28,7 +28,29 @@ pub type NullLogger = Logger<fn(Telemetry)>;
 /// maps for its DGs, around `link`: every plant slot finite-checked, the default watchdog and
 /// input ranges, on-frame without resend, no step limit.
 pub fn paper_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
-    let n = s.graph.followers.len();
+    cycle_with(s, link, None)
+}
+
+/// [`paper_cycle`] for one agent of a distributed controller: its frames carry its DG alone.
+#[allow(dead_code)] // used by the allocation test, not by the bench
+pub fn agent_cycle<L: Transport>(
+    s: &Scenario,
+    link: L,
+    agent: AgentRole,
+) -> (FirmwareCycle<L>, NullLogger) {
+    cycle_with(s, link, Some(agent))
+}
+
+fn cycle_with<L: Transport>(
+    s: &Scenario,
+    link: L,
+    agent: Option<AgentRole>,
+) -> (FirmwareCycle<L>, NullLogger) {
+    let n = if agent.is_some() {
+        1
+    } else {
+        s.graph.followers.len()
+    };
     let plant_map = SignalMap::plant_to_controller_default(n);
     let ctrl_map = SignalMap::controller_to_plant_default(n);
     let wd = WatchdogConfig::default();
@@ -54,6 +76,7 @@ pub fn paper_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, Nu
         heartbeat: Heartbeat::new(),
         seq_mirror: Arc::new(AtomicU32::new(0)),
         envelope: s.report.envelope(),
+        agent,
     });
     (cycle, logger)
 }
