@@ -240,7 +240,9 @@ where
     let (rt_stop, watcher) = spawn_stop_watcher(stop, setup.wall_limit.map(|d| wall + d))
         .map_err(io("spawning the stop watcher"))?;
     let rt_stop2 = rt_stop.clone();
-    let yielding = lockstep && setup_is_agent;
+    // An agent that shares the CPUs with its peers (lockstep, or no SCHED_FIFO asked for)
+    // polls yielding, so the plant and the mesh get them.
+    let yielding = setup_is_agent && (lockstep || exec_cfg.priority == 0);
     let handle = crate::executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
         // Reported once at start, before the loop; a refusal is fatal only with --require-rt.
         eprintln!("real-time: {rt}");

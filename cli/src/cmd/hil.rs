@@ -169,9 +169,9 @@ impl telemetry::Sink<Telemetry> for RunSink {
     fn put(&mut self, item: Telemetry) {
         let r = match item {
             Telemetry::Step(step) => {
-                let first = self.first_dg;
-                self.attack.eval(step.t, &mut self.mu[..first + step.n]);
-                let row = StepRow::from_firmware(&step, &self.mu[first..]);
+                // Every DG's μ (the attack names DGs of the whole plant), the row's from `first_dg`.
+                self.attack.eval(step.t, &mut self.mu);
+                let row = StepRow::from_firmware(&step, &self.mu[self.first_dg..]);
                 crate::progress::update(&self.progress, self.steps_seen, step.t);
                 self.steps_seen += 1;
                 self.recorder.record(&row).map(|_| ())

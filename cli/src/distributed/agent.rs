@@ -113,6 +113,9 @@ pub fn run_agent(
     let mut executor = s.executor.clone().unwrap_or_default();
     executor.require_rt |= require_rt;
     let lockstep = d.mode == AgentMode::Lockstep;
+    if let Some(p) = d.rt_priority {
+        executor.priority = p;
+    }
     if lockstep {
         // Lockstep is not real time: an agent waits on its peers and the plant every period
         // (yielding, `controller::time::YieldingClock`), and SCHED_FIFO agents yielding to one

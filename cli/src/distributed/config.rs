@@ -8,6 +8,7 @@
 //! mode = "realtime"                # or "lockstep" (the twin waits for every agent)
 //! stale_after_periods = 2          # a neighbour silent longer is dropped from ξ_i
 //! faults = "link=dg1-dg2:cut=8..10"   # optional, the cyber-link grammar
+//! rt_priority = 0                  # optional: the agents' SCHED_FIFO priority (0: none)
 //! # optional overrides of the scenario: law, attack, rate_hz, duration_s, discretisation,
 //! # log_every, predict_actuation, delay_compensation
 //! [agents.dg1]
@@ -62,6 +63,12 @@ pub struct Deployment {
     /// A neighbour is stale when its newest message is more than this many periods old.
     #[serde(default = "default_stale")]
     pub stale_after_periods: u64,
+    /// SCHED_FIFO priority of each agent's RT thread, replacing the scenario's
+    /// `[executor] priority` (0: none). A board per agent keeps the scenario's; `resync sil
+    /// --distributed` writes 0 when the machine has fewer cores than agents plus the plant
+    /// (four SCHED_FIFO agents polling on two cores keep the twin and the mesh off the CPUs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rt_priority: Option<u8>,
     /// Cyber-link faults (`controller::neighbour::faults`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<String>,

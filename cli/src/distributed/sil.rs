@@ -185,6 +185,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
             },
         );
     }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let a = r.scenario;
     let scenario = match Path::new(&a.scenario) {
         p if p.is_file() => std::fs::canonicalize(p)?.to_string_lossy().to_string(),
@@ -194,6 +195,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         scenario,
         mode,
         stale_after_periods: controller::neighbour::DEFAULT_STALE_AFTER_PERIODS,
+        rt_priority: (cores < names.len() + 1).then_some(0),
         faults: r.faults.clone(),
         law: a.law.map(Into::into),
         attack: a.attack,
