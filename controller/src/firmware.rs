@@ -349,7 +349,8 @@ impl<L: Transport> FirmwareCycle<L> {
     }
 
     /// Lockstep agent: a plant frame is here but a neighbour's message of its period is not
-    /// (the law must step on the same values as `resync sim`). O(degree + messages queued).
+    /// (the law must step on the same values as `resync sim`). In realtime an agent steps on
+    /// its frame at once, with each neighbour's newest message. O(degree + messages queued).
     fn awaiting_neighbours(&mut self) -> bool {
         if self.clocking != (Clocking::OnFrame { resend: true }) || !self.have_frame {
             return false;

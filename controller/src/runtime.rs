@@ -14,7 +14,7 @@ use crate::law::Law;
 use crate::neighbour::NeighbourReport;
 use crate::rtsys::{self, RtReport};
 use crate::telemetry::{self, Logger, Sink};
-use crate::time::{Clock, MonotonicClock, Nanos, YieldingClock};
+use crate::time::{Clock, MonotonicClock, Nanos, SharingClock};
 use crate::watchdog::{
     self, Heartbeat, SignalKind, StallEvent, Supervisor, Watchdog, WatchdogConfig, WatchdogCounts,
 };
@@ -240,17 +240,16 @@ where
     let (rt_stop, watcher) = spawn_stop_watcher(stop, setup.wall_limit.map(|d| wall + d))
         .map_err(io("spawning the stop watcher"))?;
     let rt_stop2 = rt_stop.clone();
-    // An agent that shares the CPUs with its peers (lockstep, or no SCHED_FIFO asked for)
-    // polls yielding, so the plant and the mesh get them.
-    let yielding = setup_is_agent && (lockstep || exec_cfg.priority == 0);
+    // An agent shares the CPUs with its peers and its middleware: its waits sleep.
+    let sharing = setup_is_agent;
     let handle = crate::executor::spawn_rt("resync-rt", exec_cfg.rt_request(), move |rt| {
         // Reported once at start, before the loop; a refusal is fatal only with --require-rt.
         eprintln!("real-time: {rt}");
         let timing = timing.for_rt(&rt);
-        let summary = if yielding {
+        let summary = if sharing {
             drive(
                 &mut cycle,
-                Executor::with_timing(timing, YieldingClock),
+                Executor::with_timing(timing, SharingClock),
                 &rt,
                 require_rt,
                 lockstep,

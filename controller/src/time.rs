@@ -107,13 +107,19 @@ impl Clock for MonotonicClock {
     }
 }
 
-/// [`MonotonicClock`] whose poll between frames yields the CPU instead of spinning: for a
-/// lockstep agent of a distributed controller, which shares the machine with its peers and the
-/// plant and waits on them every period (a spinning poll would hold a core they need).
+/// [`MonotonicClock`] whose waits sleep instead of spinning: for an agent of a distributed
+/// controller, which shares the machine with its peers, the plant and its own middleware
+/// threads (Zenoh's, at normal priority: a SCHED_FIFO agent spinning for a neighbour's message
+/// would keep the very thread that delivers it off the CPU). A poll between frames sleeps
+/// [`SHARING_POLL`]; the spin before an expected frame is a sleep to it.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct YieldingClock;
+pub struct SharingClock;
 
-impl Clock for YieldingClock {
+/// [`SharingClock`]'s sleep between polls (a SCHED_FIFO thread has no timer slack: about this;
+/// a normal one up to 50 µs more).
+pub const SHARING_POLL: std::time::Duration = std::time::Duration::from_micros(20);
+
+impl Clock for SharingClock {
     #[inline]
     fn now(&self) -> Nanos {
         MonotonicClock.now()
@@ -124,13 +130,11 @@ impl Clock for YieldingClock {
     }
     #[inline]
     fn spin_until(&mut self, t: Nanos) {
-        while self.now() < t {
-            std::thread::yield_now();
-        }
+        MonotonicClock.sleep_until(t)
     }
     #[inline]
     fn relax(&mut self) {
-        std::thread::yield_now();
+        std::thread::sleep(SHARING_POLL);
     }
     #[inline]
     fn unix_now(&self) -> Option<Nanos> {

@@ -118,7 +118,7 @@ pub fn run_agent(
     }
     if lockstep {
         // Lockstep is not real time: an agent waits on its peers and the plant every period
-        // (yielding, `controller::time::YieldingClock`), and SCHED_FIFO agents yielding to one
+        // (sleeping between polls, `controller::time::SharingClock`), and SCHED_FIFO agents polling
         // another would keep the plant and the mesh off the CPUs.
         executor.priority = 0;
         executor.mlockall = false;

@@ -31,6 +31,9 @@ use std::time::{Duration, Instant};
 
 /// How long an agent may take to say `ready` (process start, Zenoh session), s.
 const READY_TIMEOUT: Duration = Duration::from_secs(60);
+/// The agents' SCHED_FIFO priority when they share the CPUs with each other and the twin:
+/// below the twin's 70 (the plant must keep its clock), above the machine's other work.
+const SHARED_CPU_PRIORITY: u8 = 60;
 /// How often the children are looked at.
 const POLL: Duration = Duration::from_millis(5);
 
@@ -195,7 +198,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         scenario,
         mode,
         stale_after_periods: controller::neighbour::DEFAULT_STALE_AFTER_PERIODS,
-        rt_priority: (cores < names.len() + 1).then_some(0),
+        rt_priority: (cores < names.len() + 1).then_some(SHARED_CPU_PRIORITY),
         faults: r.faults.clone(),
         law: a.law.map(Into::into),
         attack: a.attack,

@@ -6,7 +6,7 @@
 //!   sleep, then a short spin). Each period: take the newest valid controller frame
 //!   ([`Link::recv_latest`]), hold its rates (ZOH), add the attack μ(t), advance one period,
 //!   send the measurement. The **model-side watchdog** (the one `opalrt/README.md` asks OPAL-RT
-//!   users to build) zeroes the controller's rates when no valid frame came for
+//!   users to build) opens the DG's secondary input (ū = 0: no rate, no attack) when no valid frame came for
 //!   `watchdog_after_s` of plant time; setpoints then hold. It re-arms on the next valid frame.
 //! - [`EmuMode::Lockstep`]: one exchange period per controller frame, for deterministic SIL.
 //!   A `mode = 0` (sync) frame is answered with the measurement at the current time; a

@@ -5,8 +5,9 @@ use crate::Emulator;
 
 impl Emulator {
     /// ū = u + μ(t) (eq 5+), `set_rates`, advance one period. The DGs of a port whose rates
-    /// are zero by command (sync / fail-safe) or by its tripped watchdog get u = 0 (in
-    /// lockstep no port advancing is tripped: its frame for the period re-armed it). Returns
+    /// are zero by command (sync / fail-safe) get u = 0 (ū = μ); those of a port whose
+    /// watchdog tripped get ū = 0, the secondary input open (in lockstep no port advancing is
+    /// tripped: its frame for the period re-armed it). Returns
     /// false if the plant diverged (error kept in the report). Cost: O(ports + DGs), then one
     /// period of RK4 steps.
     pub(crate) fn step(&mut self) -> bool {
@@ -28,11 +29,17 @@ impl Emulator {
         } else {
             let b = &mut self.buf;
             for port in &self.ports {
-                let zero = port.zero_cmd || port.tripped;
                 for i in port.dgs.clone() {
-                    let (uf, uv) = if zero { (0.0, 0.0) } else { b.u[i] };
-                    b.u_f[i] = uf + b.mu[i].0;
-                    b.u_v[i] = uv + b.mu[i].1;
+                    (b.u_f[i], b.u_v[i]) = if port.tripped {
+                        // The model-side watchdog opens the DG's secondary input: ū = 0, its
+                        // setpoints hold (primary droop), and nothing injected into that
+                        // input reaches it either.
+                        (0.0, 0.0)
+                    } else if port.zero_cmd {
+                        (b.mu[i].0, b.mu[i].1)
+                    } else {
+                        (b.u[i].0 + b.mu[i].0, b.u[i].1 + b.mu[i].1)
+                    };
                 }
             }
             self.plant.set_rates(&b.u_f, &b.u_v);
