@@ -30,12 +30,20 @@ fn resync(args: &[&str], out: &Path) -> Value {
 /// Every agent's neighbour events for DG `dg` (from 1), over all its lives.
 fn events_about(s: &Value, observer: &str, dg: u64) -> Vec<Value> {
     let agents = s["agents"].as_array().expect("an agents list");
-    let a = agents.iter().find(|a| a["dg"] == observer).expect("the observer");
+    let a = agents
+        .iter()
+        .find(|a| a["dg"] == observer)
+        .expect("the observer");
     a["lives"]
         .as_array()
         .unwrap()
         .iter()
-        .flat_map(|l| l["neighbours"]["events"].as_array().cloned().unwrap_or_default())
+        .flat_map(|l| {
+            l["neighbours"]["events"]
+                .as_array()
+                .cloned()
+                .unwrap_or_default()
+        })
         .filter(|e| e["dg"].as_u64() == Some(dg))
         .collect()
 }
@@ -97,7 +105,8 @@ fn a_cut_link_keeps_the_bands_the_ring_stays_connected() {
             "{observer} about dg{dg}: {ev:?}"
         );
         assert!(
-            ev.iter().any(|e| e["stale"] == false && e["t_s"].as_f64().unwrap() >= 10.0),
+            ev.iter()
+                .any(|e| e["stale"] == false && e["t_s"].as_f64().unwrap() >= 10.0),
             "{observer} about dg{dg}: back after the cut: {ev:?}"
         );
     }
@@ -111,8 +120,17 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
         &["sil", "--distributed", "--kill-agent", "dg2@8..12"],
         dir.path(),
     );
-    assert_bands(&s, 0.2, "distributed realtime, dg2 killed at 8 s and restarted at 12 s");
-    let dg2 = s["agents"].as_array().unwrap().iter().find(|a| a["dg"] == "dg2").unwrap();
+    assert_bands(
+        &s,
+        0.2,
+        "distributed realtime, dg2 killed at 8 s and restarted at 12 s",
+    );
+    let dg2 = s["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["dg"] == "dg2")
+        .unwrap();
     let lives = dg2["lives"].as_array().unwrap();
     assert_eq!(lives.len(), 2, "{dg2}");
     assert_eq!(lives[0]["killed"], true);
@@ -121,24 +139,46 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
     // dg1 and dg3 listen to dg2 (dg4 does not, in the paper's ring: it hears dg1 and dg3).
     for observer in ["dg1", "dg3"] {
         let ev = events_about(&s, observer, 2);
-        // The spell the kill caused: stale near 8 s, and the next change is dg2 back after
-        // its restart at 12 s (short spells of a busy machine elsewhere are not it).
-        let spell = ev.windows(2).find(|w| {
-            w[0]["stale"] == true
-                && w[1]["stale"] == false
-                && w[1]["t_s"].as_f64().unwrap() >= 12.0
-        });
-        let [gone, back] = spell.unwrap_or_else(|| panic!("{observer}: no stale spell 8–12 s: {ev:?}")) else {
-            unreachable!()
-        };
+        // The spell the kill caused: its first stale event, near 8 s, whose spell ends with
+        // dg2 back after its restart at 12 s (short spells of a busy machine elsewhere are not
+        // it). In between dg2 was dropped from ξ (stale past drop_after_periods).
+        let mut start = None;
+        let mut spell = None;
+        for e in &ev {
+            match (e["stale"] == true, start) {
+                (true, None) => start = Some(e),
+                (false, Some(s0)) => {
+                    if e["t_s"].as_f64().unwrap() >= 12.0 {
+                        spell = Some((s0, e));
+                        break;
+                    }
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        let (gone, back) =
+            spell.unwrap_or_else(|| panic!("{observer}: no stale spell 8–12 s: {ev:?}"));
+        assert!(
+            ev.iter()
+                .any(|e| e["dropped"] == true && (8.0..12.0).contains(&e["t_s"].as_f64().unwrap())),
+            "{observer}: dg2 dropped from ξ meanwhile: {ev:?}"
+        );
         let t = gone["t_s"].as_f64().unwrap();
         assert!((7.9..8.5).contains(&t), "{observer}: dg2 stale at {t} s");
         // Seen within 3 periods of dg2's last message.
         let lag = t - gone["last_msg_t_s"].as_f64().unwrap();
-        assert!(lag <= 0.003 + 1e-9, "{observer}: stale {lag} s after dg2's last message");
+        assert!(
+            lag <= 0.003 + 1e-9,
+            "{observer}: stale {lag} s after dg2's last message"
+        );
         assert!(back["assumption1"] == true && gone["assumption1"] == true);
     }
     // The twin's model-side watchdog held DG2 on primary droop meanwhile.
     let ports = s["link"]["emulator"]["ports"].as_array().unwrap();
-    assert!(ports[1]["watchdog_trips"].as_u64().unwrap() >= 1, "{}", ports[1]);
+    assert!(
+        ports[1]["watchdog_trips"].as_u64().unwrap() >= 1,
+        "{}",
+        ports[1]
+    );
 }

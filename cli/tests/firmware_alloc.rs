@@ -252,7 +252,7 @@ fn an_agents_cycle_allocates_nothing() {
     let ex = exchange();
     let graph = Graph::new(&s.graph).unwrap();
     let neighbours =
-        Neighbours::new(&graph, 1, s.period_s(), 2, ex.inbox_rx, ex.outbox, &[]).unwrap();
+        Neighbours::new(&graph, 1, s.period_s(), 2, 50, ex.inbox_rx, ex.outbox, &[]).unwrap();
     let transport = AgentTransport {
         inner: PlantTransport {
             plant,
@@ -295,7 +295,10 @@ fn an_agents_cycle_allocates_nothing() {
         assert_eq!((c.fresh_events, c.stale_events), (1, 0), "dg{dg}: {c:?}");
         assert_eq!(c.accepted, 11_000, "dg{dg}");
     }
-    assert_eq!(allocations, 0, "the agent's cycle allocated {allocations} times");
+    assert_eq!(
+        allocations, 0,
+        "the agent's cycle allocated {allocations} times"
+    );
     drop(cycle);
     logger.join().unwrap();
 }

@@ -268,7 +268,9 @@ pub fn run_firmware_agent(
     agent: controller::firmware::AgentRole,
 ) -> anyhow::Result<RunResult> {
     if s.attack.at == AttackSite::Controller {
-        anyhow::bail!("attack.at = \"controller\" is not supported by a distributed agent (the plant adds μ)");
+        anyhow::bail!(
+            "attack.at = \"controller\" is not supported by a distributed agent (the plant adds μ)"
+        );
     }
     run_firmware_inner(s, setup, stop, |link| link, Some(agent))
 }
@@ -509,7 +511,10 @@ fn sil_distributed(a: &SilArgs) -> anyhow::Result<Status> {
     report::prepare_out_dir(&out)?;
     let mut status = Status::Ok;
     let mut series = Vec::new();
-    for law in [crate::cmd::sim::LawArg::Conventional, crate::cmd::sim::LawArg::Resilient] {
+    for law in [
+        crate::cmd::sim::LawArg::Conventional,
+        crate::cmd::sim::LawArg::Resilient,
+    ] {
         let mut sc = a.scenario.clone();
         sc.law = Some(law);
         let dir = out.join(format!("{law:?}").to_lowercase());

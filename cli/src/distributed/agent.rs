@@ -72,7 +72,10 @@ pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::Mes
         scenario: s.name.clone(),
         dg: dg.to_owned(),
         listen: vec![agents[dg].mesh.clone()],
-        connect: peers.iter().map(|&j| agents[&names[j]].mesh.clone()).collect(),
+        connect: peers
+            .iter()
+            .map(|&j| agents[&names[j]].mesh.clone())
+            .collect(),
         subscribe: ins.iter().map(|&j| names[j].clone()).collect(),
         expect: ins.iter().map(|&j| (names[j].clone(), j as u16)).collect(),
     })
@@ -100,13 +103,19 @@ pub fn run_agent(
         i,
         s.period_s(),
         d.stale_after_periods,
+        d.drop_after_periods,
         ex.inbox_rx,
         ex.outbox,
         &loaded.faults_into(i),
     )?;
     let mesh_cfg = mesh_config(loaded, dg)?;
-    let mesh = resync_mesh::Mesh::open(&mesh_cfg, ex.outbox_rx, ex.inbox_tx)
-        .with_context(|| format!("agent {dg}: opening the Zenoh session on {:?}", mesh_cfg.listen))?;
+    let mesh =
+        resync_mesh::Mesh::open(&mesh_cfg, ex.outbox_rx, ex.inbox_tx).with_context(|| {
+            format!(
+                "agent {dg}: opening the Zenoh session on {:?}",
+                mesh_cfg.listen
+            )
+        })?;
     outln!("{READY_LINE} {dg}")?;
     let mut link = LinkConfig::new(addrs.local, addrs.remote, Format::OpalAsyncIp);
     link.dev_id = (i + 1) as i16;

@@ -6,7 +6,8 @@
 //! ```toml
 //! scenario = "paper"               # a shipped name, or a scenario file (relative to this file)
 //! mode = "realtime"                # or "lockstep" (the twin waits for every agent)
-//! stale_after_periods = 2          # a neighbour silent longer is dropped from ξ_i
+//! stale_after_periods = 2          # a neighbour silent longer is stale (reported, held)
+//! drop_after_periods = 50          # … and past this, dropped from ξ_i
 //! faults = "link=dg1-dg2:cut=8..10"   # optional, the cyber-link grammar
 //! rt_priority = 0                  # optional: the agents' SCHED_FIFO priority (0: none)
 //! # optional overrides of the scenario: law, attack, rate_hz, duration_s, discretisation,
@@ -60,9 +61,13 @@ pub struct Deployment {
     /// Pacing.
     #[serde(default)]
     pub mode: AgentMode,
-    /// A neighbour is stale when its newest message is more than this many periods old.
+    /// A neighbour is stale (reported, its last value held) when its newest message is more
+    /// than this many periods old.
     #[serde(default = "default_stale")]
     pub stale_after_periods: u64,
+    /// … and dropped from ξ_i when it is more than this many periods old.
+    #[serde(default = "default_drop")]
+    pub drop_after_periods: u64,
     /// SCHED_FIFO priority of each agent's RT thread, replacing the scenario's
     /// `[executor] priority` (0: none). A board per agent keeps the scenario's; `resync sil
     /// --distributed` writes 0 when the machine has fewer cores than agents plus the plant
@@ -92,6 +97,10 @@ pub struct Deployment {
     pub agents: BTreeMap<String, AgentAddrs>,
 }
 
+fn default_drop() -> u64 {
+    controller::neighbour::DEFAULT_DROP_AFTER_PERIODS
+}
+
 fn default_stale() -> u64 {
     controller::neighbour::DEFAULT_STALE_AFTER_PERIODS
 }
@@ -113,7 +122,9 @@ impl Deployment {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
         let d: Deployment = serde_path_to_error::deserialize(toml::Deserializer::new(&text))
-            .map_err(|e| anyhow::anyhow!("{}: {}: {}", path.display(), e.path(), e.inner().message()))?;
+            .map_err(|e| {
+                anyhow::anyhow!("{}: {}: {}", path.display(), e.path(), e.inner().message())
+            })?;
         let dir = path.parent().unwrap_or(Path::new("."));
         d.resolve(dir)
             .with_context(|| format!("{}", path.display()))
@@ -141,10 +152,19 @@ impl Deployment {
         if let Some(d) = self.delay_compensation {
             s.law.delay_compensation = d;
         }
+        if self.drop_after_periods < self.stale_after_periods {
+            bail!(
+                "drop_after_periods: {} is less than stale_after_periods ({}): a neighbour is held while stale, then dropped",
+                self.drop_after_periods, self.stale_after_periods
+            );
+        }
         let followers = &s.graph.followers;
         for name in self.agents.keys() {
             if !followers.contains(name) {
-                bail!("agents.{name}: not a follower of the scenario's graph ({})", followers.join(", "));
+                bail!(
+                    "agents.{name}: not a follower of the scenario's graph ({})",
+                    followers.join(", ")
+                );
             }
         }
         for f in followers {
@@ -154,14 +174,16 @@ impl Deployment {
         }
         for (name, a) in &self.agents {
             if !a.mesh.starts_with("tcp/") {
-                bail!("agents.{name}.mesh: `{}` is not a tcp/HOST:PORT endpoint", a.mesh);
+                bail!(
+                    "agents.{name}.mesh: `{}` is not a tcp/HOST:PORT endpoint",
+                    a.mesh
+                );
             }
         }
         let idx = |n: &str| -> anyhow::Result<usize> {
-            followers
-                .iter()
-                .position(|f| f == n)
-                .ok_or_else(|| anyhow::anyhow!("faults: `{n}` is not a follower ({})", followers.join(", ")))
+            followers.iter().position(|f| f == n).ok_or_else(|| {
+                anyhow::anyhow!("faults: `{n}` is not a follower ({})", followers.join(", "))
+            })
         };
         let mut faults = Vec::new();
         if let Some(spec) = &self.faults {
@@ -194,9 +216,12 @@ impl Loaded {
     /// Follower index of `dg` (`dg2`), or the error naming the followers.
     pub fn index_of(&self, dg: &str) -> anyhow::Result<usize> {
         let f = &self.scenario.graph.followers;
-        f.iter()
-            .position(|x| x == dg)
-            .ok_or_else(|| anyhow::anyhow!("--dg {dg}: not a follower of the scenario ({})", f.join(", ")))
+        f.iter().position(|x| x == dg).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--dg {dg}: not a follower of the scenario ({})",
+                f.join(", ")
+            )
+        })
     }
 
     /// The faults on the links into agent `i`: (sender j, fault).

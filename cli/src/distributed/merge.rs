@@ -86,7 +86,8 @@ pub fn merge(
         .collect::<anyhow::Result<_>>()?;
     let path = out.join("timeseries.csv");
     let mut csv = std::io::BufWriter::new(
-        std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?,
+        std::fs::File::create(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?,
     );
     let mut header = String::from("t");
     for i in 1..=n {
@@ -162,7 +163,9 @@ pub fn merge(
         let mpp: Vec<f64> = v.iter().zip(&m_p).map(|(d, m)| m * d[col("p")]).collect();
         let (lo, hi) = mpp
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            });
         let mean = mpp.iter().sum::<f64>() / n as f64;
         summary.sharing_spread_pct = if mean.abs() > 0.0 && (hi - lo).is_finite() {
             100.0 * (hi - lo) / mean.abs()
@@ -195,7 +198,14 @@ struct Figures {
 }
 
 impl Figures {
-    fn take(&mut self, t: f64, values: &[Option<Vec<f64>>], f0: f64, assess_from: f64, rms_from: f64) {
+    fn take(
+        &mut self,
+        t: f64,
+        values: &[Option<Vec<f64>>],
+        f0: f64,
+        assess_from: f64,
+        rms_from: f64,
+    ) {
         if t >= assess_from {
             self.assessed += 1;
         }

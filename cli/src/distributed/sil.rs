@@ -107,7 +107,13 @@ fn free_tcp() -> std::io::Result<SocketAddr> {
 
 /// Starts `resync agent` for `dg`, its stdout and stderr into `out/agent.log`; `ready` is set
 /// when it prints its `ready` line.
-fn spawn_agent(exe: &Path, deployment: &Path, dg: &str, out: &Path, t0: Instant) -> anyhow::Result<Life> {
+fn spawn_agent(
+    exe: &Path,
+    deployment: &Path,
+    dg: &str,
+    out: &Path,
+    t0: Instant,
+) -> anyhow::Result<Life> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let log_path = out.join("agent.log");
     let log = std::fs::File::create(&log_path)
@@ -162,7 +168,11 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     let names = s.graph.followers.clone();
     for k in &r.kills {
         if !names.contains(&k.dg) {
-            bail!("--kill-agent {}: not a follower ({})", k.dg, names.join(", "));
+            bail!(
+                "--kill-agent {}: not a follower ({})",
+                k.dg,
+                names.join(", ")
+            );
         }
         if r.mode == SilMode::Lockstep {
             bail!("--kill-agent: plug and play needs --mode realtime (lockstep waits for every agent)");
@@ -198,6 +208,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         scenario,
         mode,
         stale_after_periods: controller::neighbour::DEFAULT_STALE_AFTER_PERIODS,
+        drop_after_periods: controller::neighbour::DEFAULT_DROP_AFTER_PERIODS,
         rt_priority: (cores < names.len() + 1).then_some(SHARED_CPU_PRIORITY),
         faults: r.faults.clone(),
         law: a.law.map(Into::into),
@@ -231,7 +242,13 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         emu = Some(EmuThread::spawn(&emu_cfg, 1)?);
     }
     for name in &names {
-        lives.push(vec![spawn_agent(&r.exe, &dep_path, name, &agent_dir(out, name), t0)?]);
+        lives.push(vec![spawn_agent(
+            &r.exe,
+            &dep_path,
+            name,
+            &agent_dir(out, name),
+            t0,
+        )?]);
     }
     if r.mode == SilMode::Realtime {
         let deadline = Instant::now() + READY_TIMEOUT;
@@ -240,11 +257,17 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
                 stop_all(&mut lives);
                 bail!("not every agent was ready within {READY_TIMEOUT:?} (see OUT/agents/*/agent.log)");
             }
-            if let Some((i, st)) = lives.iter_mut().enumerate().find_map(|(i, l)| {
-                l[0].child.try_wait().ok().flatten().map(|st| (i, st))
-            }) {
+            if let Some((i, st)) = lives
+                .iter_mut()
+                .enumerate()
+                .find_map(|(i, l)| l[0].child.try_wait().ok().flatten().map(|st| (i, st)))
+            {
                 stop_all(&mut lives);
-                bail!("agent {} ended before it was ready ({st}); see {}", names[i], lives[i][0].out.join("agent.log").display());
+                bail!(
+                    "agent {} ended before it was ready ({st}); see {}",
+                    names[i],
+                    lives[i][0].out.join("agent.log").display()
+                );
             }
             std::thread::sleep(POLL);
         }
@@ -256,12 +279,22 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     let mut summary = Summary::start(&s);
     let files: Vec<Vec<PathBuf>> = lives
         .iter()
-        .map(|l| l.iter().map(|x| x.out.join("timeseries.csv")).filter(|p| p.exists()).collect())
+        .map(|l| {
+            l.iter()
+                .map(|x| x.out.join("timeseries.csv"))
+                .filter(|p| p.exists())
+                .collect()
+        })
         .collect();
     let (series, merged) = merge::merge(&s, &files, out, &mut summary)?;
     let mut agents_json = Vec::new();
     for (i, l) in lives.iter().enumerate() {
-        agents_json.push(agent_json(&names[i], &deployment.agents[&names[i]], l, &mut summary)?);
+        agents_json.push(agent_json(
+            &names[i],
+            &deployment.agents[&names[i]],
+            l,
+            &mut summary,
+        )?);
     }
     summary.agents = Some(agents_json);
     summary.interrupted = stop.load(Ordering::SeqCst);
@@ -270,7 +303,11 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         "merge": merged,
     }));
     let wall = emu_start.elapsed().as_secs_f64();
-    summary.realtime_factor = if wall > 0.0 { summary.covered_s / wall } else { 0.0 };
+    summary.realtime_factor = if wall > 0.0 {
+        summary.covered_s / wall
+    } else {
+        0.0
+    };
     if let Some(why) = &failure {
         summary.warn(why.clone());
     }
@@ -312,7 +349,9 @@ fn supervise(
             }
             if killed[p] && !restarted[p] && plan.restart_at_s.is_some_and(|t| now >= t) {
                 restarted[p] = true;
-                let dir = out.join("agents").join(format!("{}.{}", plan.dg, lives[i].len() + 1));
+                let dir = out
+                    .join("agents")
+                    .join(format!("{}.{}", plan.dg, lives[i].len() + 1));
                 match spawn_agent(&r.exe, dep_path, &plan.dg, &dir, t0) {
                     Ok(l) => lives[i].push(l),
                     Err(e) => failure = Some(format!("restarting {}: {e:#}", plan.dg)),
@@ -387,7 +426,10 @@ fn agent_json(
                 summary.warn(format!("{dg} (pid {}): {w}", l.pid));
             }
         }
-        if own.as_ref().is_some_and(|o| o["diverged"].as_bool() == Some(true)) {
+        if own
+            .as_ref()
+            .is_some_and(|o| o["diverged"].as_bool() == Some(true))
+        {
             summary.diverged = true;
         }
         let exit = l.status.map(|st| {

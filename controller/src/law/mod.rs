@@ -132,7 +132,7 @@ fn is_present(present: u64, j: usize) -> bool {
 #[derive(Clone, Copy)]
 struct Own<'a> {
     i: usize,
-    /// d_i over the neighbours present.
+    /// d_i ([`Graph::self_weight`]).
     d_i: f64,
     t: f64,
     dt: f64,
@@ -430,7 +430,8 @@ impl Law {
     /// each stepping their own row reproduce [`Law::step`] bit for bit. Reads `meas[i]` (the
     /// own DG's measurement) and, of each in-neighbour j whose bit is set in `present`, only
     /// `meas[j].omega_n` and `meas[j].v_n` (what the neighbour published). A neighbour whose
-    /// bit is clear (stale, [`crate::neighbour`]) is left out of ξ_i (eqs 9/11) and of d_i.
+    /// bit is clear (dropped, [`crate::neighbour`]) is left out of ξ_i (eqs 9/11); d_i stays
+    /// the graph's (see the step).
     /// Writes only `rates[i]`. O(degree + lag), no allocation, no lock, no clock.
     pub fn step_agent(
         &mut self,
@@ -518,7 +519,11 @@ impl Law {
         };
         // φ/φ̂ advance only on a period whose data are consistent (delay-aware).
         let freeze = aware && !self.agents[i].last.valid;
-        let d_i = self.self_weight_of(i, present);
+        // d_i over the whole graph, whatever is present: it sets how hard the implicit step
+        // leans on the own setpoint (a = c·d_i·h), which is also what cancels the estimated
+        // attack (the a·r term). An agent whose every neighbour dropped out keeps cancelling it
+        // and holds its setpoint, instead of handing the plant the whole attack (d_i = 0).
+        let d_i = self.self_weight[i];
         let own = Own {
             i,
             d_i,
@@ -551,23 +556,6 @@ impl Law {
             phi_v: a.v.phi,
         };
         (u_f, u_v)
-    }
-
-    /// d_i of agent i over the neighbours in `present` (all of them: the precomputed
-    /// [`Graph::self_weight`]). O(degree).
-    fn self_weight_of(&self, i: usize, present: u64) -> f64 {
-        if present == ALL_NEIGHBOURS {
-            return self.self_weight[i];
-        }
-        let pins: f64 = self.graph.pins(i).iter().map(|p| p.gain).sum();
-        let edges: f64 = self
-            .graph
-            .neighbours(i)
-            .iter()
-            .filter(|e| is_present(present, e.from))
-            .map(|e| e.weight)
-            .sum();
-        edges + pins
     }
 
     /// The rate and Γ of one loop of agent `own.i`, advancing that loop's φ/φ̂. `residual` is

@@ -267,20 +267,31 @@ fn four_agents_stepping_their_own_rows_equal_the_centralised_step_bit_for_bit() 
 }
 
 #[test]
-fn a_stale_neighbour_left_out_equals_the_graph_without_that_edge() {
-    // Agent dg1 (index 0) drops dg2 (index 1): as if a₁₂ were 0 — in ξ_1 and in d_1.
-    let mut cut = crate::paper::graph();
-    cut.adjacency[0][1] = 0.0;
-    let a = paper_toy_run(false, |_| ALL_NEIGHBOURS, &cut);
-    let b = paper_toy_run(
+fn a_dropped_neighbour_leaves_xi_and_keeps_d_i() {
+    // Agent dg1 (index 0) drops dg2 (index 1): ξ_1 as if a₁₂ were 0, d_1 the full graph's.
+    let full = paper_toy_run(true, |_| ALL_NEIGHBOURS, &crate::paper::graph());
+    let dropped = paper_toy_run(
         true,
         |i| if i == 0 { !(1 << 1) } else { ALL_NEIGHBOURS },
         &crate::paper::graph(),
     );
-    assert!(
-        a == b,
-        "dropping a neighbour is not the graph without its edge"
-    );
-    let full = paper_toy_run(false, |_| ALL_NEIGHBOURS, &crate::paper::graph());
-    assert!(full != a, "the edge mattered");
+    assert!(full != dropped, "the edge mattered");
+    let g = Graph::new(&crate::paper::graph()).unwrap();
+    let mut law = Law::new(crate::paper::law(), g).unwrap();
+    let w0 = 2.0 * std::f64::consts::PI * 60.0;
+    let m = |wn: f64| DgMeasurement {
+        omega: wn,
+        v_od: 340.0,
+        p: 0.0,
+        q: 0.0,
+        omega_n: wn,
+        v_n: 340.0,
+    };
+    // dg2 far off, dg4 at dg1's value: with dg2 dropped, dg1's ξ_f is its leader term alone.
+    let meas = [m(w0), m(w0 + 5.0), m(w0), m(w0)];
+    let mut rates = [(0.0, 0.0); 4];
+    law.step_agent(0, 0.0, 1e-3, &meas, !(1 << 1), &mut rates);
+    assert_eq!(law.output(0).xi_f, 0.0);
+    law.step_agent(0, 1e-3, 1e-3, &meas, ALL_NEIGHBOURS, &mut rates);
+    assert!(law.output(0).xi_f > 0.0);
 }

@@ -3,16 +3,19 @@
 //! of the cyber links ([`faults`]) and, here, [`Neighbours`]: what agent i knows of its
 //! in-neighbours, with each one's age.
 //!
-//! **Age and staleness** (the paper assumes a perfect network; a real one is not). Each
-//! period the agent uses every in-neighbour's newest value; its age is the agent's own plant
-//! period minus the message's, in periods. Up to `stale_after_periods` the value is used as it
-//! is (held: a value one or two periods old differs from the current one by at most a rate
-//! limit's worth). Past it the neighbour is **stale** and is dropped from ξ_i (eqs 9/11) and
-//! from d_i until a newer message comes: a frozen ω_nj would pull ω_ni towards a value the
-//! neighbour no longer has. Every change is an event in the run's summary with Assumption 1
-//! re-checked on the graph without agent i's stale in-edges (precomputed for every subset at
-//! start-up); the leaders' references are configuration (each pinned agent has its g_ik and
-//! the leader's ω_k, V_k from the scenario), so a pinned agent never loses its leader.
+//! **Age, staleness, hold, drop** (the paper assumes a perfect network; a real one is not).
+//! Each period the agent uses every in-neighbour's newest value; its age is the agent's own
+//! plant period minus the message's, in periods. Past `stale_after_periods` the neighbour is
+//! **stale** (reported: a silent neighbour is seen on the third period) and its last value is
+//! **held**; past `drop_after_periods` it is **dropped** from ξ_i (eqs 9/11) until a newer
+//! message comes: a value that old no longer says where the neighbour is. Holding first rides
+//! out the few-millisecond stalls of a busy machine, during which a dropped edge would change
+//! the law for nothing; d_i stays the graph's either way (`Law::step_agent`), so the agent
+//! keeps cancelling the attack on its own input. Every change is an event in the run's summary
+//! with Assumption 1 re-checked on the graph without agent i's dropped in-edges (precomputed
+//! for every subset at start-up); the leaders' references are configuration (each pinned
+//! agent has its g_ik and the leader's ω_k, V_k from the scenario), so a pinned agent never
+//! loses its leader.
 
 pub mod faults;
 
@@ -39,6 +42,10 @@ const DUE_TOLERANCE_S: f64 = 1e-9;
 pub const EVENT_CAP: usize = 256;
 /// Default of `stale_after_periods`: a neighbour silent for 3 periods is stale on the third.
 pub const DEFAULT_STALE_AFTER_PERIODS: u64 = 2;
+/// Default of `drop_after_periods`: a stale neighbour's value is held for 50 periods (50 ms at
+/// 1 kHz: longer than the stalls of a loaded 2-core machine, short against the seconds the
+/// secondary loop takes to move).
+pub const DEFAULT_DROP_AFTER_PERIODS: u64 = 50;
 
 /// Counters of one in-neighbour, for the summary.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -61,8 +68,12 @@ pub struct NeighbourCounts {
     pub stale_events: u64,
     /// Stale → fresh changes (the first message included).
     pub fresh_events: u64,
-    /// Periods spent stale.
+    /// Stale → dropped changes.
+    pub dropped_events: u64,
+    /// Periods spent stale (held or dropped).
     pub stale_periods: u64,
+    /// Periods spent dropped from ξ_i.
+    pub dropped_periods: u64,
     /// Largest age of a value the law used, periods.
     pub max_age_periods: u64,
 }
@@ -76,9 +87,11 @@ pub struct NeighbourEvent {
     pub dg: usize,
     /// Stale (true) or fresh again (false).
     pub stale: bool,
+    /// Dropped from ξ_i (stale past `drop_after_periods`, or never heard).
+    pub dropped: bool,
     /// Plant time of the neighbour's newest message then, s (NaN: none yet).
     pub last_msg_t_s: f64,
-    /// Assumption 1 on the graph without this agent's stale in-edges, after the change.
+    /// Assumption 1 on the graph without this agent's dropped in-edges, after the change.
     pub assumption1: bool,
 }
 
@@ -89,6 +102,9 @@ struct Slot {
     pending: heapless::Deque<(f64, StateMsg), PENDING>,
     fault: Option<FaultState>,
     stale: bool,
+    dropped: bool,
+    /// (stale, dropped) as this period's `fill` found them, for `record_changes`.
+    next: (bool, bool),
     counts: NeighbourCounts,
 }
 
@@ -100,10 +116,11 @@ pub struct Neighbours {
     own: usize,
     period_s: f64,
     stale_after: u64,
+    drop_after: u64,
     inbox: Receiver<StateMsg>,
     outbox: Outbox,
     slots: heapless::Vec<Slot, MAX_NEIGHBOURS>,
-    /// Assumption 1 by stale mask (bit b: slot b stale).
+    /// Assumption 1 by dropped mask (bit b: slot b dropped).
     assumption1: Box<[bool]>,
     foreign: u64,
     events: heapless::Vec<NeighbourEvent, EVENT_CAP>,
@@ -115,6 +132,8 @@ pub struct Neighbours {
 pub struct NeighbourReport {
     /// Stale after this many periods without a newer message.
     pub stale_after_periods: u64,
+    /// Dropped from ξ_i after this many.
+    pub drop_after_periods: u64,
     /// Per in-neighbour: its DG number, its counters, the fault on its link.
     pub neighbours: Vec<(usize, NeighbourCounts, Option<LinkFault>)>,
     /// Messages from agents that are not in-neighbours (or from the agent itself).
@@ -159,6 +178,7 @@ impl Neighbours {
         own: usize,
         period_s: f64,
         stale_after_periods: u64,
+        drop_after_periods: u64,
         inbox: Receiver<StateMsg>,
         outbox: Outbox,
         faults: &[(usize, LinkFault)],
@@ -189,8 +209,10 @@ impl Neighbours {
                 latest: None,
                 pending: heapless::Deque::new(),
                 fault,
-                // Nothing heard yet: stale until the first message (an event).
+                // Nothing heard yet: stale and dropped until the first message (an event).
                 stale: true,
+                dropped: true,
+                next: (true, true),
                 counts: NeighbourCounts::default(),
             });
         }
@@ -207,6 +229,7 @@ impl Neighbours {
             own,
             period_s,
             stale_after: stale_after_periods,
+            drop_after: drop_after_periods.max(stale_after_periods),
             inbox,
             outbox,
             slots,
@@ -303,22 +326,28 @@ impl Neighbours {
                 Self::take(s, m);
             }
             let age = s.latest.map(|m| k.saturating_sub(m.k));
-            let stale = match age {
-                Some(a) => a > self.stale_after,
-                None => true,
+            let (stale, dropped) = match age {
+                Some(a) => (a > self.stale_after, a > self.drop_after),
+                None => (true, true),
             };
-            changed |= stale != s.stale;
-            match (stale, s.latest, age) {
-                (false, Some(m), Some(a)) => {
-                    s.counts.max_age_periods = s.counts.max_age_periods.max(a);
+            changed |= stale != s.stale || dropped != s.dropped;
+            if let (false, Some(a)) = (stale, age) {
+                s.counts.max_age_periods = s.counts.max_age_periods.max(a);
+            }
+            if stale {
+                s.counts.stale_periods += 1;
+            }
+            match (dropped, s.latest) {
+                (false, Some(m)) => {
                     meas[s.j].omega_n = m.omega_n;
                     meas[s.j].v_n = m.v_n;
                 }
                 _ => {
                     present &= !(1u64 << s.j);
-                    s.counts.stale_periods += 1;
+                    s.counts.dropped_periods += 1;
                 }
             }
+            s.next = (stale, dropped);
         }
         if changed {
             self.record_changes(t_s, present);
@@ -327,23 +356,31 @@ impl Neighbours {
     }
 
     fn record_changes(&mut self, t_s: f64, present: u64) {
-        let mask = self.stale_mask(present);
-        let a1 = self.assumption1.get(mask).copied().unwrap_or(false);
+        let a1 = self
+            .assumption1
+            .get(self.dropped_mask(present))
+            .copied()
+            .unwrap_or(false);
         for s in self.slots.iter_mut() {
-            let stale = present & (1u64 << s.j) == 0;
-            if stale == s.stale {
+            let (stale, dropped) = s.next;
+            if (stale, dropped) == (s.stale, s.dropped) {
                 continue;
             }
-            s.stale = stale;
-            if stale {
+            if stale && !s.stale {
                 s.counts.stale_events += 1;
-            } else {
+            }
+            if !stale && s.stale {
                 s.counts.fresh_events += 1;
             }
+            if dropped && !s.dropped {
+                s.counts.dropped_events += 1;
+            }
+            (s.stale, s.dropped) = (stale, dropped);
             let ev = NeighbourEvent {
                 t_s,
                 dg: s.j + 1,
                 stale,
+                dropped,
                 last_msg_t_s: s.latest.map_or(f64::NAN, |m| m.t_s),
                 assumption1: a1,
             };
@@ -353,7 +390,8 @@ impl Neighbours {
         }
     }
 
-    fn stale_mask(&self, present: u64) -> usize {
+    /// The slots whose bit is clear in `present`, as a mask over slots. O(degree).
+    fn dropped_mask(&self, present: u64) -> usize {
         self.slots
             .iter()
             .enumerate()
@@ -361,15 +399,15 @@ impl Neighbours {
             .fold(0, |m, (b, _)| m | (1 << b))
     }
 
-    /// Whether Assumption 1 holds with this agent's stale in-edges removed. O(degree).
+    /// Whether Assumption 1 holds with this agent's dropped in-edges removed. O(degree).
     pub fn assumption1_holds(&self) -> bool {
         let present = self
             .slots
             .iter()
-            .filter(|s| s.stale)
+            .filter(|s| s.dropped)
             .fold(ALL_NEIGHBOURS, |p, s| p & !(1u64 << s.j));
         self.assumption1
-            .get(self.stale_mask(present))
+            .get(self.dropped_mask(present))
             .copied()
             .unwrap_or(false)
     }
@@ -378,6 +416,7 @@ impl Neighbours {
     pub fn report(&self) -> NeighbourReport {
         NeighbourReport {
             stale_after_periods: self.stale_after,
+            drop_after_periods: self.drop_after,
             neighbours: self
                 .slots
                 .iter()

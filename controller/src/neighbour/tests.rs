@@ -23,7 +23,7 @@ fn agent(own: usize, faults: &str) -> (Neighbours, InboxTx, OutboxRx) {
             v
         })
         .collect();
-    let n = Neighbours::new(&g, own, H, 2, ex.inbox_rx, ex.outbox, &faults).unwrap();
+    let n = Neighbours::new(&g, own, H, 2, 5, ex.inbox_rx, ex.outbox, &faults).unwrap();
     (n, ex.inbox_tx, ex.outbox_rx)
 }
 
@@ -57,18 +57,26 @@ fn ages_staleness_and_the_mask() {
     let p = nb.fill(4.0 * H, &mut meas);
     assert_eq!(p & 0b1010, 0b1010);
     assert_eq!((meas[1].omega_n, meas[3].v_n), (301.0, 343.0));
-    // dg2 falls silent after k = 4; dg4 goes on. Stale on the third period without news.
-    let mut seen = None;
+    // dg2 falls silent after k = 4; dg4 goes on. Stale on the third period without news
+    // (its value held: still in ξ), dropped on the sixth.
+    let mut dropped_at = None;
     for k in 5..20 {
         tx.deliver(msg(3, k));
         nb.drain();
         let p = nb.fill(k as f64 * H, &mut meas);
         assert_ne!(p & 0b1000, 0);
-        if p & 0b10 == 0 && seen.is_none() {
-            seen = Some(k);
+        if p & 0b10 == 0 && dropped_at.is_none() {
+            dropped_at = Some(k);
+        }
+        if k < 10 {
+            assert_eq!(meas[1].omega_n, 301.0, "held");
         }
     }
-    assert_eq!(seen, Some(7), "4 + 2 periods held, stale on the third");
+    assert_eq!(
+        dropped_at,
+        Some(10),
+        "4 + 5 periods held, dropped on the sixth"
+    );
     // dg2 back.
     tx.deliver(msg(1, 20));
     tx.deliver(msg(3, 20));
@@ -78,12 +86,18 @@ fn ages_staleness_and_the_mask() {
     assert_eq!(r.foreign, 1);
     let dg2 = r.neighbours.iter().find(|(d, ..)| *d == 2).unwrap().1;
     assert_eq!(dg2.not_newer, 1);
-    assert_eq!((dg2.stale_events, dg2.fresh_events), (1, 2));
+    assert_eq!(
+        (dg2.stale_events, dg2.fresh_events, dg2.dropped_events),
+        (1, 2, 1)
+    );
     assert_eq!(dg2.stale_periods, 1 + 13);
+    assert_eq!(dg2.dropped_periods, 1 + 10);
     let dg2_events: Vec<_> = r.events.iter().filter(|e| e.dg == 2).collect();
-    assert_eq!(dg2_events.len(), 3);
-    assert!(dg2_events[1].stale && dg2_events[1].t_s == 7.0 * H);
+    // fresh (first message), stale at 7, dropped at 10, fresh at 20.
+    assert_eq!(dg2_events.len(), 4);
+    assert!(dg2_events[1].stale && !dg2_events[1].dropped && dg2_events[1].t_s == 7.0 * H);
     assert_eq!(dg2_events[1].last_msg_t_s, 4.0 * H);
+    assert!(dg2_events[2].dropped && dg2_events[2].t_s == 10.0 * H);
     assert!(dg2_events.iter().all(|e| e.assumption1));
     assert!(nb.assumption1_holds());
 }
@@ -101,12 +115,16 @@ fn cut_and_delay_on_one_link_only() {
         if k >= 2 {
             assert_ne!(p & 0b1000, 0, "k {k}");
         }
-        // dg2's messages 5..9 are cut: stale from k = 5 + 2 = 7 until k = 10.
-        assert_eq!(p & 0b10 == 0, (7..10).contains(&k), "k {k}");
+        // dg2's messages 5..9 are cut: stale (held, still in ξ) from k = 7 until k = 10.
+        assert_ne!(p & 0b10, 0, "k {k}");
     }
     let r = nb.report();
     let c = |d: usize| r.neighbours.iter().find(|(x, ..)| *x == d).unwrap().1;
     assert_eq!(c(2).fault_cut, 5);
+    assert_eq!(
+        (c(2).stale_events, c(2).stale_periods, c(2).dropped_events),
+        (1, 3, 0)
+    );
     assert_eq!(c(4).max_age_periods, 2);
 }
 
@@ -115,7 +133,7 @@ fn a_fault_on_a_link_the_graph_lacks_is_refused() {
     let g = Graph::new(&crate::paper::graph()).unwrap();
     let ex = exchange();
     let f = parse_link_faults("link=dg3>dg1:loss=0.1").unwrap()[0].fault;
-    let e = Neighbours::new(&g, 0, H, 2, ex.inbox_rx, ex.outbox, &[(2, f)]).unwrap_err();
+    let e = Neighbours::new(&g, 0, H, 2, 5, ex.inbox_rx, ex.outbox, &[(2, f)]).unwrap_err();
     assert_eq!(
         e.to_string(),
         "fault on dg3 → dg1: dg1 does not listen to dg3 in the graph"
