@@ -43,6 +43,14 @@ enum Command {
 /// Runs the command and maps how it ended to the exit codes of [`resync::exit`].
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Zenoh reads its runtime sizes once, from the environment: set them while this process
+    // still has one thread (only the command that opens Zenoh sessions needs them).
+    if let Command::Bench(resync::bench::BenchArgs {
+        what: resync::bench::BenchWhat::Mesh(_),
+    }) = &cli.command
+    {
+        resync_mesh::runtime::limit_threads();
+    }
     let ok = |r: anyhow::Result<()>| r.map(|()| Status::Ok);
     let result = match cli.command {
         Command::Sim(a) => resync::cmd::sim::run(&a),

@@ -1,7 +1,8 @@
-//! `resync bench jitter` and `resync bench rtt` write well-formed results. Behaviour only: the
-//! keys are there and the numbers finite; no timing is asserted (benchmarks, not tests).
+//! `resync bench jitter`, `resync bench rtt` and `resync bench mesh` write well-formed results.
+//! Behaviour only: the keys are there and the numbers finite; no timing is asserted
+//! (benchmarks, not tests).
 //!
-//! The two benches spin SCHED_FIFO threads on the same core at the same priority; run
+//! The benches spin SCHED_FIFO threads on the same core at the same priority; run
 //! concurrently they would starve each other (FIFO does not preempt within a priority): each
 //! holds `one_at_a_time`.
 use resync_tests::one_at_a_time;
@@ -103,4 +104,50 @@ fn bench_rtt_writes_rtt_json() {
     }
     finite(&j, "ratio_p99");
     assert!(dir.path().join("rtt.png").exists());
+}
+
+#[test]
+fn bench_mesh_writes_both_series() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_resync"))
+        .args([
+            "bench",
+            "mesh",
+            "--seconds",
+            "1",
+            "--rate-hz",
+            "1000",
+            "--out",
+        ])
+        .arg(dir.path())
+        .env_remove("ZENOH_RUNTIME")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.path().join("bench-mesh.json")).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for side in ["zenoh", "udp"] {
+        assert!(finite(&j, &format!("{side}.sent")) > 0.0, "{side}");
+        assert!(finite(&j, &format!("{side}.received")) > 0.0, "{side}");
+        assert!(
+            finite(&j, &format!("{side}.latency.samples")) > 0.0,
+            "{side}"
+        );
+        for k in ["p50_us", "p99_us", "max_us"] {
+            finite(&j, &format!("{side}.latency.{k}"));
+        }
+    }
+    // The mesh's own counters: what A published, B received on A's key.
+    assert!(finite(&j, "mesh.a.published") > 0.0);
+    assert!(finite(&j, "mesh.b.received.resync/bench-mesh/a/state.delivered") > 0.0);
+    // The runtime the binary set for Zenoh, and its threads counted.
+    assert!(j["zenoh_runtime"]
+        .as_str()
+        .is_some_and(|s| s.contains("handover")));
+    assert!(j["zenoh_threads"]["app"].as_u64().is_some_and(|n| n >= 1));
 }

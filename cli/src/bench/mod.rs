@@ -1,6 +1,7 @@
-//! `resync bench jitter` and `resync bench rtt`: timing benchmarks of the real loop, each beside
-//! a baseline run in the same invocation (the machine is shared and noisy; only ratios taken
-//! minutes apart on the same host mean anything). See `docs/timing.md` for the method.
+//! `resync bench jitter`, `resync bench rtt` and `resync bench mesh`: timing benchmarks of the
+//! real loop, each beside a baseline run in the same invocation (the machine is shared and
+//! noisy; only ratios taken minutes apart on the same host mean anything). See
+//! `docs/timing.md` for the method.
 //!
 //! - **jitter**: the executor of `resync run` ([`controller::executor::spawn_rt`],
 //!   [`controller::executor::Executor`] in periodic mode, the same real-time requests) driving
@@ -20,8 +21,12 @@
 //!   again answering after the advance ([`op5650_emu::Reply::AfterStep`], the plant's
 //!   compute inside the round trip); beside a bare UDP ping-pong of the same datagram sizes,
 //!   paced the same way on the same cores, as the baseline.
+//! - **mesh**: the neighbour exchange of the distributed controller, one way from agent A's
+//!   cycle to agent B's, through `resync-mesh` (Zenoh peers on loopback TCP) beside a bare UDP
+//!   datagram sent and polled the same way (`docs/distributed.md`).
 //!
-//! Results go to `DIR/jitter.json` / `DIR/rtt.json` and PNG histograms (log-scale counts).
+//! Results go to `DIR/jitter.json` / `DIR/rtt.json` and PNG histograms (log-scale counts), and
+//! `DIR/bench-mesh.json`.
 //! This module is a measurement tool: it allocates and prints freely outside the timed loops;
 //! inside them it does what the firmware does and nothing more (the probe adds a few clock
 //! reads and relaxed stores per frame).
@@ -29,12 +34,16 @@
 //! One concept a module: `stats` (percentiles, histograms, sample buffers), `machine` (load
 //! average and machine facts), `load` (the CPU load generator), `cyclictest` (install, run,
 //! parse), `probe` (the RTT probe transport), `sil` (one probed SIL run), `jitter`, `pingpong`
-//! (the rtt baseline), `rtt` and `plot` (histogram panels); here, the command-line arguments.
+//! (the rtt baseline), `rtt` and `plot` (histogram panels), `meshrow` (the mesh bench's two
+//! paths), `meshblock` (one block of it) and `mesh`; here, the command-line arguments.
 
 mod cyclictest;
 mod jitter;
 mod load;
 mod machine;
+mod mesh;
+mod meshblock;
+mod meshrow;
 mod pingpong;
 mod plot;
 mod probe;
@@ -45,6 +54,7 @@ pub mod tolerance;
 
 pub use cyclictest::parse_cyclictest_json;
 pub use jitter::jitter;
+pub use mesh::mesh;
 pub use rtt::rtt;
 pub use stats::Percentiles;
 
@@ -66,6 +76,9 @@ pub enum BenchWhat {
     /// The law's tolerance map: delay × loss × jitter through the deterministic actuation link,
     /// heat maps of freq_dev_max and the worst v_od excursion, delay-aware and earlier law
     Tolerance(tolerance::ToleranceArgs),
+    /// The distributed controller's neighbour exchange, one way between two agents' cycles:
+    /// over Zenoh (resync-mesh) beside bare UDP
+    Mesh(MeshArgs),
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -135,6 +148,29 @@ pub struct RttArgs {
     pub out: PathBuf,
 }
 
+#[derive(clap::Args, Clone, Debug)]
+pub struct MeshArgs {
+    /// Messages a second, A to B (one each period of A's cycle).
+    #[arg(long, default_value_t = 1000.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
+    pub rate_hz: f64,
+    /// Measured length of each row (Zenoh, UDP), s, run in blocks of --block-s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
+    pub seconds: f64,
+    /// Length of a block, s: the two rows run interleaved, a block of each in turn, so a change
+    /// of load on a shared machine hits both alike.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true, value_parser = crate::cmd::sim::positive)]
+    pub block_s: f64,
+    /// A's core (B, the receiving cycle, runs on another one).
+    #[arg(long, default_value_t = 0)]
+    pub cpu: usize,
+    /// SCHED_FIFO priority of A's cycle (0 = SCHED_OTHER); B's polling cycle, Zenoh's threads
+    /// and the senders are SCHED_OTHER.
+    #[arg(long, default_value_t = 80)]
+    pub priority: u8,
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+}
+
 /// Refuses a CPU index this process cannot run on (a result labelled CPU 7 measured on CPU 0
 /// would mislead).
 fn check_cpu(option: &str, cpu: usize) -> anyhow::Result<()> {
@@ -158,12 +194,14 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<crate::exit::Status> {
             }
         }
         BenchWhat::Rtt(r) => check_cpu("--cpu", r.cpu)?,
+        BenchWhat::Mesh(m) => check_cpu("--cpu", m.cpu)?,
         BenchWhat::Tolerance(_) => {}
     }
     controller::rtsys::install_shutdown_signals()?;
     match &a.what {
         BenchWhat::Jitter(j) => jitter(j),
         BenchWhat::Rtt(r) => rtt(r),
+        BenchWhat::Mesh(m) => mesh(m),
         BenchWhat::Tolerance(t) => tolerance::run(t),
     }?;
     Ok(
