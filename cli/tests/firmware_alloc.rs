@@ -8,7 +8,7 @@ mod common;
 use common::{agent_cycle, paper_cycle, run_cycle};
 use controller::firmware::AgentRole;
 use controller::graph::Graph;
-use controller::neighbour::{exchange, InboxTx, Neighbours, StateMsg};
+use controller::neighbour::{exchange, AgeBounds, InboxTx, Neighbours, StateMsg};
 use hil_bridge::link::{LinkStats, Received, SendOutcome, Transport};
 use hil_bridge::wire::{Format, Header};
 use plant_model::attack::Attack;
@@ -251,8 +251,19 @@ fn an_agents_cycle_allocates_nothing() {
     plant.measure(&mut meas);
     let ex = exchange();
     let graph = Graph::new(&s.graph).unwrap();
-    let neighbours =
-        Neighbours::new(&graph, 1, s.period_s(), 2, 50, ex.inbox_rx, ex.outbox, &[]).unwrap();
+    let neighbours = Neighbours::new(
+        &graph,
+        1,
+        AgeBounds {
+            period_s: s.period_s(),
+            stale_after_periods: 2,
+            drop_after_periods: 50,
+        },
+        ex.inbox_rx,
+        ex.outbox,
+        &[],
+    )
+    .unwrap();
     let transport = AgentTransport {
         inner: PlantTransport {
             plant,

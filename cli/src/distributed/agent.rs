@@ -12,7 +12,7 @@ use crate::report;
 use anyhow::Context;
 use controller::firmware::{AgentRole, Clocking};
 use controller::graph::Graph;
-use controller::neighbour::{exchange, Neighbours};
+use controller::neighbour::{exchange, AgeBounds, Neighbours};
 use hil_bridge::link::LinkConfig;
 use hil_bridge::signals::SignalMaps;
 use hil_bridge::wire::Format;
@@ -101,9 +101,11 @@ pub fn run_agent(
     let neighbours = Neighbours::new(
         &graph,
         i,
-        s.period_s(),
-        d.stale_after_periods,
-        d.drop_after_periods,
+        AgeBounds {
+            period_s: s.period_s(),
+            stale_after_periods: d.stale_after_periods,
+            drop_after_periods: d.drop_after_periods,
+        },
         ex.inbox_rx,
         ex.outbox,
         &loaded.faults_into(i),

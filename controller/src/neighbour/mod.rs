@@ -146,6 +146,17 @@ pub struct NeighbourReport {
     pub events_not_kept: u64,
 }
 
+/// How ages are counted and judged (module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AgeBounds {
+    /// The control period, s (ages are counted in its periods of plant time).
+    pub period_s: f64,
+    /// Stale (reported, the last value held) past this age.
+    pub stale_after_periods: u64,
+    /// Dropped from ξ_i past this age (at least `stale_after_periods`).
+    pub drop_after_periods: u64,
+}
+
 /// A configuration [`Neighbours::new`] refuses.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum NeighbourError {
@@ -176,9 +187,7 @@ impl Neighbours {
     pub fn new(
         graph: &Graph,
         own: usize,
-        period_s: f64,
-        stale_after_periods: u64,
-        drop_after_periods: u64,
+        ages: AgeBounds,
         inbox: Receiver<StateMsg>,
         outbox: Outbox,
         faults: &[(usize, LinkFault)],
@@ -227,9 +236,9 @@ impl Neighbours {
             .collect();
         Ok(Neighbours {
             own,
-            period_s,
-            stale_after: stale_after_periods,
-            drop_after: drop_after_periods.max(stale_after_periods),
+            period_s: ages.period_s,
+            stale_after: ages.stale_after_periods,
+            drop_after: ages.drop_after_periods.max(ages.stale_after_periods),
             inbox,
             outbox,
             slots,

@@ -3,6 +3,11 @@ use super::*;
 use crate::graph::Graph;
 
 const H: f64 = 1e-3;
+const AGES: AgeBounds = AgeBounds {
+    period_s: H,
+    stale_after_periods: 2,
+    drop_after_periods: 5,
+};
 
 fn agent(own: usize, faults: &str) -> (Neighbours, InboxTx, OutboxRx) {
     let g = Graph::new(&crate::paper::graph()).unwrap();
@@ -23,7 +28,7 @@ fn agent(own: usize, faults: &str) -> (Neighbours, InboxTx, OutboxRx) {
             v
         })
         .collect();
-    let n = Neighbours::new(&g, own, H, 2, 5, ex.inbox_rx, ex.outbox, &faults).unwrap();
+    let n = Neighbours::new(&g, own, AGES, ex.inbox_rx, ex.outbox, &faults).unwrap();
     (n, ex.inbox_tx, ex.outbox_rx)
 }
 
@@ -133,7 +138,7 @@ fn a_fault_on_a_link_the_graph_lacks_is_refused() {
     let g = Graph::new(&crate::paper::graph()).unwrap();
     let ex = exchange();
     let f = parse_link_faults("link=dg3>dg1:loss=0.1").unwrap()[0].fault;
-    let e = Neighbours::new(&g, 0, H, 2, 5, ex.inbox_rx, ex.outbox, &[(2, f)]).unwrap_err();
+    let e = Neighbours::new(&g, 0, AGES, ex.inbox_rx, ex.outbox, &[(2, f)]).unwrap_err();
     assert_eq!(
         e.to_string(),
         "fault on dg3 → dg1: dg1 does not listen to dg3 in the graph"
