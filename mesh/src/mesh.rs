@@ -125,8 +125,8 @@ impl Mesh {
     }
 
     /// Whether some subscriber (a neighbour's, over a link that is up) matches this agent's
-    /// key now: the neighbours have connected and declared their interest. A remote query,
-    /// answered from the session's routing tables; not for the RT thread.
+    /// key now: the neighbours have connected and declared their interest. Answered from the
+    /// session's routing tables (no round trip), under Zenoh's locks: not for the RT thread.
     pub fn matched(&self) -> bool {
         self.publisher
             .matching_status()
@@ -174,6 +174,7 @@ impl Mesh {
         for s in self.subscribers.drain(..) {
             let _ = s.undeclare().wait();
         }
+        // Closing ends the links and leaves what is still declared (the publisher) inert.
         let _ = self.session.close().wait();
     }
 }
