@@ -19,8 +19,9 @@ use hil_bridge::wire::Format;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// The line an agent prints on stdout once its link is bound and its mesh open (what
-/// `resync sil --distributed` waits for before the plant's clock starts).
+/// The line an agent prints on stdout once its mesh is open, just before its link is bound
+/// (what `resync sil --distributed` waits for before the plant's clock starts; a frame that
+/// comes before the bind is lost, and the next one taken).
 pub const READY_LINE: &str = "ready";
 
 #[derive(clap::Args, Clone, Debug)]

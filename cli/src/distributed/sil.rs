@@ -4,7 +4,7 @@
 //! for them, and merges their outputs into the usual `timeseries.csv`, `summary.json` (with an
 //! `agents` list) and plots.
 //!
-//! Order: in realtime the agents start first and say `ready` (bound, mesh open) before the
+//! Order: in realtime the agents start first and say `ready` (mesh open) before the
 //! twin's clock starts, so the plant's first periods are controlled; in lockstep the twin is
 //! up first and waits for every agent. `--kill-agent dg2@8..12` (plug and play) sends SIGKILL
 //! to dg2's agent 8 s after the twin started and starts a new one at 12 s, whose files go to
