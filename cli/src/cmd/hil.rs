@@ -447,7 +447,7 @@ pub(crate) fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 /// `resync sil`.
 pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     if a.distributed {
-        return sil_distributed(a);
+        return crate::distributed::sil::command(a);
     }
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
@@ -497,66 +497,6 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
         outln!("timing: {t}")?;
     }
     Ok(Status::of(&result.summary))
-}
-
-/// `resync sil --distributed` (`crate::distributed::sil`), once, or once per law with
-/// `--compare`.
-fn sil_distributed(a: &SilArgs) -> anyhow::Result<Status> {
-    controller::rtsys::install_shutdown_signals()?;
-    let out = a.scenario.out.clone();
-    if !a.compare {
-        let r = sil_distributed_one(a, &a.scenario, &out)?;
-        return Ok(Status::of(&r.summary));
-    }
-    report::prepare_out_dir(&out)?;
-    let mut status = Status::Ok;
-    let mut series = Vec::new();
-    for law in [
-        crate::cmd::sim::LawArg::Conventional,
-        crate::cmd::sim::LawArg::Resilient,
-    ] {
-        let mut sc = a.scenario.clone();
-        sc.law = Some(law);
-        let dir = out.join(format!("{law:?}").to_lowercase());
-        let r = sil_distributed_one(a, &sc, &dir)?;
-        status = status.worst(Status::of(&r.summary));
-        if r.summary.interrupted {
-            return Ok(status);
-        }
-        series.push(r.series);
-    }
-    if !a.no_plots {
-        let path = out.join("compare.png");
-        crate::plot::plot_compare(&path, &series[0], &series[1])
-            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
-        outln!("wrote {}", path.display())?;
-    }
-    Ok(status)
-}
-
-fn sil_distributed_one(
-    a: &SilArgs,
-    scenario: &crate::cmd::sim::ScenarioArgs,
-    out: &Path,
-) -> anyhow::Result<RunResult> {
-    let run = crate::distributed::sil::DistributedRun {
-        scenario,
-        mode: a.mode,
-        faults: a.faults.clone(),
-        kills: a.kill_agent.clone(),
-        exe: std::env::current_exe().context("the path of the resync binary")?,
-    };
-    let result = crate::distributed::sil::run(&run, out)?;
-    if !a.no_plots {
-        let label = format!(
-            "SIL distributed {:?}: {} law, {} attack",
-            a.mode, result.summary.law, result.summary.attack
-        );
-        crate::plot::plot_run(out, &label, &result.series)
-            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
-    }
-    crate::cmd::sim::print_summary(out, &result.summary)?;
-    Ok(result)
 }
 
 /// The SIL run itself (for the binary and the tests): `op5650-emu` in a thread pinned to CPU 1,

@@ -13,8 +13,9 @@
 
 use super::config::{agent_dir, AgentAddrs, AgentMode, Deployment};
 use super::merge;
-use crate::cmd::hil::{EmuThread, RunResult, SilMode};
+use crate::cmd::hil::{EmuThread, RunResult, SilArgs, SilMode};
 use crate::cmd::sim::ScenarioArgs;
+use crate::exit::Status;
 use crate::report::{self, Summary};
 use anyhow::{bail, Context};
 use hil_bridge::link::LinkConfig;
@@ -318,6 +319,66 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         }
     }
     Ok(RunResult { summary, series })
+}
+
+/// `resync sil --distributed` (the command), once, or once per law with
+/// `--compare`.
+pub fn command(a: &SilArgs) -> anyhow::Result<Status> {
+    controller::rtsys::install_shutdown_signals()?;
+    let out = a.scenario.out.clone();
+    if !a.compare {
+        let r = run_one(a, &a.scenario, &out)?;
+        return Ok(Status::of(&r.summary));
+    }
+    report::prepare_out_dir(&out)?;
+    let mut status = Status::Ok;
+    let mut series = Vec::new();
+    for law in [
+        crate::cmd::sim::LawArg::Conventional,
+        crate::cmd::sim::LawArg::Resilient,
+    ] {
+        let mut sc = a.scenario.clone();
+        sc.law = Some(law);
+        let dir = out.join(format!("{law:?}").to_lowercase());
+        let r = run_one(a, &sc, &dir)?;
+        status = status.worst(Status::of(&r.summary));
+        if r.summary.interrupted {
+            return Ok(status);
+        }
+        series.push(r.series);
+    }
+    if !a.no_plots {
+        let path = out.join("compare.png");
+        crate::plot::plot_compare(&path, &series[0], &series[1])
+            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+        outln!("wrote {}", path.display())?;
+    }
+    Ok(status)
+}
+
+fn run_one(
+    a: &SilArgs,
+    scenario: &crate::cmd::sim::ScenarioArgs,
+    out: &Path,
+) -> anyhow::Result<RunResult> {
+    let request = DistributedRun {
+        scenario,
+        mode: a.mode,
+        faults: a.faults.clone(),
+        kills: a.kill_agent.clone(),
+        exe: std::env::current_exe().context("the path of the resync binary")?,
+    };
+    let result = run(&request, out)?;
+    if !a.no_plots {
+        let label = format!(
+            "SIL distributed {:?}: {} law, {} attack",
+            a.mode, result.summary.law, result.summary.attack
+        );
+        crate::plot::plot_run(out, &label, &result.series)
+            .map_err(|e| anyhow::anyhow!("plots: {e}"))?;
+    }
+    crate::cmd::sim::print_summary(out, &result.summary)?;
+    Ok(result)
 }
 
 /// Waits for every agent; carries out the kill plans; in lockstep stops the rest when one
