@@ -140,6 +140,10 @@ pub struct FirmwareCycle<L: Transport = Link> {
     first: usize,
     /// A distributed agent: its neighbours (`None`: the centralised controller).
     agent: Option<Neighbours>,
+    /// The agent's last published state (k, t_s, ω_n, V_n), published again on a lockstep
+    /// timeout: a message the middleware dropped would otherwise leave a neighbour waiting for
+    /// ever, as a lost frame would the plant without [`Clocking::OnFrame`]'s resend.
+    last_state: Option<(u64, f64, f64, f64)>,
     seq: u32,
     /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
     /// the last `sent` numbers.
@@ -249,6 +253,7 @@ impl<L: Transport> FirmwareCycle<L> {
             n,
             first,
             agent,
+            last_state: None,
             seq: 0,
             sent: 0,
             last_mode: mode::SYNC,
@@ -345,7 +350,17 @@ impl<L: Transport> FirmwareCycle<L> {
             return;
         }
         let m = self.plant.dg[0].read(&self.rx);
-        nb.publish(nb.period_of(t_s), t_s, m.omega_n, m.v_n);
+        let k = nb.period_of(t_s);
+        nb.publish(k, t_s, m.omega_n, m.v_n);
+        self.last_state = Some((k, t_s, m.omega_n, m.v_n));
+    }
+
+    /// Lockstep agent, on a timeout: its last state once more (neighbours refuse it as not
+    /// newer if they had it). O(1).
+    fn republish(&self) {
+        if let (Some(nb), Some((k, t_s, w, v))) = (self.agent.as_ref(), self.last_state) {
+            nb.publish(k, t_s, w, v);
+        }
     }
 
     /// Lockstep agent: a plant frame is here but a neighbour's message of its period is not
@@ -511,6 +526,11 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         let start = *self.start.get_or_insert(tick.deadline);
         self.counts.cycles += 1;
         self.heartbeat.beat();
+        let lockstep_timeout = self.clocking == (Clocking::OnFrame { resend: true })
+            && tick.trigger == Trigger::Timeout;
+        if lockstep_timeout {
+            self.republish();
+        }
         if self.awaiting_neighbours() {
             // Lockstep: the plant waits for us, we for a neighbour (not a silent link).
             self.counts.neighbour_waits += 1;
