@@ -74,17 +74,32 @@ pub fn spawn_emulator(
 ///
 /// Panics if the child exits (closes stderr) before that line.
 pub fn wait_listening(child: &mut Child) -> SocketAddr {
+    let addrs = wait_listening_all(child);
+    assert_eq!(addrs.len(), 1, "one link expected, got {addrs:?}");
+    addrs[0]
+}
+
+/// As [`wait_listening`], for every link: one address, or (`--dg-link`) one per DG in DG
+/// order.
+pub fn wait_listening_all(child: &mut Child) -> Vec<SocketAddr> {
     let mut err = BufReader::new(child.stderr.take().expect("the emulator's stderr is piped"));
     let mut line = String::new();
-    let addr = loop {
+    let parse = |a: &serde_json::Value| -> SocketAddr {
+        let a = a
+            .as_str()
+            .unwrap_or_else(|| panic!("listening address {a}"));
+        a.parse()
+            .unwrap_or_else(|e| panic!("listening address {a:?}: {e}"))
+    };
+    let addrs = loop {
         line.clear();
         let n = err.read_line(&mut line).expect("reading op5650-emu stderr");
         assert!(n > 0, "op5650-emu exited before binding");
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(line.trim()) {
-            if let Some(a) = v.get("listening").and_then(|a| a.as_str()) {
-                break a
-                    .parse()
-                    .unwrap_or_else(|e| panic!("listening address {a:?}: {e}"));
+            match v.get("listening") {
+                Some(serde_json::Value::Array(list)) => break list.iter().map(parse).collect(),
+                Some(a) => break vec![parse(a)],
+                None => {}
             }
         }
     };
@@ -95,5 +110,5 @@ pub fn wait_listening(child: &mut Child) -> SocketAddr {
             eprintln!("op5650-emu stderr: {rest}");
         }
     });
-    addr
+    addrs
 }

@@ -1,13 +1,14 @@
 //! `op5650-emu`: the software OP5650 (see `op5650_emu` and `docs/emulator.md`).
 //!
 //! ```text
-//! op5650-emu --bind ADDR --remote ADDR [--format opal-asyncip] [--rate-hz 1000]
+//! op5650-emu (--bind ADDR --remote ADDR | --dg-link LOCAL=REMOTE …) [--format opal-asyncip] [--rate-hz 1000]
 //!            [--mode realtime|lockstep] [--reply after-step|on-receipt] [--paced-controller]
 //!            [--spin-us 50] [--attack none|table1|exp-only] [--plant paper|ieee34|FILE]
 //!            [--duration S] [--watchdog-ms 50] [--idle-exit-s 5] [--dev-id 0]
 //! ```
 //!
-//! Prints `{"listening": "ADDR"}` on stderr once bound, and the JSON report on stdout when it
+//! Prints `{"listening": "ADDR"}` on stderr once bound (with `--dg-link`: `{"listening":
+//! ["ADDR", …]}`, one per DG), and the JSON report on stdout when it
 //! ends (duration done, lockstep idle, or SIGINT/SIGTERM). Exit status: 0 after a clean end,
 //! 1 if the plant diverged, 2 for a configuration error.
 
@@ -45,11 +46,17 @@ fn stop_on_signals() -> std::io::Result<Arc<AtomicBool>> {
 )]
 struct Args {
     /// Local address to bind (port 0 picks one; printed on stderr).
-    #[arg(long)]
-    bind: SocketAddr,
+    #[arg(long, required_unless_present = "dg_link", conflicts_with = "dg_link")]
+    bind: Option<SocketAddr>,
     /// The controller's address (frames go there; only frames from there are accepted).
-    #[arg(long)]
-    remote: SocketAddr,
+    #[arg(long, required_unless_present = "dg_link", conflicts_with = "dg_link")]
+    remote: Option<SocketAddr>,
+    /// One link per DG, for a distributed controller (`resync agent` per DG): given once per
+    /// DG of the plant, in DG order, `LOCAL=REMOTE` (bind LOCAL, the DG's agent at REMOTE).
+    /// Link i carries DG i + 1 alone with the 1-DG default maps and `dev_id` = i + 1
+    /// (`EmuConfig::per_dg_links`). Instead of --bind/--remote.
+    #[arg(long, value_name = "LOCAL=REMOTE", value_parser = dg_link)]
+    dg_link: Vec<(SocketAddr, SocketAddr)>,
     /// Wire format: opal-asyncip, villas-binary, raw, raw-f32-le, raw-f32-be, raw-f64-le,
     /// raw-f64-be.
     #[arg(long, default_value = "opal-asyncip")]
@@ -108,6 +115,19 @@ struct Args {
     signals: Option<PathBuf>,
 }
 
+/// `LOCAL=REMOTE` of `--dg-link`.
+fn dg_link(v: &str) -> Result<(SocketAddr, SocketAddr), String> {
+    let (l, r) = v
+        .split_once('=')
+        .ok_or_else(|| format!("{v:?}: expected LOCAL=REMOTE (two socket addresses)"))?;
+    let addr = |a: &str| {
+        a.trim()
+            .parse::<SocketAddr>()
+            .map_err(|e| format!("{a:?}: {e}"))
+    };
+    Ok((addr(l)?, addr(r)?))
+}
+
 /// The `[signals]` table of `path` (other tables are the controller's and ignored), refused
 /// with its key (`signals.plant_to_controller[4]: …`) as the controller refuses it.
 fn signal_maps(path: &std::path::Path, format: &Format) -> Result<SignalMaps, String> {
@@ -148,9 +168,23 @@ fn config(a: &Args) -> Result<EmuConfig, String> {
     if !(a.rate_hz.is_finite() && a.rate_hz > 0.0) {
         return Err(format!("--rate-hz {}: must be positive", a.rate_hz));
     }
-    let mut link = LinkConfig::new(a.bind, a.remote, a.format);
-    link.rcvbuf = a.rcvbuf;
-    link.dscp = a.dscp;
+    let with_options = |local, remote| {
+        let mut link = LinkConfig::new(local, remote, a.format);
+        link.rcvbuf = a.rcvbuf;
+        link.dscp = a.dscp;
+        link
+    };
+    let per_dg: Vec<LinkConfig> = a.dg_link.iter().map(|&(l, r)| with_options(l, r)).collect();
+    let link = match (a.bind, a.remote, per_dg.first()) {
+        (Some(b), Some(r), _) => with_options(b, r),
+        (_, _, Some(first)) => first.clone(),
+        _ => return Err("--bind and --remote, or --dg-link, are required".into()),
+    };
+    if !per_dg.is_empty() && a.signals.is_some() {
+        return Err(
+            "--signals: not with --dg-link (each DG's link uses the 1-DG default maps)".into(),
+        );
+    }
     let maps = a
         .signals
         .as_deref()
@@ -173,6 +207,9 @@ fn config(a: &Args) -> Result<EmuConfig, String> {
     cfg.watchdog_after_s = a.watchdog_ms * 1e-3;
     cfg.idle_exit_s = a.idle_exit_s;
     cfg.dev_id = a.dev_id;
+    if !per_dg.is_empty() {
+        cfg.per_dg_links = Some(per_dg);
+    }
     Ok(cfg)
 }
 
@@ -199,7 +236,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if let Some(addr) = emu.local_addr() {
+    if cfg.per_dg_links.is_some() {
+        let addrs: Vec<String> = emu
+            .local_addrs()
+            .iter()
+            .map(|a| a.map_or_else(|| "?".into(), |a| a.to_string()))
+            .collect();
+        eprintln!("{}", serde_json::json!({ "listening": addrs }));
+    } else if let Some(addr) = emu.local_addr() {
         eprintln!("{}", serde_json::json!({ "listening": addr.to_string() }));
     }
     let report = emu.run(&stop);

@@ -230,3 +230,71 @@ controller_to_plant = ["mode", "dg4.u_v", "dg4.u_f", "dg3.u_f", "dg3.u_v", "dg2.
         "{err}"
     );
 }
+
+/// `--dg-link` ×4: one link per DG (the distributed controller's twin); each controller socket
+/// gets frames of its own DG alone, `dev_id` = its DG's number; the report has one port per
+/// DG. Three links for the 4-DG plant are refused (exit 2, naming `per_dg_links`).
+#[test]
+fn one_link_per_dg_from_the_command_line() {
+    let ctrls: Vec<UdpSocket> = (0..4)
+        .map(|_| UdpSocket::bind("127.0.0.1:0").unwrap())
+        .collect();
+    let links: Vec<String> = ctrls
+        .iter()
+        .map(|c| format!("127.0.0.1:0={}", c.local_addr().unwrap()))
+        .collect();
+    let mut args = vec!["--rate-hz", "1000"];
+    for l in &links {
+        args.extend(["--dg-link", l.as_str()]);
+    }
+    let mut child = Command::new(BIN)
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn op5650-emu");
+    let addrs = resync_tests::wait_listening_all(&mut child);
+    assert_eq!(addrs.len(), 4, "{addrs:?}");
+    let one_dg = SignalMaps::default_for(1).plant_layout().len;
+    for (i, c) in ctrls.iter().enumerate() {
+        c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let mut buf = [0u8; 1024];
+        let (n, from) = c
+            .recv_from(&mut buf)
+            .expect("a plant frame on every DG's link");
+        assert_eq!(
+            from,
+            addrs[i],
+            "DG {}'s frames come from its own port",
+            i + 1
+        );
+        let mut vals = [0.0; 64];
+        let h = Format::OpalAsyncIp.decode(&buf[..n], &mut vals).unwrap();
+        assert_eq!(h.count, one_dg, "DG {} alone in its frame", i + 1);
+        assert_eq!(h.source, i as i16 + 1, "dev_id selects the DG");
+    }
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let r = wait_report(child);
+    assert_eq!(r["exit"], "stopped");
+    assert_eq!(r["ports"].as_array().map(Vec::len), Some(4), "{r}");
+
+    let out = Command::new(BIN)
+        .args([
+            "--dg-link",
+            &links[0],
+            "--dg-link",
+            &links[1],
+            "--dg-link",
+            &links[2],
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("per_dg_links"), "{err}");
+}
