@@ -1,11 +1,13 @@
 //! `resync bench mesh`: the neighbour exchange's one-way latency, RT cycle to RT cycle, over
 //! Zenoh (`resync-mesh`: two agents' meshes on loopback in this process) beside a bare UDP
-//! exchange of the same 40-byte message, one message a period on both, the rows interleaved
-//! in blocks (see [`super::meshblock`] for the timing of a block, [`super::meshrow`] for the
-//! two paths). Writes `DIR/bench-mesh.json` and prints the table.
+//! exchange of the same 40-byte message, one message a period on both; and what the exchange
+//! costs the sending agent's cycle: its wake-up and compute (law step + publish) beside the same
+//! cycle with no exchange at all (`none`). The three rows run interleaved in blocks (see
+//! [`super::meshblock`] for the timing of a block, [`super::meshrow`] for the two paths).
+//! Writes `DIR/bench-mesh.json` and prints the tables.
 
 use super::machine::{loadavg, machine, other_cpu};
-use super::meshblock::{run_block, BlockRun, Pace};
+use super::meshblock::{run_block, AgentWork, BlockRun, Pace};
 use super::meshrow::{UdpRow, ZenohRow};
 use super::stats::{header_row, hist_of, new_hist, ratio, Percentiles};
 use super::MeshArgs;
@@ -21,6 +23,9 @@ const WINDOW_NS: u64 = controller::executor::DEFAULT_SPIN_US as u64 * 1000;
 /// µs.
 const TARGET_RATIO_P99: f64 = 2.0;
 const TARGET_P99_US: f64 = 100.0;
+/// "Unchanged with the exchange running": A's wake-up and compute p99 on the Zenoh row within
+/// this factor of the `none` row's.
+const TARGET_CYCLE_RATIO: f64 = 1.10;
 
 /// One row's blocks added up.
 struct Series {
@@ -30,7 +35,10 @@ struct Series {
     receiver_late: u64,
     stale: u64,
     overruns: u64,
-    rt: Option<(RtReport, RtReport)>,
+    rt: Option<(RtReport, Option<RtReport>)>,
+    /// A's cycle: wake-up latency and compute time (law step + publish), ns.
+    wake: Histogram<u64>,
+    compute: Histogram<u64>,
 }
 
 impl Series {
@@ -43,6 +51,8 @@ impl Series {
             stale: 0,
             overruns: 0,
             rt: None,
+            wake: new_hist(),
+            compute: new_hist(),
         }
     }
 
@@ -59,6 +69,8 @@ impl Series {
         self.stale += r.stale;
         self.overruns += r.overruns;
         self.rt.get_or_insert((r.a_rt, r.b_rt));
+        self.wake.add(&r.a_wake)?;
+        self.compute.add(&r.a_compute)?;
         Ok(Percentiles::of_hdr(&h).p99_us)
     }
 
@@ -71,6 +83,15 @@ impl Series {
             "receiver_late": self.receiver_late,
             "stale": self.stale,
             "overruns": self.overruns,
+            "cycle": self.cycle_json(),
+        })
+    }
+
+    /// A's cycle figures.
+    fn cycle_json(&self) -> serde_json::Value {
+        json!({
+            "wake": Percentiles::of_hdr(&self.wake),
+            "compute": Percentiles::of_hdr(&self.compute),
         })
     }
 }
@@ -115,53 +136,60 @@ pub fn mesh(a: &MeshArgs) -> anyhow::Result<()> {
         resync_mesh::runtime::ENV,
     );
 
-    let (mut zs, mut us) = (Series::new(), Series::new());
+    const ROWS: [&str; 3] = ["zenoh", "udp", "none"];
+    let rows = [Some(&zenoh.row), Some(&udp.row), None];
+    let mut series = [Series::new(), Series::new(), Series::new()];
+    let mut work = AgentWork::paper(timing.period.0 as f64 * 1e-9);
     let mut per_block_p99 = Vec::new();
-    let bar = crate::progress::runs("bench mesh", blocks * 2);
+    let bar = crate::progress::runs("bench mesh", blocks * ROWS.len() as u64);
     // Half a second of each row first, not measured: the links' first messages, Zenoh's
     // blocking threads started, the pages the runs touch mapped (and locked, under mlockall).
     let settle = ((0.5 * a.rate_hz).round() as usize).max(10);
     let mut base = 0u64;
-    for row in [&zenoh.row, &udp.row] {
-        run_block(row, base, settle, &pace)?;
+    for row in rows {
+        run_block(row, &mut work, base, settle, &pace)?;
         base += settle as u64;
     }
+    let stop = || controller::rtsys::shutdown_flag().load(std::sync::atomic::Ordering::SeqCst);
     for i in 0..blocks {
-        let mut p99 = [0.0f64; 2];
-        // The rows alternate which goes first, so neither always follows the other.
-        for j in 0..2 {
-            let row = (i as usize + j) % 2;
-            crate::progress::runs_step(
-                &bar,
-                &format!("block {}/{blocks}: {}", i + 1, ["zenoh", "udp"][row]),
-            );
-            let (r, s) = if row == 0 {
-                (&zenoh.row, &mut zs)
-            } else {
-                (&udp.row, &mut us)
-            };
-            let run = run_block(r, base, per_block, &pace)?;
+        let (mut p99, mut wake99) = ([0.0f64; 3], [0.0f64; 3]);
+        // The rows rotate which goes first, so none always follows another.
+        for j in 0..ROWS.len() {
+            let row = (i as usize + j) % ROWS.len();
+            crate::progress::runs_step(&bar, &format!("block {}/{blocks}: {}", i + 1, ROWS[row]));
+            let run = run_block(rows[row], &mut work, base, per_block, &pace)?;
             base += per_block as u64;
-            p99[row] = s.add(&run, warm)?;
+            p99[row] = series[row].add(&run, warm)?;
+            wake99[row] = Percentiles::of_hdr(&run.a_wake).p99_us;
             crate::progress::runs_done(&bar);
-            if controller::rtsys::shutdown_flag().load(std::sync::atomic::Ordering::SeqCst) {
+            if stop() {
                 break;
             }
         }
         crate::progress::note(
             &bar,
             &format!(
-                "block {}/{blocks}: p99 zenoh {:.1} µs, udp {:.1} µs",
+                "block {}/{blocks}: p99 zenoh {:.1} µs, udp {:.1} µs; A's wake-up p99 zenoh \
+                 {:.1}, udp {:.1}, none {:.1} µs",
                 i + 1,
                 p99[0],
-                p99[1]
+                p99[1],
+                wake99[0],
+                wake99[1],
+                wake99[2]
             ),
         );
-        per_block_p99.push(json!({"zenoh": p99[0], "udp": p99[1], "ratio": ratio(p99[0], p99[1])}));
-        if controller::rtsys::shutdown_flag().load(std::sync::atomic::Ordering::SeqCst) {
+        per_block_p99.push(json!({
+            "zenoh": p99[0],
+            "udp": p99[1],
+            "ratio": ratio(p99[0], p99[1]),
+            "a_wake": {"zenoh": wake99[0], "udp": wake99[1], "none": wake99[2]},
+        }));
+        if stop() {
             break;
         }
     }
+    let [zs, us, ns] = series;
     crate::progress::finish(bar);
     let threads = resync_mesh::runtime::zenoh_threads();
     let process_threads = std::fs::read_dir("/proc/self/task").map_or(0, |d| d.count());
@@ -196,6 +224,36 @@ pub fn mesh(a: &MeshArgs) -> anyhow::Result<()> {
         zs.overruns,
         us.overruns
     )?;
+    outln!()?;
+    outln!("{}", header_row("A's cycle (law step_agent + publish)"))?;
+    for (name, s) in [("zenoh", &zs), ("udp", &us), ("none (no exchange)", &ns)] {
+        outln!(
+            "{}",
+            Percentiles::of_hdr(&s.wake).row(&format!("wake-up, {name}"))
+        )?;
+        outln!(
+            "{}",
+            Percentiles::of_hdr(&s.compute).row(&format!("compute, {name}"))
+        )?;
+    }
+    let p99 = |h: &Histogram<u64>| Percentiles::of_hdr(h).p99_us;
+    let cycle_ratio = json!({
+        "wake_p99": {"zenoh": ratio(p99(&zs.wake), p99(&ns.wake)), "udp": ratio(p99(&us.wake), p99(&ns.wake))},
+        "compute_p99": {"zenoh": ratio(p99(&zs.compute), p99(&ns.compute)), "udp": ratio(p99(&us.compute), p99(&ns.compute))},
+    });
+    let (rw, rc) = (
+        ratio(p99(&zs.wake), p99(&ns.wake)),
+        ratio(p99(&zs.compute), p99(&ns.compute)),
+    );
+    let cycle_met =
+        rw.is_some_and(|r| r <= TARGET_CYCLE_RATIO) && rc.is_some_and(|r| r <= TARGET_CYCLE_RATIO);
+    outln!(
+        "ratio p99 zenoh / none: wake-up {}, compute {} (target ≤ {TARGET_CYCLE_RATIO}); A \
+         overruns with no exchange: {}",
+        fmt(rw),
+        fmt(rc),
+        ns.overruns
+    )?;
     outln!(
         "zenoh threads {threads:?} of {process_threads} in the process; load {load_before} → \
          {load_after}"
@@ -207,8 +265,11 @@ pub fn mesh(a: &MeshArgs) -> anyhow::Result<()> {
                    A's clock before publishing k. zenoh = resync-mesh's path (publisher thread, \
                    Zenoh peer-to-peer over loopback TCP, subscriber callback, B's inbox); udp = \
                    the same outbox and a sender thread woken the same way, one datagram, B \
-                   polling a non-blocking socket. Rows interleaved in blocks; each block's \
-                   first messages are warm-up, left out",
+                   polling a non-blocking socket. A's cycle steps the paper law for DG 2 \
+                   (Law::step_agent) before publishing; its wake-up and compute (the executor's \
+                   histograms, every cycle) are compared with the row none: the same cycle, no \
+                   exchange, B not running. Rows interleaved in blocks; each block's first \
+                   messages are warm-up, left out of the latencies",
         "rate_hz": a.rate_hz,
         "seconds": a.seconds,
         "block_s": a.block_s,
@@ -223,11 +284,15 @@ pub fn mesh(a: &MeshArgs) -> anyhow::Result<()> {
         "message_bytes": controller::neighbour::MSG_LEN,
         "zenoh": zs.json(),
         "udp": us.json(),
+        "none": {"cycle": ns.cycle_json(), "overruns": ns.overruns},
         "ratio_p99": r99,
+        "cycle_ratio_vs_none": cycle_ratio,
         "target": {
             "ratio_p99_max": TARGET_RATIO_P99,
             "p99_us_max": TARGET_P99_US,
             "met": r99.is_some_and(|r| r <= TARGET_RATIO_P99) && z.p99_us <= TARGET_P99_US,
+            "cycle_ratio_max": TARGET_CYCLE_RATIO,
+            "cycle_met": cycle_met,
         },
         "per_block_p99_us": per_block_p99,
         "zenoh_runtime": runtime,

@@ -1,9 +1,12 @@
-//! One block of one row of `resync bench mesh`: agent A's cycle publishes `n` messages, one a
-//! period, and agent B's cycle takes them, time-stamping each arrival.
+//! One block of one row of `resync bench mesh`: agent A's cycle steps its law and publishes
+//! `n` messages, one a period, and agent B's cycle takes them, time-stamping each arrival.
 //!
 //! - **A** is the executor of `resync run` in periodic mode ([`Executor::run_periodic`], the
-//!   bench's priority and CPU): each cycle stores a clock read, then calls
-//!   [`Outbox::publish`] (the real RT-side call).
+//!   bench's priority and CPU): each cycle steps the paper law for one agent
+//!   ([`AgentWork`]: [`Law::step_agent`], eqs 20–21 for DG 2), stores a clock read, then
+//!   calls [`Outbox::publish`] (the real RT-side call). The executor's wake-up and compute
+//!   histograms of A are kept per block: on the `none` row (no exchange, B not running) they
+//!   are the baseline the exchange's rows are compared with.
 //! - **B** runs on the other CPU, SCHED_OTHER. It polls its source, yielding between looks
 //!   (`sched_yield`: a middleware thread woken on B's CPU runs at once instead of waiting for
 //!   B's time slice to end; a SCHED_FIFO poller would starve it until the load balancer moved
@@ -18,9 +21,12 @@
 
 use super::meshrow::Row;
 use controller::executor::{CycleControl, Executor, Timing};
+use controller::law::{Law, ALL_NEIGHBOURS};
 use controller::neighbour::StateMsg;
 use controller::rtsys::{self, RtReport, RtRequest};
 use controller::time::MonotonicClock;
+use hdrhistogram::Histogram;
+use hil_bridge::signals::DgMeasurement;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// How long after A's last publication B waits for stragglers before counting them lost.
@@ -38,6 +44,65 @@ pub(super) struct Pace {
     pub(super) window_ns: u64,
 }
 
+/// The work of an agent's cycle besides the exchange: one step of the paper's resilient law
+/// for DG 2 ([`Law::step_agent`], eqs 20–21, the paper graph's neighbours DG 1 and DG 3) on
+/// measurements that move a little each period, so every row's cycle computes the same.
+pub(super) struct AgentWork {
+    law: Law,
+    meas: Vec<DgMeasurement>,
+    rates: Vec<(f64, f64)>,
+    dt: f64,
+    k: u64,
+}
+
+impl AgentWork {
+    /// The paper scenario's law, its four DGs near their operating point, `dt` one period.
+    pub(super) fn paper(dt: f64) -> AgentWork {
+        let law = crate::scenario::Scenario::paper().build_law();
+        let meas = (0..4)
+            .map(|i| DgMeasurement {
+                omega: 2.0 * std::f64::consts::PI * 60.0,
+                v_od: 338.0 + i as f64,
+                p: 2.0e3,
+                q: 1.0e3,
+                omega_n: 2.0 * std::f64::consts::PI * 60.05,
+                v_n: 345.0,
+            })
+            .collect();
+        AgentWork {
+            law,
+            meas,
+            rates: vec![(0.0, 0.0); 4],
+            dt,
+            k: 0,
+        }
+    }
+
+    /// One law step of agent 2, its message for the neighbours. O(the agent's neighbours), no
+    /// allocation.
+    fn step(&mut self) -> StateMsg {
+        let t = self.k as f64 * self.dt;
+        // A small wobble, so the law never sits on a fixed point.
+        let w = 0.01 * (self.k % 97) as f64;
+        for m in &mut self.meas {
+            m.v_od += if self.k % 2 == 0 { w } else { -w };
+        }
+        self.law
+            .step_agent(1, t, self.dt, &self.meas, ALL_NEIGHBOURS, &mut self.rates);
+        self.k += 1;
+        let (mut omega_n, mut v_n) = (self.meas[1].omega_n, self.meas[1].v_n);
+        omega_n += self.rates[1].0 * self.dt;
+        v_n += self.rates[1].1 * self.dt;
+        StateMsg {
+            from: 1,
+            k: self.k,
+            t_s: t,
+            omega_n,
+            v_n,
+        }
+    }
+}
+
 /// What one block measured.
 pub(super) struct BlockRun {
     /// Latency of each message received, by message (0: not received), ns.
@@ -50,19 +115,30 @@ pub(super) struct BlockRun {
     pub(super) stale: u64,
     /// A's skipped deadlines.
     pub(super) overruns: u64,
-    /// What the kernel granted A and B.
+    /// What the kernel granted A and B (B: `None` on the `none` row).
     pub(super) a_rt: RtReport,
-    pub(super) b_rt: RtReport,
+    pub(super) b_rt: Option<RtReport>,
+    /// A's wake-up latency and compute time per cycle, ns (the executor's own histograms).
+    pub(super) a_wake: Histogram<u64>,
+    pub(super) a_compute: Histogram<u64>,
 }
 
-/// Runs one block on `row`: messages k = `base` .. `base + n`.
-pub(super) fn run_block(row: &Row, base: u64, n: usize, p: &Pace) -> anyhow::Result<BlockRun> {
+/// Runs one block on `row` (`None`: A's cycle alone, no exchange): messages k = `base` ..
+/// `base + n`.
+pub(super) fn run_block(
+    row: Option<&Row>,
+    work: &mut AgentWork,
+    base: u64,
+    n: usize,
+    p: &Pace,
+) -> anyhow::Result<BlockRun> {
     anyhow::ensure!(n > 0, "an empty block");
-    row.source.drain();
+    if let Some(row) = row {
+        row.source.drain();
+    }
     let sent: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(0)).collect();
     // A's end (clock), 0 while it runs.
     let a_end = AtomicU64::new(0);
-    let period_ns = p.timing.period.0;
     std::thread::scope(|s| {
         let a = std::thread::Builder::new()
             .name("bench-mesh-a".into())
@@ -71,15 +147,16 @@ pub(super) fn run_block(row: &Row, base: u64, n: usize, p: &Pace) -> anyhow::Res
                 let mut ex = Executor::with_timing(p.timing.for_rt(&rt), MonotonicClock);
                 let mut i = 0usize;
                 let mut cycle = |_: &controller::time::Tick| {
+                    let stepped = work.step();
                     let m = StateMsg {
                         from: 0,
                         k: base + i as u64,
-                        t_s: i as f64 * period_ns as f64 * 1e-9,
-                        omega_n: 314.159,
-                        v_n: 340.0,
+                        ..stepped
                     };
                     sent[i].store(rtsys::monotonic_ns(), Ordering::Release);
-                    row.outbox.publish(m);
+                    if let Some(row) = row {
+                        row.outbox.publish(m);
+                    }
                     i += 1;
                     if i == n {
                         CycleControl::Stop
@@ -89,17 +166,34 @@ pub(super) fn run_block(row: &Row, base: u64, n: usize, p: &Pace) -> anyhow::Res
                 };
                 ex.run_periodic(&mut cycle, rtsys::shutdown_flag());
                 a_end.store(rtsys::monotonic_ns(), Ordering::Release);
-                (rt, ex.stats().overruns(), i)
+                let st = ex.stats();
+                (
+                    rt,
+                    st.overruns(),
+                    i,
+                    st.wake_histogram().clone(),
+                    st.compute_histogram().clone(),
+                )
             })?;
-        let b = std::thread::Builder::new()
-            .name("bench-mesh-b".into())
-            .spawn_scoped(s, || receive(row, base, &sent, &a_end, p))?;
-        let (a_rt, overruns, published) = a
+        let b = row
+            .map(|row| {
+                std::thread::Builder::new()
+                    .name("bench-mesh-b".into())
+                    .spawn_scoped(s, || receive(row, base, &sent, &a_end, p))
+            })
+            .transpose()?;
+        let (a_rt, overruns, published, a_wake, a_compute) = a
             .join()
             .map_err(|_| anyhow::anyhow!("A's cycle panicked"))?;
-        let (latency_ns, receiver_late, stale, b_rt) = b
-            .join()
-            .map_err(|_| anyhow::anyhow!("B's cycle panicked"))?;
+        let (latency_ns, receiver_late, stale, b_rt) = match b {
+            Some(b) => {
+                let (l, late, stale, rt) = b
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("B's cycle panicked"))?;
+                (l, late, stale, Some(rt))
+            }
+            None => (vec![0; n], 0, 0, None),
+        };
         Ok(BlockRun {
             latency_ns,
             published,
@@ -108,6 +202,8 @@ pub(super) fn run_block(row: &Row, base: u64, n: usize, p: &Pace) -> anyhow::Res
             overruns,
             a_rt,
             b_rt,
+            a_wake,
+            a_compute,
         })
     })
 }
