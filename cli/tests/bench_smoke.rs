@@ -142,6 +142,17 @@ fn bench_mesh_writes_both_series() {
             finite(&j, &format!("{side}.latency.{k}"));
         }
     }
+    // A's cycle on every row, the exchange's two and none, and the ratios to none.
+    for row in ["zenoh", "udp", "none"] {
+        for h in ["wake", "compute"] {
+            let n = finite(&j, &format!("{row}.cycle.{h}.samples"));
+            assert!(n >= 1000.0, "{row} {h}: {n} cycles");
+            assert!(finite(&j, &format!("{row}.cycle.{h}.p99_us")) >= 0.0);
+        }
+    }
+    for side in ["zenoh", "udp"] {
+        assert!(finite(&j, &format!("cycle_ratio_vs_none.compute_p99.{side}")) > 0.0);
+    }
     // The mesh's own counters: what A published, B received on A's key.
     assert!(finite(&j, "mesh.a.published") > 0.0);
     assert!(finite(&j, "mesh.b.received.resync/bench-mesh/a/state.delivered") > 0.0);
