@@ -85,9 +85,8 @@ pub struct LiveCounters {
 }
 
 // The telemetry channel's slots are sized by its largest record, the datagram copy.
-const _: () = assert!(
-    std::mem::size_of::<LiveCounters>() <= std::mem::size_of::<crate::record::Datagram>()
-);
+const _: () =
+    assert!(std::mem::size_of::<LiveCounters>() <= std::mem::size_of::<crate::record::Datagram>());
 
 /// The cycle's side: the samples of the batch being filled. Built once; O(1) per cycle.
 #[derive(Clone, Debug)]
@@ -188,7 +187,11 @@ mod tests {
         );
         assert_eq!(usize::from(r.wake_len), LIVE_BATCH);
         assert_eq!(r.wake_ns[0], 1_000);
-        assert_eq!(r.wake_ns[LIVE_BATCH - 1], u32::MAX, "saturated, not wrapped");
+        assert_eq!(
+            r.wake_ns[LIVE_BATCH - 1],
+            u32::MAX,
+            "saturated, not wrapped"
+        );
         // samples 1, 1, 2, 2, … 32, then 64: 33 distinct changes.
         assert_eq!(r.rtt_len, 33);
         assert_eq!(r.rtt_ns[0], 50_000);

@@ -37,10 +37,7 @@ pub static LIVE_RECORDS: AtomicU64 = AtomicU64::new(0);
 /// [`paper_cycle`] watched by a monitor: it emits [`Telemetry::Live`] records (counted in
 /// [`LIVE_RECORDS`]).
 #[allow(dead_code)] // used by the allocation test, not by the bench
-pub fn monitored_cycle<L: Transport>(
-    s: &Scenario,
-    link: L,
-) -> (FirmwareCycle<L>, NullLogger) {
+pub fn monitored_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
     cycle_with(s, link, None, true)
 }
 
