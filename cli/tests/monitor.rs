@@ -149,6 +149,7 @@ fn metrics_scraped_during_a_lockstep_run_equal_its_summary_at_the_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let run = Monitored::start(&out, "3", &[]);
+    let addr = run.addr;
     let scrapes = scrape_to_the_end(run.addr);
     let (code, live_summary) = get(run.addr, "/api/summary");
     assert_eq!(code, 200);
@@ -180,7 +181,7 @@ fn metrics_scraped_during_a_lockstep_run_equal_its_summary_at_the_end() {
         "/api/summary serves summary.json once the run has ended"
     );
     let mon = &s["monitor"];
-    assert_eq!(mon["address"].as_str().unwrap(), run.addr.to_string());
+    assert_eq!(mon["address"].as_str().unwrap(), addr.to_string());
     assert_eq!(
         u(&mon["dropped"]),
         value(m, "resync_monitor_dropped_total", &[])
@@ -368,11 +369,8 @@ fn the_live_page_draws_the_curves_in_headless_chromium() {
     };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let run = Monitored::start(
-        &out,
-        "4",
-        &["--attack", "exp-only", "--law", "conventional"],
-    );
+    // The paper's run up to 10 s: Table 1's attacks start at 5 s, φ rises to meet them.
+    let run = Monitored::start(&out, "10", &[]);
     // The page is loaded while the run goes: it gets the points so far, then each new one,
     // until the run's end closes its stream; --dump-dom then prints what it wrote.
     let url = format!("http://{}/", run.addr);

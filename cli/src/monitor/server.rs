@@ -18,7 +18,8 @@ use axum::response::sse::{self, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse};
 use axum::routing::get;
 use axum::Router;
-use futures_util::stream::{self, Stream, StreamExt};
+use futures_util::stream::{self, Stream};
+use std::collections::VecDeque;
 use std::convert::Infallible;
 use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::sync::broadcast;
@@ -68,29 +69,41 @@ fn to_sse(e: &Event) -> sse::Event {
 /// The history first, then every event as it comes, until the run's `end`. Subscribing under
 /// the state's lock (the monitor thread broadcasts under it too) leaves no gap and no repeat
 /// between the history and the live events. A client too slow for the broadcast's buffer
-/// skips what it missed.
+/// (it lagged) is sent the history again, taken and subscribed anew the same way: the page
+/// replaces its series with it, so it never shows a gap.
 async fn events(
     Extract(app): Extract<App>,
 ) -> Sse<impl Stream<Item = Result<sse::Event, Infallible>>> {
-    let (history, rx) = {
-        let st = app.lock();
-        (st.history(), app.events.subscribe())
-    };
-    let ended = history.iter().any(Event::is_end);
-    let first = stream::iter(history.iter().map(to_sse).map(Ok).collect::<Vec<_>>());
-    let live = stream::unfold((rx, ended), |(mut rx, ended)| async move {
-        if ended {
-            return None;
-        }
-        loop {
-            match rx.recv().await {
-                Ok(e) => return Some((Ok(to_sse(&e)), (rx, e.is_end()))),
-                Err(broadcast::error::RecvError::Lagged(_)) => continue,
-                Err(broadcast::error::RecvError::Closed) => return None,
+    let (pending, rx) = resubscribe(&app);
+    let live = stream::unfold(
+        (app, rx, pending, false),
+        |(app, mut rx, mut pending, mut done)| async move {
+            loop {
+                if let Some(e) = pending.pop_front() {
+                    done |= e.is_end();
+                    return Some((Ok(to_sse(&e)), (app, rx, pending, done)));
+                }
+                if done {
+                    return None;
+                }
+                match rx.recv().await {
+                    Ok(e) => pending.push_back(e),
+                    Err(broadcast::error::RecvError::Lagged(_)) => {
+                        (pending, rx) = resubscribe(&app);
+                    }
+                    Err(broadcast::error::RecvError::Closed) => return None,
+                }
             }
-        }
-    });
-    Sse::new(first.chain(live)).keep_alive(KeepAlive::default())
+        },
+    );
+    Sse::new(live).keep_alive(KeepAlive::default())
+}
+
+/// The history (series, status, and the end if the run has ended) and a new subscription to
+/// the events after it, both under the state's lock.
+fn resubscribe(app: &App) -> (VecDeque<Event>, broadcast::Receiver<Event>) {
+    let st = app.lock();
+    (st.history().into(), app.events.subscribe())
 }
 
 /// Serves `app` on `listener` until `stop` resolves (the runtime then drops every connection).

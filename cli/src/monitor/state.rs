@@ -13,8 +13,12 @@ use serde_json::{json, Value};
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-/// Points kept for the page (older ones are dropped first).
+/// Points of a run's series: one every duration / `MAX_POINTS` of law time.
 pub const MAX_POINTS: usize = 2000;
+
+/// Points the page's series keeps (older ones are dropped first): a run of its duration makes
+/// at most `MAX_POINTS` + 1 (one per interval, and its last step), so all of them.
+const SERIES_CAPACITY: usize = MAX_POINTS + 2;
 
 /// The states of the watchdog, by group, as `/metrics` shows them (one gauge per state).
 pub const WATCHDOG_STATES: [(&str, WdState); 8] = [
@@ -193,7 +197,7 @@ pub struct State {
     /// The newest point.
     pub last: Option<Point>,
     pub series: VecDeque<Point>,
-    /// Points taken since the start (the series keeps the last [`MAX_POINTS`]).
+    /// Points taken since the start (the series keeps the last `SERIES_CAPACITY`).
     pub points_total: u64,
     /// The newest counters.
     pub live: Option<LiveCounters>,
@@ -218,7 +222,7 @@ impl State {
         State {
             info,
             last: None,
-            series: VecDeque::with_capacity(MAX_POINTS),
+            series: VecDeque::with_capacity(SERIES_CAPACITY),
             points_total: 0,
             live: None,
             wake: Latency::new(),
@@ -242,7 +246,7 @@ impl State {
     pub fn apply(&mut self, item: Item) -> Vec<Event> {
         match item {
             Item::Point(p) => {
-                if self.series.len() == MAX_POINTS {
+                if self.series.len() == SERIES_CAPACITY {
                     self.series.pop_front();
                 }
                 self.series.push_back(p);

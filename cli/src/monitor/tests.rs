@@ -210,7 +210,7 @@ fn a_stalled_monitor_thread_makes_the_feed_drop_and_count_never_wait() {
         // The monitor thread takes at most one item and blocks on the state: the queue (4)
         // fills and the rest is dropped, while this thread goes on.
         for k in 0..100 {
-            feed.step(&step(k as f64 * 0.01, 1));
+            feed.step(&step(k as f64 * 0.02, 1));
         }
     }
     let c = feed.counters().clone();
