@@ -531,7 +531,8 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     ));
     let monitor_json = (!monitored.is_empty()).then(|| {
         let with = self::full_json(&monitored, a.period_us);
-        super::monitored::compare(full_json.as_ref().unwrap_or(&json!({})), &with, scrapes)
+        let without = full_json.as_ref().unwrap_or(&serde_json::Value::Null);
+        super::monitored::compare(&full, without, &monitored, &with, scrapes)
     });
     lines.extend(monitor_json.iter().flat_map(super::monitored::lines));
     for l in &lines {

@@ -94,20 +94,48 @@ pub(super) fn run(
     Ok((run, scrapes))
 }
 
-/// The comparison of the full row's figures with the monitored row's (both as
-/// `jitter::full_json` aggregates them): the ratios monitored / unmonitored of wake-up and
-/// cycle p99.
-pub(super) fn compare(full: &Value, monitored: &Value, scrapes: Scrapes) -> Value {
+/// The median over blocks of `key` of the runs' `timing` (each block is a run of its own).
+fn median_of_blocks(runs: &[SilRun], key: &str) -> f64 {
+    let mut v: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| r.summary.timing.as_ref()?.get(key)?.as_f64())
+        .collect();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// The comparison of the full row's runs (`full`, aggregated by `jitter::full_json` into
+/// `full_agg`) with the monitored row's: the ratios monitored / unmonitored of the median over
+/// blocks of wake-up and cycle p99 (robust to one block a noisy host spoiled, which the worst
+/// block's figure — also given — is not).
+pub(super) fn compare(
+    full: &[SilRun],
+    full_agg: &Value,
+    monitored: &[SilRun],
+    monitored_agg: &Value,
+    scrapes: Scrapes,
+) -> Value {
+    let m = |runs: &[SilRun], k: &str| median_of_blocks(runs, k);
+    let (wake0, wake1) = (m(full, "wake_p99_us"), m(monitored, "wake_p99_us"));
+    let (cyc0, cyc1) = (m(full, "cycle_p99_us"), m(monitored, "cycle_p99_us"));
     let g = |v: &Value, a: &str, b: &str| v[a][b].as_f64().unwrap_or(f64::NAN);
-    let ratio = |a: &str, b: &str| super::stats::ratio(g(monitored, a, b), g(full, a, b));
     json!({
         "scrape_every_ms": SCRAPE_EVERY.as_millis() as u64,
         "scrapes": scrapes,
-        "wake_p99_us": { "without": g(full, "wake", "p99_us"), "with": g(monitored, "wake", "p99_us") },
-        "cycle_p99_us": { "without": g(full, "compute", "p99_us"), "with": g(monitored, "compute", "p99_us") },
-        "ratio_wake_p99": ratio("wake", "p99_us"),
-        "ratio_cycle_p99": ratio("compute", "p99_us"),
-        "full_monitored": monitored,
+        "blocks": monitored.len(),
+        "wake_p99_us": { "without": wake0, "with": wake1, "of": "median over blocks" },
+        "cycle_p99_us": { "without": cyc0, "with": cyc1, "of": "median over blocks" },
+        "ratio_wake_p99": super::stats::ratio(wake1, wake0),
+        "ratio_cycle_p99": super::stats::ratio(cyc1, cyc0),
+        "worst_block": {
+            "wake_p99_us": { "without": g(full_agg, "wake", "p99_us"), "with": g(monitored_agg, "wake", "p99_us") },
+            "cycle_p99_us": { "without": g(full_agg, "compute", "p99_us"), "with": g(monitored_agg, "compute", "p99_us") },
+        },
+        "full_monitored": monitored_agg,
     })
 }
 
@@ -117,8 +145,8 @@ pub(super) fn lines(c: &Value) -> Vec<String> {
     vec![
         String::new(),
         format!(
-            "with --monitor scraped every {} ms ({} scrapes, {} failed) vs without: wake p99 \
-             {} → {} µs (ratio {}), cycle p99 {} → {} µs (ratio {})",
+            "with --monitor scraped every {} ms ({} scrapes, {} failed) vs without, median \
+             over blocks: wake p99 {} → {} µs (ratio {}), cycle p99 {} → {} µs (ratio {})",
             c["scrape_every_ms"],
             c["scrapes"]["ok"],
             c["scrapes"]["failed"],
