@@ -82,20 +82,9 @@ impl RunInfo {
     }
 }
 
-/// One DG's values at one law step.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct DgPoint {
-    pub f_hz: f64,
-    pub vod: f64,
-    pub p: f64,
-    pub q: f64,
-    pub omega_n: f64,
-    pub v_n: f64,
-    pub u_f: f64,
-    pub u_v: f64,
-    pub phi_f: f64,
-    pub phi_v: f64,
-}
+/// One DG's values at one law step: the CSV's row type (its μ columns zero: the monitor shows
+/// what the law saw and sent).
+pub type DgPoint = crate::report::DgRow;
 
 /// One law step of every DG the rows carry.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,18 +99,7 @@ impl Point {
     pub fn of(step: &controller::telemetry::StepRow) -> Point {
         let mut dg = [DgPoint::default(); MAX_DG];
         for (d, s) in dg.iter_mut().zip(&step.dg[..step.n]) {
-            *d = DgPoint {
-                f_hz: s.plant.omega / std::f64::consts::TAU,
-                vod: s.plant.v_od,
-                p: s.plant.p,
-                q: s.plant.q,
-                omega_n: s.plant.omega_n,
-                v_n: s.plant.v_n,
-                u_f: s.law.u_f,
-                u_v: s.law.u_v,
-                phi_f: s.law.phi_f,
-                phi_v: s.law.phi_v,
-            };
+            *d = DgPoint::new(&s.plant, &s.law, (0.0, 0.0));
         }
         Point { t: step.t, dg }
     }
