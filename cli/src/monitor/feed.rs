@@ -16,7 +16,9 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-/// What the recorder forwards to the monitor's thread.
+/// What the recorder forwards to the monitor's thread. Unboxed: the bounded queue's slots are
+/// allocated once, and boxing a point would allocate for every one.
+#[allow(clippy::large_enum_variant)]
 pub enum Item {
     /// A (decimated) law step.
     Point(Point),
