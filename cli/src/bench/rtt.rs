@@ -110,7 +110,6 @@ fn sil_paced(
         out,
         false,
         Some(wait_ns),
-        None,
     )
 }
 

@@ -45,6 +45,5 @@ pub fn run_setup(
         steps: s.steps(),
         wall_limit: None,
         progress: None,
-        monitor: None,
     }
 }
