@@ -11,8 +11,8 @@
 use resync::distributed::merge::merge;
 use resync::report::Summary;
 use resync::scenario::Scenario;
-use resync_tests::emulator_binary;
 use resync_tests::run::{one_at_a_time, summary_json};
+use resync_tests::{emulator_binary, sh};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -21,22 +21,6 @@ const RESYNC: &str = env!("CARGO_BIN_EXE_resync");
 const DURATION_S: &str = "2";
 /// A hang guard, not a timing assertion: a lockstep run waits for its slowest process.
 const PATIENCE: Duration = Duration::from_secs(600);
-
-fn sh(args: &[&str]) -> Result<(), String> {
-    let out = Command::new(args[0])
-        .args(&args[1..])
-        .output()
-        .map_err(|e| format!("{}: {e}", args.join(" ")))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
 
 /// The namespaces: `bridge` holds the bridge, `hosts[0]` the twin, `hosts[k]` agent dg`k`.
 /// Deleting a namespace deletes the veth ends in it; all are deleted on drop.

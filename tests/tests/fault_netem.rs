@@ -15,28 +15,12 @@ use common::run_setup;
 use controller::firmware::Clocking;
 use resync::cmd::hil::{run_firmware, run_sil, SilMode};
 use resync::scenario::Scenario;
-use resync_tests::{assert_bands, emulator_binary, json_u64 as u, spawn_emulator, stop_flag};
+use resync_tests::{assert_bands, emulator_binary, json_u64 as u, sh, spawn_emulator, stop_flag};
 use serde_json::Value;
 use std::io::Read;
 use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Command, Stdio};
-
-fn sh(args: &[&str]) -> Result<(), String> {
-    let out = Command::new(args[0])
-        .args(&args[1..])
-        .output()
-        .map_err(|e| format!("{}: {e}", args.join(" ")))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
 
 /// The namespace and veth pair; removed on drop (also when the test fails).
 struct Net {
