@@ -179,26 +179,32 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
     // dg1 and dg3 listen to dg2 (dg4 does not, in the paper's ring: it hears dg1 and dg3).
     for observer in ["dg1", "dg3"] {
         let ev = events_about(&s, observer, 2);
-        // The spell the kill caused: its first stale event, near 8 s, whose spell ends with
-        // dg2 back after its restart at 12 s (short spells of a busy machine elsewhere are not
-        // it). In between dg2 was dropped from ξ (stale past drop_after_periods).
-        let mut start = None;
-        let mut spell = None;
-        for e in &ev {
-            match (e["stale"] == true, start) {
-                (true, None) => start = Some(e),
-                (false, Some(s0)) => {
-                    if e["t_s"].as_f64().unwrap() >= 12.0 {
-                        spell = Some((s0, e));
-                        break;
-                    }
-                    start = None;
-                }
-                _ => {}
-            }
-        }
-        let (gone, back) =
-            spell.unwrap_or_else(|| panic!("{observer}: no stale spell 8–12 s: {ev:?}"));
+        // The spell the kill caused: the one under way at t = 10 s, in the middle of the
+        // outage (short spells of a busy machine elsewhere, and the restarted agent's own
+        // start-up spell, are not it). It starts at the first change to stale after the last
+        // change back before 10 s (a later stale event of the spell is its drop from ξ), and
+        // ends at the first change back after 10 s.
+        let t_of = |e: &Value| e["t_s"].as_f64().unwrap();
+        let before: Vec<&Value> = ev.iter().filter(|e| t_of(e) < 10.0).collect();
+        let from = before
+            .iter()
+            .rposition(|e| e["stale"] == false)
+            .map_or(0, |i| i + 1);
+        let gone = before[from..]
+            .iter()
+            .find(|e| e["stale"] == true)
+            .unwrap_or_else(|| panic!("{observer}: dg2 not stale at 10 s: {ev:?}"));
+        let back = ev
+            .iter()
+            .find(|e| e["stale"] == false && t_of(e) >= 10.0)
+            .unwrap_or_else(|| panic!("{observer}: dg2 never back after 10 s: {ev:?}"));
+        // The restart is at 12 s on the supervisor's clock, which the twin's plant time
+        // follows within its start-up; dg2 cannot be heard again much before that.
+        assert!(
+            t_of(back) >= 11.5,
+            "{observer}: dg2 back at {} s, before its restart: {ev:?}",
+            t_of(back)
+        );
         assert!(
             ev.iter()
                 .any(|e| e["dropped"] == true && (8.0..12.0).contains(&e["t_s"].as_f64().unwrap())),
