@@ -242,6 +242,10 @@ pub struct Summary {
     /// exit status and counters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub agents: Option<Vec<serde_json::Value>>,
+    /// The live monitor (`--monitor`): its address, its queue and the records it forwarded
+    /// and dropped (`docs/monitoring.md`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub monitor: Option<serde_json::Value>,
 }
 
 /// Writes the CSV and accumulates the summary's figures, one row at a time.

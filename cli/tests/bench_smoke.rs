@@ -78,6 +78,57 @@ fn bench_jitter_writes_jitter_json() {
         }
     }
     assert!(finite(&j, "steal.steal_ms") >= 0.0);
+    assert!(
+        j.get("monitor").is_some_and(|v| v.is_null()),
+        "--vs-monitor not asked"
+    );
+}
+
+#[test]
+fn bench_jitter_vs_monitor_compares_the_full_cycle_with_a_scraped_monitor() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_resync"))
+        .args(["bench", "jitter", "--duration", "0.2", "--block-s", "0.1"])
+        .args(["--vs-monitor", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("jitter.json")).unwrap())
+            .unwrap();
+    // One invocation, interleaved: every block runs the full cycle with and without.
+    let blocks = j["per_block"].as_array().expect("per_block");
+    assert_eq!(
+        blocks[0]["order"],
+        serde_json::json!(["empty", "full", "full_monitored"])
+    );
+    assert_eq!(
+        blocks[1]["order"],
+        serde_json::json!(["full", "full_monitored", "empty"])
+    );
+    for k in [
+        "ratio_wake_p99",
+        "ratio_cycle_p99",
+        "wake_p99_us.with",
+        "cycle_p99_us.without",
+    ] {
+        finite(&j, &format!("monitor.{k}"));
+    }
+    // The scraper's first request of each block is answered before it looks at its stop flag.
+    assert!(finite(&j, "monitor.scrapes.ok") >= 2.0);
+    assert_eq!(finite(&j, "monitor.scrapes.failed"), 0.0);
+    assert_eq!(finite(&j, "monitor.full_monitored.law_steps"), 200.0);
+    assert!(
+        stdout.contains("with --monitor scraped every 100 ms"),
+        "{stdout}"
+    );
 }
 
 #[test]

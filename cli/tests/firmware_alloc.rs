@@ -5,7 +5,7 @@
 //! (itself allocation-free), so the whole closed loop runs, under Table 1's attacks.
 mod common;
 
-use common::{agent_cycle, paper_cycle, run_cycle};
+use common::{agent_cycle, monitored_cycle, paper_cycle, run_cycle, LIVE_RECORDS};
 use controller::firmware::AgentRole;
 use controller::graph::Graph;
 use controller::neighbour::{exchange, AgeBounds, InboxTx, Neighbours, StateMsg};
@@ -15,6 +15,7 @@ use plant_model::attack::Attack;
 use plant_model::{DgMeasurement, Plant};
 use resync::scenario::Scenario;
 use resync_tests::alloc::{assert_installed, this_thread, CountingAllocator};
+use std::sync::atomic::Ordering;
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -119,6 +120,17 @@ impl Transport for PlantTransport {
 
 #[test]
 fn ten_thousand_firmware_cycles_allocate_nothing() {
+    paper_cycles_allocate_nothing(false);
+}
+
+/// The same with a monitor watching (`controller::live`): the cycle fills its batch and emits
+/// a `Telemetry::Live` record every `LIVE_BATCH` cycles, still without allocating.
+#[test]
+fn a_monitored_cycle_allocates_nothing() {
+    paper_cycles_allocate_nothing(true);
+}
+
+fn paper_cycles_allocate_nothing(live: bool) {
     assert_installed();
     let s = Scenario::paper();
     let plant = Plant::new(&s.plant).unwrap();
@@ -142,7 +154,11 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
         tx_bytes: [0; 520],
         tx_len: 0,
     };
-    let (mut cycle, logger) = paper_cycle(&s, transport);
+    let (mut cycle, logger) = if live {
+        monitored_cycle(&s, transport)
+    } else {
+        paper_cycle(&s, transport)
+    };
     let mut run = |k: u64| assert!(run_cycle(&mut cycle, k).0, "a frame every cycle");
     // Warm-up: 1 000 cycles (past the start-up transient of the law).
     for k in 0..1_000 {
@@ -163,6 +179,14 @@ fn ten_thousand_firmware_cycles_allocate_nothing() {
     );
     drop(cycle);
     logger.join().unwrap();
+    if live {
+        // The logger drained every record before it returned.
+        let batches = 11_000 / controller::live::LIVE_BATCH as u64;
+        assert!(
+            LIVE_RECORDS.load(Ordering::Relaxed) >= batches,
+            "a Live record every LIVE_BATCH cycles"
+        );
+    }
 }
 
 /// Agent dg2's side of the wire, in-process: the plant with the other DGs' rates zero, a

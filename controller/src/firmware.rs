@@ -9,6 +9,7 @@
 use crate::divergence::{Diverged, Envelope};
 use crate::executor::{CycleControl, FrameSource};
 use crate::law::Law;
+use crate::live::{LinkCounters, LiveBatch, LiveCounters};
 use crate::neighbour::{NeighbourReport, Neighbours};
 use crate::record::{Datagram, Direction};
 use crate::telemetry::{DgSample, StepRow, TelemetryTx};
@@ -48,6 +49,8 @@ pub enum Telemetry {
     Datagram(Datagram),
     /// A watchdog state change, drained from the watchdog's ring every cycle so none is lost.
     Transition(watchdog::Transition),
+    /// A monitored run's counters and samples, every [`crate::live::LIVE_BATCH`] cycles.
+    Live(LiveCounters),
 }
 
 /// How cycles are started and the law's time is kept.
@@ -167,6 +170,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     stopped_reason: Option<&'static str>,
     envelope: Envelope,
     diverged: Option<Diverged>,
+    /// A monitored run: the batch of samples for the next [`Telemetry::Live`].
+    live: Option<LiveBatch>,
 }
 
 /// Everything the cycle is built from.
@@ -202,6 +207,9 @@ pub struct FirmwareParts<L: Transport = Link> {
     /// A distributed agent ([`AgentRole`]); `None`: the centralised controller, whose frames
     /// carry every DG of the law.
     pub agent: Option<AgentRole>,
+    /// Emit [`Telemetry::Live`] records for a monitor (`crate::live`); false: the cycle does
+    /// nothing for one.
+    pub live: bool,
 }
 
 /// One agent of a distributed controller (`docs/distributed.md`): the frames carry its own DG
@@ -270,6 +278,7 @@ impl<L: Transport> FirmwareCycle<L> {
             stopped_reason: None,
             envelope: p.envelope,
             diverged: None,
+            live: p.live.then(LiveBatch::default),
         }
     }
 
@@ -308,6 +317,23 @@ impl<L: Transport> FirmwareCycle<L> {
     pub fn send_sync(&mut self, now: Nanos) {
         self.rates = [(0.0, 0.0); MAX_DG];
         self.send(now, mode::SYNC);
+    }
+
+    /// A monitored run, after its last cycle and fail-safe frame: the last
+    /// [`Telemetry::Live`] record, with the final counters and the samples not yet sent
+    /// (`overruns`: the executor's). Nothing when not monitored.
+    pub fn flush_live(&mut self, overruns: u64) {
+        self.emit_live(overruns, true);
+    }
+
+    /// Takes the batch into a [`Telemetry::Live`] record and emits it. O(batch).
+    fn emit_live(&mut self, overruns: u64, last: bool) {
+        let link = LinkCounters::of(&self.link.stats());
+        let (counts, watchdog) = (self.counts, self.watchdog.counts());
+        if let Some(b) = self.live.as_mut() {
+            let r = b.take(counts, link, watchdog, overruns, last);
+            self.emit(Telemetry::Live(r));
+        }
     }
 
     /// Sends the fail-safe frame (zero rates, mode 2); for shutdown and the supervisor.
@@ -516,7 +542,24 @@ impl<L: Transport> FrameSource for FirmwareCycle<L> {
 }
 
 impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
+    /// [`FirmwareCycle::cycle`], then, in a monitored run, the cycle's wake-up latency and
+    /// round trip into the batch, emitted every [`crate::live::LIVE_BATCH`] cycles.
     fn run_cycle(&mut self, tick: &Tick) -> CycleControl {
+        let ctl = self.cycle(tick);
+        if self.live.is_some() {
+            let rtt = self.link.rtt();
+            let wake = tick.woke.since(tick.deadline).0;
+            if self.live.as_mut().is_some_and(|b| b.note(wake, &rtt)) {
+                self.emit_live(tick.overruns, false);
+            }
+        }
+        ctl
+    }
+}
+
+impl<L: Transport> FirmwareCycle<L> {
+    /// One period's work (the module doc's steps) at `tick`. O(N + edges + slots).
+    fn cycle(&mut self, tick: &Tick) -> CycleControl {
         let now = tick.woke;
         if let Some(unix) = tick.unix {
             // The executor read both clocks at `woke`: the link stamps and measures with it.

@@ -16,6 +16,7 @@ pub mod executor;
 pub mod firmware;
 pub mod graph;
 pub mod law;
+pub mod live;
 pub mod neighbour;
 pub mod record;
 pub mod rtsys;

@@ -52,6 +52,9 @@ pub struct RunSetup {
     /// A distributed agent: its index and neighbours (the signal maps then carry its DG
     /// alone, with `t_sim`); `None`: the centralised controller.
     pub agent: Option<AgentRole>,
+    /// A monitor watches the run: the cycle emits [`Telemetry::Live`] records
+    /// (`crate::live`); false: it does nothing for one.
+    pub live: bool,
 }
 
 /// Why a run ended.
@@ -222,6 +225,7 @@ where
         seq_mirror,
         envelope: setup.envelope,
         agent: setup.agent,
+        live: setup.live,
     });
     let mut exec_cfg = setup.executor.clone();
     exec_cfg.period_us = ((period.0 + 500) / 1_000) as u32;
@@ -322,6 +326,7 @@ fn drive<C: Clock, L: Transport>(
 ) -> TimingSummary {
     if require_rt && rt.any_refused() {
         cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
+        cycle.flush_live(ex.stats().overruns());
         return ex.summary();
     }
     if lockstep {
@@ -329,6 +334,7 @@ fn drive<C: Clock, L: Transport>(
     }
     ex.run(cycle, stop);
     cycle.send_failsafe(Nanos(rtsys::monotonic_ns()));
+    cycle.flush_live(ex.stats().overruns());
     ex.summary()
 }
 

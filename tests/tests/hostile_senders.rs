@@ -538,6 +538,7 @@ fn run_with_one_odd_frame(odd_seq: u32, odd_echo: f64) -> (String, Value) {
         steps: s.steps(),
         wall_limit: None,
         progress: None,
+        monitor: None,
     };
     let done = Arc::new(AtomicBool::new(false));
     let done2 = done.clone();

@@ -153,6 +153,8 @@ enum Row {
     Full,
     /// Debian's cyclictest with the same period, priority and core.
     Cyclictest,
+    /// The full cycle with a live monitor scraped (`--vs-monitor`, `super::monitored`).
+    Monitored,
 }
 
 impl Row {
@@ -162,6 +164,7 @@ impl Row {
             Row::Empty => "empty",
             Row::Full => "full",
             Row::Cyclictest => "cyclictest",
+            Row::Monitored => "full_monitored",
         }
     }
 }
@@ -302,6 +305,9 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     if a.vs_cyclictest {
         rows.push(Row::Cyclictest);
     }
+    if a.vs_monitor {
+        rows.push(Row::Monitored);
+    }
     let bar = crate::progress::runs("bench jitter", blocks * rows.len() as u64);
     let note = |line: String| crate::progress::note(&bar, &line);
     note(format!(
@@ -321,6 +327,7 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
     let stop = rtsys::shutdown_flag();
     let mut empty = EmptyTotal::new();
     let mut full: Vec<SilRun> = Vec::new();
+    let (mut monitored, mut scrapes) = (Vec::new(), super::monitored::Scrapes::default());
     let mut cyclic = CyclicTotal::default();
     let mut cyclic_err: Option<String> = None;
     let mut per_block_json = Vec::new();
@@ -365,9 +372,21 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
                         &a.out.join("full-cycle"),
                         true,
                         None,
+                        None,
                     )?;
                     let p = full_wake(&run);
                     full.push(run);
+                    Some(p)
+                }
+                Row::Monitored => {
+                    let out = a.out.join("full-monitored");
+                    let cpu = other_cpu(a.cpu);
+                    let (run, n) =
+                        super::monitored::run(&full_scenario, exec_config(a), cpu, &out)?;
+                    (scrapes.ok, scrapes.failed) = (scrapes.ok + n.ok, scrapes.failed + n.failed);
+                    scrapes.bytes += n.bytes;
+                    let p = full_wake(&run);
+                    monitored.push(run);
                     Some(p)
                 }
                 Row::Cyclictest => match run_cyclictest(a, per_block, &a.out) {
@@ -510,6 +529,12 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
             )
         },
     ));
+    let monitor_json = (!monitored.is_empty()).then(|| {
+        let with = self::full_json(&monitored, a.period_us);
+        let without = full_json.as_ref().unwrap_or(&serde_json::Value::Null);
+        super::monitored::compare(&full, without, &monitored, &with, scrapes)
+    });
+    lines.extend(monitor_json.iter().flat_map(super::monitored::lines));
     for l in &lines {
         outln!("{l}")?;
     }
@@ -540,6 +565,7 @@ pub fn jitter(a: &JitterArgs) -> anyhow::Result<()> {
             "bursts": bursts,
         },
         "resync_full": full_json,
+        "monitor": monitor_json,
         "cyclictest": cyclic_json,
         "cyclictest_cmdline": (!cyclic.is_empty()).then(|| cyclic.cmdline.clone()),
         "cyclictest_error": cyclic_err,

@@ -35,7 +35,8 @@
 //! average and machine facts), `load` (the CPU load generator), `cyclictest` (install, run,
 //! parse), `probe` (the RTT probe transport), `sil` (one probed SIL run), `jitter`, `pingpong`
 //! (the rtt baseline), `rtt` and `plot` (histogram panels), `meshrow` (the mesh bench's two
-//! paths), `meshblock` (one block of it) and `mesh`; here, the command-line arguments.
+//! paths), `meshblock` (one block of it) and `mesh`, `monitored` (the full cycle with a live monitor
+//! scraped, `jitter --vs-monitor`); here, the command-line arguments.
 
 mod cyclictest;
 mod jitter;
@@ -44,6 +45,7 @@ mod machine;
 mod mesh;
 mod meshblock;
 mod meshrow;
+mod monitored;
 mod pingpong;
 mod plot;
 mod probe;
@@ -117,8 +119,13 @@ pub struct JitterArgs {
     #[arg(long)]
     pub spin_us: Option<u32>,
     /// Skip the full paper cycle (empty cycle and cyclictest only).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "vs_monitor")]
     pub no_full: bool,
+    /// Also run the full paper cycle with a live monitor (`--monitor`) scraped every 100 ms,
+    /// interleaved with the full cycle without one, and print the ratios of wake-up and cycle
+    /// p99 (`docs/monitoring.md`).
+    #[arg(long)]
+    pub vs_monitor: bool,
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
 }

@@ -110,6 +110,7 @@ fn sil_paced(
         out,
         false,
         Some(wait_ns),
+        None,
     )
 }
 

@@ -41,7 +41,9 @@ pub(super) struct SilRun {
 }
 
 /// `emu` sets the emulator's pacing and reply on top of the scenario's plant, attack and
-/// period; `await_reply_ns` is the [`Probe`]'s wait for each reply (`None`: none).
+/// period; `await_reply_ns` is the [`Probe`]'s wait for each reply (`None`: none); `monitor`
+/// feeds a live monitor (`bench jitter --vs-monitor`).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn run_sil_probed(
     s: &Scenario,
     emu: impl FnOnce(&mut op5650_emu::EmuConfig),
@@ -50,6 +52,7 @@ pub(super) fn run_sil_probed(
     out: &Path,
     record_starts: bool,
     await_reply_ns: Option<u64>,
+    monitor: Option<crate::monitor::MonitorFeed>,
 ) -> anyhow::Result<SilRun> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = op5650_emu::EmuConfig::new(
@@ -76,6 +79,7 @@ pub(super) fn run_sil_probed(
         wall_limit: None,
         // The bench draws its own bar over its runs.
         progress: None,
+        monitor,
     };
     if emu_cfg.mode == op5650_emu::EmuMode::Realtime {
         std::thread::sleep(Duration::from_millis(20));

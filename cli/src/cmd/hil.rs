@@ -3,23 +3,22 @@
 //! `resync opal-map`. Both runs drive the same firmware cycle through [`controller::runtime::run`].
 
 use crate::cmd::sim::ScenarioArgs;
+pub(crate) use crate::cmd::sink::RunSink;
 use crate::exit::Status;
 use crate::inject::ControllerAttack;
-use crate::report::{self, Recorder, StepRow, Summary};
+use crate::report::{self, Recorder, Summary};
 use crate::scenario::Scenario;
 use anyhow::Context;
 use controller::executor::{ExecutorConfig, TimingMode};
-use controller::firmware::{Clocking, Telemetry};
+use controller::firmware::Clocking;
 use controller::record::{self, RecordWriter};
 use controller::runtime;
-use controller::telemetry;
 use controller::time::Nanos;
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::{Link, LinkConfig, Transport};
-use hil_bridge::signals::MAX_DG;
 use hil_bridge::wire::Format;
 use plant_model::actuation::ActuationFaults;
-use plant_model::attack::{Attack, AttackSite};
+use plant_model::attack::AttackSite;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -72,6 +71,8 @@ pub struct SilArgs {
     /// (`OUT/compare.png`), as `resync sim --compare`.
     #[arg(long, requires = "distributed", conflicts_with = "law")]
     pub compare: bool,
+    #[command(flatten)]
+    pub monitor: crate::monitor::MonitorArgs,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -96,6 +97,8 @@ pub struct RunArgs {
     pub out: PathBuf,
     #[arg(long)]
     pub require_rt: bool,
+    #[command(flatten)]
+    pub monitor: crate::monitor::MonitorArgs,
 }
 
 /// `--grace`: a finite number of seconds ≥ 0.
@@ -119,78 +122,6 @@ pub struct OpalMapArgs {
     pub config: String,
 }
 
-/// The logger thread's end of a run (and of a replay): the CSV/summary recorder, the session
-/// record and the watchdog transitions.
-pub(crate) struct RunSink {
-    pub(crate) recorder: Recorder,
-    pub(crate) writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
-    /// The first write error; the run reports it at the end.
-    pub(crate) error: Option<std::io::Error>,
-    /// Every watchdog transition of the run, in order.
-    pub(crate) transitions: Vec<controller::watchdog::Transition>,
-    /// Records taken so far, for a caller that waits for the logger to catch up (replay).
-    pub(crate) consumed: Option<Arc<std::sync::atomic::AtomicU64>>,
-    /// The scenario's attack, for the μ columns (eq 5+): the firmware's rates plus μ (added by
-    /// the plant, or by [`ControllerAttack`]) reach the actuator; the row reports the μ of its
-    /// time.
-    pub(crate) attack: Attack,
-    pub(crate) mu: [(f64, f64); MAX_DG],
-    /// The law agent of the rows' first DG (a distributed agent's own; 0 otherwise): the row's
-    /// μ is the attack's on that DG.
-    pub(crate) first_dg: usize,
-    /// The run's progress bar (a terminal only), moved by the steps as they are logged.
-    pub(crate) progress: Option<indicatif::ProgressBar>,
-    /// Steps logged so far (the bar's position).
-    pub(crate) steps_seen: u64,
-}
-
-impl RunSink {
-    pub(crate) fn new(
-        recorder: Recorder,
-        writer: RecordWriter<std::io::BufWriter<std::fs::File>>,
-        attack: Attack,
-    ) -> RunSink {
-        RunSink {
-            recorder,
-            writer,
-            error: None,
-            transitions: Vec::new(),
-            consumed: None,
-            attack,
-            mu: [(0.0, 0.0); MAX_DG],
-            first_dg: 0,
-            progress: None,
-            steps_seen: 0,
-        }
-    }
-}
-
-impl telemetry::Sink<Telemetry> for RunSink {
-    fn put(&mut self, item: Telemetry) {
-        let r = match item {
-            Telemetry::Step(step) => {
-                // Every DG's μ (the attack names DGs of the whole plant), the row's from `first_dg`.
-                self.attack.eval(step.t, &mut self.mu);
-                let row = StepRow::from_firmware(&step, &self.mu[self.first_dg..]);
-                crate::progress::update(&self.progress, self.steps_seen, step.t);
-                self.steps_seen += 1;
-                self.recorder.record(&row).map(|_| ())
-            }
-            Telemetry::Datagram(d) => self.writer.write(&d),
-            Telemetry::Transition(t) => {
-                self.transitions.push(t);
-                Ok(())
-            }
-        };
-        if let Err(e) = r {
-            self.error.get_or_insert(e);
-        }
-        if let Some(c) = &self.consumed {
-            c.fetch_add(1, Ordering::Release);
-        }
-    }
-}
-
 /// The run-level configuration a firmware run needs beyond the scenario.
 pub struct RunSetup {
     pub link: LinkConfig,
@@ -204,6 +135,8 @@ pub struct RunSetup {
     /// The label of the run's progress bar over its steps, drawn when stderr is a terminal
     /// (`crate::progress`); `None`: no bar (a library caller, a bench's inner run).
     pub progress: Option<&'static str>,
+    /// The live monitor's feed (`--monitor`); `None`: the cycle does nothing for one.
+    pub monitor: Option<crate::monitor::MonitorFeed>,
 }
 
 /// The wall-clock grace of `resync run` and realtime `resync sil` beyond the run's duration,
@@ -325,6 +258,7 @@ where
             .progress
             .and_then(|what| crate::progress::bar(what, setup.steps)),
         first_dg: first,
+        monitor: setup.monitor,
         ..RunSink::new(recorder, writer, s.build_attack())
     };
     let runtime_setup = runtime::RunSetup {
@@ -339,6 +273,7 @@ where
         signals: s.signals.clone(),
         wall_limit: setup.wall_limit,
         agent,
+        live: sink.monitor.is_some(),
     };
     let end = runtime::run(runtime_setup, sink, stop, wrap)?;
     let RunSink {
@@ -347,8 +282,10 @@ where
         error,
         transitions: mut all_transitions,
         progress,
+        monitor,
         ..
     } = end.sink;
+    summary.monitor = monitor.map(|m| m.counters().report());
     crate::progress::finish(progress);
     all_transitions.extend(end.late_transitions);
     // Times relative to the run's start (the record's time origin), not since boot.
@@ -447,10 +384,17 @@ pub(crate) fn free_ports() -> std::io::Result<(SocketAddr, SocketAddr)> {
 /// `resync sil`.
 pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     if a.distributed {
+        anyhow::ensure!(
+            a.monitor.monitor.is_none(),
+            "--monitor is not taken with --distributed: each agent serves its own \
+             (`resync agent --monitor`, docs/monitoring.md)"
+        );
         return crate::distributed::sil::command(a);
     }
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
+    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.signals.n_dg())?;
+    let feed = || monitor.as_ref().map(crate::monitor::Monitor::feed);
     controller::rtsys::install_shutdown_signals()?;
     let actuation = match (&a.faults, a.mode) {
         (Some(f), SilMode::Lockstep) => f.parse::<ActuationFaults>().ok(),
@@ -465,6 +409,7 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
             None,
             act,
             Some("sil"),
+            feed(),
         )?,
         None => {
             let spec = a
@@ -481,6 +426,7 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
                 spec,
                 ActuationFaults::default(),
                 Some("sil"),
+                feed(),
             )?
         }
     };
@@ -496,6 +442,7 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     if let Some(t) = &result.summary.timing {
         outln!("timing: {t}")?;
     }
+    crate::monitor::end(monitor, &a.monitor, &result.summary)?;
     Ok(Status::of(&result.summary))
 }
 
@@ -518,7 +465,16 @@ pub fn run_sil_lockstep_actuation(
     require_rt: bool,
     faults: ActuationFaults,
 ) -> anyhow::Result<RunResult> {
-    run_sil_inner(s, SilMode::Lockstep, out, require_rt, None, faults, None)
+    run_sil_inner(
+        s,
+        SilMode::Lockstep,
+        out,
+        require_rt,
+        None,
+        faults,
+        None,
+        None,
+    )
 }
 
 /// [`run_sil`] with the controller's link wrapped in a [`hil_bridge::fault::FaultyTransport`]
@@ -537,6 +493,7 @@ pub fn run_sil_with_faults(
         require_rt,
         faults,
         ActuationFaults::default(),
+        None,
         None,
     )
 }
@@ -589,7 +546,8 @@ impl EmuThread {
 
 /// The SIL run of [`run_sil_with_faults`] and [`run_sil_lockstep_actuation`], with a
 /// progress bar labelled `progress` on a terminal (the `sil` and `soak` commands; the library
-/// functions draw none).
+/// functions draw none) and the live `monitor`'s feed (`--monitor`).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn run_sil_inner(
     s: &Scenario,
     mode: SilMode,
@@ -598,6 +556,7 @@ pub(crate) fn run_sil_inner(
     faults: Option<hil_bridge::fault::FaultSpec>,
     actuation: ActuationFaults,
     progress: Option<&'static str>,
+    monitor: Option<crate::monitor::MonitorFeed>,
 ) -> anyhow::Result<RunResult> {
     let (ctrl_addr, emu_addr) = free_ports()?;
     let mut emu_cfg = op5650_emu::EmuConfig::new(
@@ -642,6 +601,7 @@ pub(crate) fn run_sil_inner(
             SilMode::Lockstep => None,
         },
         progress,
+        monitor,
     };
     if mode == SilMode::Realtime {
         // Let the emulator start its clock and send its first frames.
@@ -685,6 +645,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
     }
     let mut executor = s.executor.clone().unwrap_or_default();
     executor.require_rt |= a.require_rt;
+    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.signals.n_dg())?;
     let setup = RunSetup {
         link,
         executor,
@@ -697,10 +658,12 @@ pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
         steps: s.steps(),
         wall_limit: wall_limit(s.duration_s, a.grace),
         progress: Some("run"),
+        monitor: monitor.as_ref().map(crate::monitor::Monitor::feed),
     };
     controller::rtsys::install_shutdown_signals()?;
     let result = run_firmware(&s, setup, controller::rtsys::shutdown_flag())?;
     crate::cmd::sim::print_summary(&a.out, &result.summary)?;
+    crate::monitor::end(monitor, &a.monitor, &result.summary)?;
     Ok(Status::of(&result.summary))
 }
 

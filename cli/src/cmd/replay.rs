@@ -504,6 +504,7 @@ pub fn replay(
         seq_mirror: Arc::new(AtomicU32::new(0)),
         envelope: s.report.envelope(),
         agent: None,
+        live: false,
     });
 
     let mut k: u64 = 0;

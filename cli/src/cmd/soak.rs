@@ -31,6 +31,8 @@ pub struct SoakArgs {
     pub startup_s: f64,
     #[arg(long)]
     pub require_rt: bool,
+    #[command(flatten)]
+    pub monitor: crate::monitor::MonitorArgs,
 }
 
 /// Default soak length, s.
@@ -95,6 +97,7 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<Status> {
     args.attack = Some(args.attack.unwrap_or(plant_model::attack::Preset::None));
     let s = args.load()?;
     let out = args.out.clone();
+    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.signals.n_dg())?;
     crate::report::prepare_out_dir(&out)?;
     controller::rtsys::install_shutdown_signals()?;
     let rss_before = rss_kb();
@@ -136,6 +139,7 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<Status> {
         a.faults,
         plant_model::actuation::ActuationFaults::default(),
         Some("soak"),
+        monitor.as_ref().map(crate::monitor::Monitor::feed),
     );
     let rss_after = rss_kb();
     done.store(true, Ordering::Relaxed);
@@ -213,5 +217,6 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<Status> {
         report.diverged,
         path.display()
     )?;
+    crate::monitor::end(monitor, &a.monitor, sm)?;
     Ok(Status::of(sm))
 }

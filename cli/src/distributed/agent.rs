@@ -42,14 +42,20 @@ pub struct AgentArgs {
     /// Realtime: the run also ends at duration + grace of wall time, s.
     #[arg(long, default_value_t = DEFAULT_GRACE_S)]
     pub grace: f64,
+    #[command(flatten)]
+    pub monitor: crate::monitor::MonitorArgs,
 }
 
 /// `resync agent`.
 pub fn run(a: &AgentArgs) -> anyhow::Result<Status> {
     controller::rtsys::install_shutdown_signals()?;
     let loaded = Deployment::load(&a.config)?;
-    let result = run_agent(&loaded, &a.dg, &a.out, a.require_rt, a.grace)?;
+    let i = loaded.index_of(&a.dg)?;
+    let monitor = crate::monitor::start_for(&a.monitor, &loaded.scenario, i, 1)?;
+    let feed = monitor.as_ref().map(crate::monitor::Monitor::feed);
+    let result = run_agent(&loaded, &a.dg, &a.out, a.require_rt, a.grace, feed)?;
     crate::cmd::sim::print_summary(&a.out, &result.summary)?;
+    crate::monitor::end(monitor, &a.monitor, &result.summary)?;
     Ok(Status::of(&result.summary))
 }
 
@@ -82,13 +88,15 @@ pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::Mes
     })
 }
 
-/// Runs agent `dg` of `loaded` to its end and writes its files into `out`.
+/// Runs agent `dg` of `loaded` to its end and writes its files into `out` (and feeds
+/// `monitor`, `--monitor`).
 pub fn run_agent(
     loaded: &Loaded,
     dg: &str,
     out: &std::path::Path,
     require_rt: bool,
     grace_s: f64,
+    monitor: Option<crate::monitor::MonitorFeed>,
 ) -> anyhow::Result<RunResult> {
     let i = loaded.index_of(dg)?;
     let d = &loaded.deployment;
@@ -148,6 +156,7 @@ pub fn run_agent(
             Duration::try_from_secs_f64(s.duration_s + grace_s).ok()
         },
         progress: None,
+        monitor,
     };
     let role = AgentRole {
         index: i,

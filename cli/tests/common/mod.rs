@@ -14,7 +14,7 @@ use controller::watchdog::{Heartbeat, SignalKind, Watchdog, WatchdogConfig};
 use hil_bridge::link::Transport;
 use hil_bridge::signals::SignalMap;
 use resync::scenario::Scenario;
-use std::sync::atomic::AtomicU32;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -28,7 +28,17 @@ pub type NullLogger = Logger<fn(Telemetry)>;
 /// maps for its DGs, around `link`: every plant slot finite-checked, the default watchdog and
 /// input ranges, on-frame without resend, no step limit.
 pub fn paper_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
-    cycle_with(s, link, None)
+    cycle_with(s, link, None, false)
+}
+
+/// [`Telemetry::Live`] records the null sink has seen (all cycles of the process).
+pub static LIVE_RECORDS: AtomicU64 = AtomicU64::new(0);
+
+/// [`paper_cycle`] watched by a monitor: it emits [`Telemetry::Live`] records (counted in
+/// [`LIVE_RECORDS`]).
+#[allow(dead_code)] // used by the allocation test, not by the bench
+pub fn monitored_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
+    cycle_with(s, link, None, true)
 }
 
 /// [`paper_cycle`] for one agent of a distributed controller: its frames carry its DG alone.
@@ -38,13 +48,14 @@ pub fn agent_cycle<L: Transport>(
     link: L,
     agent: AgentRole,
 ) -> (FirmwareCycle<L>, NullLogger) {
-    cycle_with(s, link, Some(agent))
+    cycle_with(s, link, Some(agent), false)
 }
 
 fn cycle_with<L: Transport>(
     s: &Scenario,
     link: L,
     agent: Option<AgentRole>,
+    live: bool,
 ) -> (FirmwareCycle<L>, NullLogger) {
     let n = if agent.is_some() {
         1
@@ -56,7 +67,11 @@ fn cycle_with<L: Transport>(
     let wd = WatchdogConfig::default();
     let timeouts = wd.validate(PERIOD).expect("the default watchdog");
     let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
-    let sink: fn(Telemetry) = |_| {};
+    let sink: fn(Telemetry) = |t| {
+        if let Telemetry::Live(_) = t {
+            LIVE_RECORDS.fetch_add(1, Ordering::Relaxed);
+        }
+    };
     let logger =
         Logger::spawn("sink", rx, Duration::from_micros(50), sink).expect("the logger thread");
     let cycle = FirmwareCycle::new(FirmwareParts {
@@ -77,6 +92,7 @@ fn cycle_with<L: Transport>(
         seq_mirror: Arc::new(AtomicU32::new(0)),
         envelope: s.report.envelope(),
         agent,
+        live,
     });
     (cycle, logger)
 }

@@ -566,6 +566,11 @@ pub trait Transport {
     fn peer_restarts(&self) -> u64 {
         self.stats().seq.restarts
     }
+    /// The round trips so far (`stats().rtt`), without copying the whole statistics: a
+    /// monitored cycle asks every cycle (`controller::live`). O(1).
+    fn rtt(&self) -> RttStats {
+        self.stats().rtt
+    }
     /// The fault injector's counters, if this transport is one
     /// ([`crate::fault::FaultyTransport`]); `None` for a plain link.
     fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
@@ -627,6 +632,10 @@ pub trait TransportWrapper {
     fn peer_restarts(&self) -> u64 {
         self.inner().peer_restarts()
     }
+    /// [`Transport::rtt`]; default: the inner transport's.
+    fn rtt(&self) -> RttStats {
+        self.inner().rtt()
+    }
     /// [`Transport::fault_stats`]; default: the inner transport's.
     fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
         self.inner().fault_stats()
@@ -667,6 +676,9 @@ impl<W: TransportWrapper> Transport for W {
     fn peer_restarts(&self) -> u64 {
         TransportWrapper::peer_restarts(self)
     }
+    fn rtt(&self) -> RttStats {
+        TransportWrapper::rtt(self)
+    }
     fn fault_stats(&self) -> Option<crate::fault::FaultStats> {
         TransportWrapper::fault_stats(self)
     }
@@ -705,6 +717,9 @@ impl Transport for Link {
     }
     fn peer_restarts(&self) -> u64 {
         self.stats.seq.restarts
+    }
+    fn rtt(&self) -> RttStats {
+        self.stats.rtt
     }
 }
 

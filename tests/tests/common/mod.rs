@@ -45,5 +45,6 @@ pub fn run_setup(
         steps: s.steps(),
         wall_limit: None,
         progress: None,
+        monitor: None,
     }
 }
