@@ -179,6 +179,16 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
     // dg1 and dg3 listen to dg2 (dg4 does not, in the paper's ring: it hears dg1 and dg3).
     for observer in ["dg1", "dg3"] {
         let ev = events_about(&s, observer, 2);
+        let o = s["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|a| a["dg"] == observer);
+        assert_eq!(
+            o.unwrap()["lives"][0]["neighbours"]["events_not_kept"],
+            0,
+            "{observer}: events past the summary's room"
+        );
         // The spell the kill caused: the one under way at t = 10 s, in the middle of the
         // outage (short spells of a busy machine elsewhere, and the restarted agent's own
         // start-up spell, are not it). It starts at the first change to stale after the last
@@ -207,7 +217,7 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
         );
         assert!(
             ev.iter()
-                .any(|e| e["dropped"] == true && (8.0..12.0).contains(&e["t_s"].as_f64().unwrap())),
+                .any(|e| e["dropped"] == true && (t_of(gone)..t_of(back)).contains(&t_of(e))),
             "{observer}: dg2 dropped from ξ meanwhile: {ev:?}"
         );
         let t = gone["t_s"].as_f64().unwrap();

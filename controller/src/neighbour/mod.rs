@@ -38,8 +38,10 @@ pub const MAX_NEIGHBOURS: usize = 16;
 const PENDING: usize = 64;
 /// Delayed messages are due when their time is within this of the agent's, s.
 const DUE_TOLERANCE_S: f64 = 1e-9;
-/// Staleness events kept for the summary (later ones are counted, not kept).
-pub const EVENT_CAP: usize = 256;
+/// Staleness events kept for the summary (later ones are counted, not kept): room for the
+/// few-millisecond spells of a loaded 2-core machine over a 20 s run (a debug build saw ~120
+/// per neighbour) with the ones that matter after them. 32 B each, allocated once.
+pub const EVENT_CAP: usize = 1024;
 /// Default of `stale_after_periods`: a neighbour silent for 3 periods is stale on the third.
 pub const DEFAULT_STALE_AFTER_PERIODS: u64 = 2;
 /// Default of `drop_after_periods`: a stale neighbour's value is held for 50 periods (50 ms at
