@@ -120,10 +120,9 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
         &["sil", "--distributed", "--kill-agent", "dg2@8..12"],
         dir.path(),
     );
-    // f in the band all along; v_od of the DGs under control all along. DG2's own v_od is
-    // not the law's while no controller acts on it (8 s until its new agent's first steps):
-    // on primary droop with its setpoints held it drifts with the others' (measured: 353.2 V
-    // at the new agent's first step, 0.2 V past the band, back inside within 50 ms).
+    // f and every DG's v_od in the band all along, DG2's too: on primary droop while it had no
+    // controller (the twin's watchdog opened its secondary input, and kept it open through the
+    // new agent's fail-safe frames until its first step), then under its new agent.
     assert_eq!(s["diverged"], false);
     assert!(
         s["freq_dev_max_hz"].as_f64().unwrap() <= 0.2,
@@ -149,9 +148,8 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
                 continue;
             }
             let v: f64 = cells[c].parse().unwrap();
-            if i == 1 && (8.0..12.2).contains(&t) {
+            if i == 1 && (8.2..11.0).contains(&t) {
                 dg2_rows_in_outage += 1;
-                continue;
             }
             assert!(
                 (lo..=hi).contains(&v),
@@ -160,11 +158,8 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
             );
         }
     }
-    // The first agent stepped until its kill, the second from its start.
-    assert!(
-        dg2_rows_in_outage < 1_000,
-        "{dg2_rows_in_outage} rows of dg2 in its outage"
-    );
+    // Nobody stepped DG2 while its agent was down.
+    assert_eq!(dg2_rows_in_outage, 0, "rows of dg2 in its outage");
     let dg2 = s["agents"]
         .as_array()
         .unwrap()

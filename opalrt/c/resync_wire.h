@@ -207,13 +207,20 @@ typedef struct {
     uint32_t last_seq;
     int have_seq;
     double silent_s;
+    int open; /* resync_watchdog_gate: the secondary input is switched out */
 } resync_watchdog;
+
+/* The controller frame's `mode` slot (RESYNC_C2P_MODE): sync, run, fail-safe. */
+#define RESYNC_MODE_SYNC 0
+#define RESYNC_MODE_RUN 1
+#define RESYNC_MODE_FAILSAFE 2
 
 static inline void resync_watchdog_init(resync_watchdog *w)
 {
     w->last_seq = 0;
     w->have_seq = 0;
     w->silent_s = 0.0;
+    w->open = 0;
 }
 
 static inline int resync_watchdog_step(resync_watchdog *w, uint32_t seq, double dt_s, double timeout_s)
@@ -228,6 +235,22 @@ static inline int resync_watchdog_step(resync_watchdog *w, uint32_t seq, double 
     }
     w->silent_s += dt_s;
     return w->silent_s > timeout_s;
+}
+
+/* resync_watchdog_step with the frame's mode, as the bundled emulator does it: returns 1 while
+ * the secondary input must stay switched out (zero rates and no injected attack: setpoints
+ * hold). It opens when `seq` has not advanced for `timeout_s`, and closes again only on a run
+ * frame (mode 1): a controller that is back but still sends fail-safe or sync frames commands
+ * no rates, so its DG stays on primary droop until it runs. Call once per model step with the
+ * last received seq and mode. */
+static inline int resync_watchdog_gate(resync_watchdog *w, uint32_t seq, double mode, double dt_s,
+                                       double timeout_s)
+{
+    if (resync_watchdog_step(w, seq, dt_s, timeout_s))
+        w->open = 1;
+    else if (w->open && mode == RESYNC_MODE_RUN)
+        w->open = 0;
+    return w->open;
 }
 
 #ifdef __cplusplus

@@ -149,6 +149,20 @@ static void watchdog(void)
     CHECK(resync_watchdog_step(&w, 1, 1e-3, 0.0105) == 1, "11 ms silent trips");
     CHECK(resync_watchdog_step(&w, 2, 1e-3, 0.0105) == 0, "advance clears");
     CHECK(resync_watchdog_step(&w, 0, 1e-3, 0.0105) == 0, "restart to 0 clears");
+
+    /* The gate: opened by silence, kept open by fail-safe frames, closed by a run frame. */
+    resync_watchdog_init(&w);
+    CHECK(resync_watchdog_gate(&w, 1, RESYNC_MODE_RUN, 1e-3, 0.0105) == 0, "gate: first");
+    for (i = 0; i < 11; i++) tripped = resync_watchdog_gate(&w, 1, RESYNC_MODE_RUN, 1e-3, 0.0105);
+    CHECK(tripped == 1, "gate: 11 ms silent opens");
+    CHECK(resync_watchdog_gate(&w, 2, RESYNC_MODE_FAILSAFE, 1e-3, 0.0105) == 1,
+          "gate: a fail-safe frame keeps it open");
+    CHECK(resync_watchdog_gate(&w, 3, RESYNC_MODE_SYNC, 1e-3, 0.0105) == 1,
+          "gate: a sync frame keeps it open");
+    CHECK(resync_watchdog_gate(&w, 4, RESYNC_MODE_RUN, 1e-3, 0.0105) == 0,
+          "gate: a run frame closes it");
+    CHECK(resync_watchdog_gate(&w, 5, RESYNC_MODE_FAILSAFE, 1e-3, 0.0105) == 0,
+          "gate: fail-safe on a closed gate leaves it closed (u = 0, the attack acts)");
 }
 
 /* Frames for the Rust side: 2 DGs, every slot a recognisable value. */

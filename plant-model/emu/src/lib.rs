@@ -7,7 +7,8 @@
 //!   ([`Link::recv_latest`]), hold its rates (ZOH), add the attack μ(t), advance one period,
 //!   send the measurement. The **model-side watchdog** (the one `opalrt/README.md` asks OPAL-RT
 //!   users to build) opens the DG's secondary input (ū = 0: no rate, no attack) when no valid frame came for
-//!   `watchdog_after_s` of plant time; setpoints then hold. It re-arms on the next valid frame.
+//!   `watchdog_after_s` of plant time; setpoints then hold. It re-arms on the next valid frame
+//!   (in realtime, on the next valid `run` frame: fail-safe frames keep the input open).
 //! - [`EmuMode::Lockstep`]: one exchange period per controller frame, for deterministic SIL.
 //!   A `mode = 0` (sync) frame is answered with the measurement at the current time; a
 //!   `mode = 1` (run) frame with seq k sets ū = u + μ(t) (t before the step), advances one

@@ -14,17 +14,21 @@ use crate::{Emulator, ExitReason};
 impl Port {
     /// One realtime period of this port: take its newest valid frame (holding its rates into
     /// `u`, every plant DG's), then run its watchdog, which fires after `wd_periods` periods
-    /// without a valid frame. O(slots of the port).
+    /// without a valid frame. A tripped port closes again on the first `run` frame: a
+    /// controller that is back but still in fail-safe (or sync) commands no rates, so its
+    /// DGs' secondary inputs stay open (ū = 0, setpoints held) rather than taking the attack
+    /// alone (ū = μ) until it runs — a restarted agent sends fail-safe frames for its
+    /// watchdog's `recover_after` before its first step. O(slots of the port).
     fn serve_period(&mut self, now_ns: u64, u: &mut [(f64, f64)], wd_periods: u64) {
         if let Taken::Valid(seq, cmd) = self.take_frame(now_ns) {
             self.last_seq = Some(seq);
             self.since = Some(0);
-            if self.tripped {
-                self.tripped = false;
-                self.report.watchdog_recoveries += 1;
-            }
             match cmd {
                 Cmd::Run => {
+                    if self.tripped {
+                        self.tripped = false;
+                        self.report.watchdog_recoveries += 1;
+                    }
                     self.hold_rates(u);
                     self.report.frames_applied += 1;
                     self.zero_cmd = false;

@@ -7,7 +7,7 @@ mod emu_common;
 use std::time::{Duration, Instant};
 
 use emu_common::{start, Frame, TestCtrl};
-use op5650_emu::{EmuMode, ExitReason, MODE_RUN};
+use op5650_emu::{EmuMode, ExitReason, MODE_FAILSAFE, MODE_RUN};
 
 const H: f64 = 1e-3;
 
@@ -150,4 +150,66 @@ fn sync_and_failsafe_hold_setpoints() {
     assert_eq!(r.frames_applied, 0);
     assert!(r.sync_frames > 0 && r.failsafe_frames > 0);
     assert_eq!(r.watchdog_trips, 0);
+}
+
+/// A tripped port closes again on a `run` frame only: a controller that comes back in
+/// fail-safe commands no rates, so its DGs' secondary inputs stay open and the attack the
+/// model injects there does not move their setpoints until the controller runs.
+#[test]
+fn a_tripped_port_stays_open_through_failsafe_frames_until_a_run_frame() {
+    use plant_model::attack::{Channel, Shape, Signal};
+    let mut emu = start(|c| {
+        c.mode = EmuMode::Realtime;
+        c.period_s = H;
+        c.watchdog_after_s = 0.02;
+        // 50 V/s on the paper plant's four voltage inputs from t = 0: ū = μ moves V_n 0.05 V a period.
+        c.attack.signals = (1..=4)
+            .map(|dg| Signal {
+                dg,
+                channel: Channel::V,
+                from: 0.0,
+                to: f64::INFINITY,
+                shape: Shape::Constant { b: 50.0 },
+            })
+            .collect();
+    });
+    let ctrl = &mut emu.ctrl;
+    let n = ctrl.n_dg;
+    let zero = vec![(0.0, 0.0); n];
+    let mut seq = 0u32;
+    // Armed by run frames (zero rates: the attack alone moves the setpoints).
+    for _ in 0..20 {
+        next(ctrl);
+        seq += 1;
+        ctrl.send(seq, MODE_RUN, &zero);
+    }
+    // Silence: the watchdog opens the inputs; the setpoints hold against the attack.
+    let frozen = until_frozen(ctrl, 20);
+    // The controller is back, in fail-safe: every frame valid and taken, none closes the port.
+    for _ in 0..100 {
+        let f = next(ctrl);
+        assert_eq!(
+            setpoints(ctrl, &f),
+            frozen,
+            "a fail-safe frame closed the port"
+        );
+        seq += 1;
+        ctrl.send(seq, MODE_FAILSAFE, &zero);
+    }
+    // Its first run frame closes it: the attack acts again.
+    let mut moved = false;
+    for _ in 0..200 {
+        let f = next(ctrl);
+        if setpoints(ctrl, &f) != frozen {
+            moved = true;
+            break;
+        }
+        seq += 1;
+        ctrl.send(seq, MODE_RUN, &zero);
+    }
+    assert!(moved, "a run frame closed the port");
+    let (_, r) = emu.stop_and_join();
+    assert_eq!(r.watchdog_trips, 1);
+    assert_eq!(r.watchdog_recoveries, 1);
+    assert!(r.failsafe_frames >= 90, "{}", r.failsafe_frames);
 }
