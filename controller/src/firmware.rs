@@ -25,6 +25,9 @@ use std::sync::Arc;
 /// Largest frame in values (the opal-asyncip limit).
 pub const MAX_VALUES: usize = 64;
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
+/// A lockstep agent waiting for a neighbour publishes its last state again at most this often
+/// (a message the middleware dropped costs at most this much).
+pub const REPUBLISH_EVERY: Nanos = Nanos(5_000_000);
 
 /// `mode` slot values of the controller frame (see `docs/protocol.md`). By watchdog state: the
 /// lockstep start sends `SYNC`; `Normal` (with or without `Degraded` timing) sends `RUN` with
@@ -147,6 +150,10 @@ pub struct FirmwareCycle<L: Transport = Link> {
     /// timeout: a message the middleware dropped would otherwise leave a neighbour waiting for
     /// ever, as a lost frame would the plant without [`Clocking::OnFrame`]'s resend.
     last_state: Option<(u64, f64, f64, f64)>,
+    /// When the agent last published (or published again): a lockstep timeout publishes
+    /// again only [`REPUBLISH_EVERY`] after it, not on every timeout (under load that flooded
+    /// the neighbours' inboxes with copies).
+    published_at: Option<Nanos>,
     seq: u32,
     /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
     /// the last `sent` numbers.
@@ -262,6 +269,7 @@ impl<L: Transport> FirmwareCycle<L> {
             first,
             agent,
             last_state: None,
+            published_at: None,
             seq: 0,
             sent: 0,
             last_mode: mode::SYNC,
@@ -356,7 +364,7 @@ impl<L: Transport> FirmwareCycle<L> {
         }
         if let Some(d) = got {
             self.emit(Telemetry::Datagram(d));
-            self.publish_own();
+            self.publish_own(now);
         }
         got.is_some()
     }
@@ -364,7 +372,7 @@ impl<L: Transport> FirmwareCycle<L> {
     /// A distributed agent: publishes its own DG's setpoints from the frame just received, at
     /// once (before the cycle steps on it: in lockstep the neighbours wait for them). A frame
     /// that fails validation, or has no `t_sim`, is not published. O(slots).
-    fn publish_own(&mut self) {
+    fn publish_own(&mut self, now: Nanos) {
         let Some(nb) = self.agent.as_ref() else {
             return;
         };
@@ -379,13 +387,21 @@ impl<L: Transport> FirmwareCycle<L> {
         let k = nb.period_of(t_s);
         nb.publish(k, t_s, m.omega_n, m.v_n);
         self.last_state = Some((k, t_s, m.omega_n, m.v_n));
+        self.published_at = Some(now);
     }
 
     /// Lockstep agent, on a timeout: its last state once more (neighbours refuse it as not
-    /// newer if they had it). O(1).
-    fn republish(&self) {
+    /// newer if they had it), at most every [`REPUBLISH_EVERY`]. O(1).
+    fn republish(&mut self, now: Nanos) {
+        if self
+            .published_at
+            .is_some_and(|t| now.since(t) < REPUBLISH_EVERY)
+        {
+            return;
+        }
         if let (Some(nb), Some((k, t_s, w, v))) = (self.agent.as_ref(), self.last_state) {
             nb.publish(k, t_s, w, v);
+            self.published_at = Some(now);
         }
     }
 
@@ -572,7 +588,7 @@ impl<L: Transport> FirmwareCycle<L> {
         let lockstep_timeout = self.clocking == (Clocking::OnFrame { resend: true })
             && tick.trigger == Trigger::Timeout;
         if lockstep_timeout {
-            self.republish();
+            self.republish(now);
         }
         if self.awaiting_neighbours() {
             // Lockstep: the plant waits for us, we for a neighbour (not a silent link).

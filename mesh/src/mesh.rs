@@ -186,7 +186,9 @@ impl Drop for Mesh {
 }
 
 /// The publisher thread: registers with the outbox, then puts each message the RT side
-/// publishes until the mesh closes or the RT side drops its outbox.
+/// publishes until the mesh closes or the RT side drops its outbox — and then what is still in
+/// the outbox: the agent's last states (a lockstep neighbour waits for them; the session's
+/// close flushes what was put). Ends once the outbox is empty.
 fn publish_loop(
     outbox: &OutboxRx,
     publisher: &Publisher<'static>,
@@ -194,18 +196,22 @@ fn publish_loop(
     counters: &PubCounters,
 ) {
     outbox.register();
+    let put = |m: StateMsg| {
+        let c = match publisher.put(m.encode()).wait() {
+            Ok(()) => &counters.published,
+            Err(_) => &counters.put_errors,
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    };
     while !stop.load(Ordering::Acquire) {
         match outbox.next(IDLE_WAKE) {
-            Ok(Some(m)) => {
-                let c = match publisher.put(m.encode()).wait() {
-                    Ok(()) => &counters.published,
-                    Err(_) => &counters.put_errors,
-                };
-                c.fetch_add(1, Ordering::Relaxed);
-            }
+            Ok(Some(m)) => put(m),
             Ok(None) => {}
-            Err(Closed) => break,
+            Err(Closed) => return,
         }
+    }
+    while let Ok(Some(m)) = outbox.next(Duration::ZERO) {
+        put(m);
     }
 }
 

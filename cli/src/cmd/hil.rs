@@ -535,6 +535,11 @@ impl EmuThread {
         Ok(EmuThread { stop, thread })
     }
 
+    /// Whether the emulator has ended by itself (its duration reached, or its plant diverged).
+    pub(crate) fn finished(&self) -> bool {
+        self.thread.is_finished()
+    }
+
     /// Stops the emulator and returns its report.
     pub(crate) fn stop(self) -> anyhow::Result<op5650_emu::EmuReport> {
         self.stop.store(true, Ordering::SeqCst);

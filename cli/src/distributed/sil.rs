@@ -37,6 +37,10 @@ const READY_TIMEOUT: Duration = Duration::from_secs(60);
 const SHARED_CPU_PRIORITY: u8 = 60;
 /// How often the children are looked at.
 const POLL: Duration = Duration::from_millis(5);
+/// Wall seconds an agent may take to end after the twin reached its duration (its last step,
+/// its files, its mesh's close) before the run stops it and fails: a lockstep agent waiting
+/// for a message that will never come would otherwise hold the run up for ever.
+const AFTER_TWIN_S: f64 = 30.0;
 
 /// `--kill-agent DG@T1[..T2]`: SIGKILL agent DG at T1 s after the twin started; start it again
 /// at T2.
@@ -275,7 +279,15 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         emu = Some(EmuThread::spawn(&emu_cfg, 1)?);
     }
     let emu_start = Instant::now();
-    let failure = supervise(r, &names, &mut lives, &dep_path, out, emu_start, t0);
+    let failure = supervise(
+        r,
+        &names,
+        &mut lives,
+        &dep_path,
+        out,
+        (emu_start, emu.as_ref()),
+        t0,
+    );
     let emu_report = emu.map(EmuThread::stop).transpose()?;
     let mut summary = Summary::start(&s);
     let files: Vec<Vec<PathBuf>> = lives
@@ -382,22 +394,49 @@ fn run_one(
 }
 
 /// Waits for every agent; carries out the kill plans; in lockstep stops the rest when one
-/// ends early. Returns what went wrong, if anything.
+/// ends early, and every agent still running [`AFTER_TWIN_S`] after the twin (`twin`: when it
+/// started, and its thread) reached its duration. Returns what went wrong, if anything.
 fn supervise(
     r: &DistributedRun<'_>,
     names: &[String],
     lives: &mut [Vec<Life>],
     dep_path: &Path,
     out: &Path,
-    emu_start: Instant,
+    twin: (Instant, Option<&EmuThread>),
     t0: Instant,
 ) -> Option<String> {
+    let (emu_start, emu) = twin;
     let stop = controller::rtsys::shutdown_flag();
     let mut killed = vec![false; r.kills.len()];
     let mut restarted = vec![false; r.kills.len()];
     let mut failure = None;
     let mut forwarded = false;
+    let mut twin_ended: Option<Instant> = None;
     loop {
+        if twin_ended.is_none() && emu.is_some_and(EmuThread::finished) {
+            twin_ended = Some(Instant::now());
+        }
+        if let Some(at) = twin_ended.filter(|at| at.elapsed().as_secs_f64() > AFTER_TWIN_S) {
+            if failure.is_none() {
+                let late: Vec<&str> = lives
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, l)| l.iter().any(|l| l.status.is_none()))
+                    .map(|(i, _)| names[i].as_str())
+                    .collect();
+                if !late.is_empty() {
+                    failure = Some(format!(
+                        "agents {} had not ended {:.0} s after the twin reached its end; \
+                         stopped (see OUT/agents/*/agent.log)",
+                        late.join(", "),
+                        at.elapsed().as_secs_f64()
+                    ));
+                    for l in lives.iter().flatten().filter(|l| l.status.is_none()) {
+                        let _ = controller::rtsys::terminate(l.pid);
+                    }
+                }
+            }
+        }
         let now = emu_start.elapsed().as_secs_f64();
         for (p, plan) in r.kills.iter().enumerate() {
             let i = names.iter().position(|n| *n == plan.dg).unwrap_or(0);

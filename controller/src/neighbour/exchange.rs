@@ -38,6 +38,10 @@ pub struct OutboxRx {
 #[derive(Debug, Clone)]
 pub struct InboxTx {
     tx: Sender<StateMsg>,
+    /// The same channel's receiving end, to make room: a full inbox loses its oldest message,
+    /// never the one arriving (the RT side wants each neighbour's newest; a lockstep agent
+    /// waits for it, and a neighbour that has ended sends it no more).
+    oldest: Receiver<StateMsg>,
     dropped: Arc<AtomicU64>,
 }
 
@@ -68,6 +72,7 @@ pub fn exchange() -> Exchange {
         outbox_rx: OutboxRx { rx, publisher },
         inbox_tx: InboxTx {
             tx: in_tx,
+            oldest: in_rx.clone(),
             dropped: Arc::new(AtomicU64::new(0)),
         },
         inbox_rx: in_rx,
@@ -122,14 +127,28 @@ impl OutboxRx {
 pub struct Closed;
 
 impl InboxTx {
-    /// Hands a neighbour's message to the RT side; a full channel drops and counts it. O(1).
-    pub fn deliver(&self, m: StateMsg) {
-        if self.tx.try_send(m).is_err() {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+    /// Hands a neighbour's message to the RT side. A full channel loses its oldest message
+    /// (counted) to make room for `m`: under load the inbox fills with a lockstep neighbour's
+    /// repeated states, and dropping the arriving one instead lost the last message of a
+    /// neighbour that then ended, leaving the agent waiting for it for ever. O(1).
+    pub fn deliver(&self, mut m: StateMsg) {
+        for _ in 0..2 {
+            match self.tx.try_send(m) {
+                Ok(()) => return,
+                Err(TrySendError::Disconnected(_)) => break,
+                Err(TrySendError::Full(back)) => {
+                    m = back;
+                    if self.oldest.try_recv().is_ok() {
+                        self.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
         }
+        self.dropped.fetch_add(1, Ordering::Relaxed);
     }
 
-    /// Messages dropped because the RT side did not take them in time.
+    /// Messages dropped (the oldest, or one that found no room) because the RT side did not
+    /// take them in time.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
     }

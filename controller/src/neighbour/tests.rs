@@ -166,3 +166,20 @@ fn publish_reaches_the_middleware_side() {
         .unwrap();
     assert_eq!((m.from, m.k, m.omega_n), (2, 7, 377.0));
 }
+
+/// A full inbox loses its oldest message, not the one arriving: a neighbour's last message
+/// (after which it may end and send no more) always reaches the RT side.
+#[test]
+fn a_full_inbox_makes_room_for_the_newest() {
+    let ex = exchange();
+    for k in 0..EXCHANGE_CAPACITY as u64 {
+        ex.inbox_tx.deliver(msg(1, k));
+    }
+    assert_eq!(ex.inbox_tx.dropped(), 0);
+    ex.inbox_tx.deliver(msg(1, 1000));
+    assert_eq!(ex.inbox_tx.dropped(), 1);
+    let got: Vec<u64> = ex.inbox_rx.try_iter().map(|m| m.k).collect();
+    assert_eq!(got.len(), EXCHANGE_CAPACITY);
+    assert_eq!(got[0], 1, "the oldest (k = 0) made room");
+    assert_eq!(*got.last().unwrap(), 1000, "the arriving one is kept");
+}
