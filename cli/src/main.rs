@@ -36,6 +36,8 @@ enum Command {
     Replay(resync::cmd::replay::ReplayArgs),
     /// One DG's controller alone, as one agent of a distributed controller (neighbours over Zenoh)
     Agent(resync::distributed::agent::AgentArgs),
+    /// A lab CA and one certificate and key per agent, for the agents' mutual TLS
+    Certs(resync::distributed::certs::CertsArgs),
     /// Export the plant: network.json, steady.json, network.dss (OpenDSS), single-line.png
     Plant(resync::cmd::plant::PlantArgs),
 }
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => resync::cmd::replay::run(&a),
         Command::Plant(a) => resync::cmd::plant::run(&a),
         Command::Agent(a) => resync::distributed::agent::run(&a),
+        Command::Certs(a) => resync::distributed::certs::run(&a),
     };
     match result {
         Ok(status) => status.into(),

@@ -376,7 +376,7 @@ impl<L: Transport> FirmwareCycle<L> {
         let Some(nb) = self.agent.as_mut() else {
             return false;
         };
-        nb.drain();
+        nb.drain(t_s);
         !nb.ready_for(nb.period_of(t_s))
     }
 
@@ -651,8 +651,8 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                         .law
                         .step(t, dt, &self.meas[..n_law], &mut self.rates[..n_law]),
                     Some(nb) => {
-                        nb.drain();
                         let t_s = self.plant.t_sim(&self.rx).unwrap_or(t);
+                        nb.drain(t_s);
                         let present = nb.fill(t_s, &mut self.meas[..n_law]);
                         self.law.step_agent(
                             self.first,

@@ -4,6 +4,7 @@
 
 use crate::error::MeshError;
 use crate::keys::check_chunk;
+use crate::security::TlsFiles;
 use serde::Deserialize;
 
 /// One agent's mesh, as read from its configuration file (TOML or JSON; unknown keys are
@@ -16,7 +17,15 @@ use serde::Deserialize;
 /// connect = ["tcp/127.0.0.1:7451", "tcp/127.0.0.1:7453"]
 /// subscribe = ["dg1", "dg3"]
 /// expect = [["dg1", 0], ["dg3", 2]]
+/// readers = ["dg1", "dg3"]
+/// [tls]
+/// ca = "certs/ca.pem"
+/// cert = "certs/dg2.pem"
+/// key = "certs/dg2.key"
 /// ```
+///
+/// With `tls` every endpoint must be `tls/…` and the session runs mutual TLS and Zenoh's
+/// access control (`security`); without it, `tcp/…` only, no authentication at all.
 #[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeshConfig {
@@ -37,6 +46,13 @@ pub struct MeshConfig {
     /// (`wrong_sender`). DGs not listed are not checked.
     #[serde(default)]
     pub expect: Vec<(String, u16)>,
+    /// Mutual TLS with these files; `None`: plain TCP, unauthenticated (`--insecure`).
+    #[serde(default)]
+    pub tls: Option<TlsFiles>,
+    /// The DGs that may subscribe to this agent's key (its out-neighbours). With `tls`, the
+    /// access control lets only their certificates do so; without it, unused.
+    #[serde(default)]
+    pub readers: Vec<String>,
 }
 
 impl MeshConfig {
@@ -68,6 +84,30 @@ impl MeshConfig {
                 return Err(MeshError::Config(format!("expect: {name:?} given twice")));
             }
         }
+        for (i, r) in self.readers.iter().enumerate() {
+            check_chunk("readers", r)?;
+            if *r == self.dg || self.readers[..i].contains(r) {
+                return Err(MeshError::Config(format!(
+                    "readers: {r:?} is this agent's own DG or given twice"
+                )));
+            }
+        }
+        let scheme = if self.tls.is_some() { "tls/" } else { "tcp/" };
+        if let Some(e) = self
+            .listen
+            .iter()
+            .chain(&self.connect)
+            .find(|e| !e.starts_with(scheme))
+        {
+            return Err(MeshError::Config(format!(
+                "endpoint {e:?}: expected {scheme}HOST:PORT ({})",
+                if self.tls.is_some() {
+                    "TLS is configured"
+                } else {
+                    "no TLS configured: plain TCP"
+                }
+            )));
+        }
         if self.listen.is_empty() && self.connect.is_empty() {
             return Err(MeshError::Config(
                 "neither listen nor connect endpoints: this agent could reach no neighbour".into(),
@@ -95,6 +135,7 @@ mod tests {
             connect = ["tcp/127.0.0.1:7451", "tcp/127.0.0.1:7453"]
             subscribe = ["dg1", "dg3"]
             expect = [["dg1", 0], ["dg3", 2]]
+            readers = ["dg1", "dg3"]
             "#,
         )
         .unwrap()
@@ -134,6 +175,16 @@ mod tests {
         assert!(bad(|c| c.subscribe.push("dg1".into())).contains("twice"));
         assert!(bad(|c| c.expect.push(("dg4".into(), 3))).contains("not in subscribe"));
         assert!(bad(|c| c.expect.push(("dg1".into(), 3))).contains("twice"));
+        assert!(bad(|c| c.readers.push("dg2".into())).contains("own DG"));
+        assert!(bad(|c| c.listen.push("tls/127.0.0.1:1".into())).contains("plain TCP"));
+        assert!(bad(|c| {
+            c.tls = Some(TlsFiles {
+                ca: "ca.pem".into(),
+                cert: "dg2.pem".into(),
+                key: "dg2.key".into(),
+            })
+        })
+        .contains("expected tls/"));
         assert!(bad(|c| {
             c.listen.clear();
             c.connect.clear();

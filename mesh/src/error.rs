@@ -9,6 +9,9 @@ pub enum MeshError {
     /// Zenoh refused the configuration or could not open the session or declare an entity.
     #[error("zenoh: {0}")]
     Zenoh(zenoh::Error),
+    /// A certificate set could not be made or written (`certs`).
+    #[error("certificates: {0}")]
+    Certs(String),
     /// The publisher thread could not be started.
     #[error("mesh publisher thread: {0}")]
     Thread(std::io::Error),

@@ -48,6 +48,7 @@ pub struct Mesh {
     published: Arc<PubCounters>,
     keys: Vec<(String, Arc<KeyCounters>)>,
     inbox: InboxTx,
+    tls: bool,
 }
 
 impl std::fmt::Debug for Mesh {
@@ -61,7 +62,8 @@ impl std::fmt::Debug for Mesh {
 
 impl Mesh {
     /// Opens `cfg`'s session (a peer on `cfg.listen`, connecting to `cfg.connect`, no
-    /// scouting: see `session`), declares the publisher on `resync/<scenario>/<dg>/state`
+    /// scouting, with `cfg.tls` mutual TLS and access control: see `session`, `security`;
+    /// the process's counting `tracing` subscriber is installed first, `observe`), declares the publisher on `resync/<scenario>/<dg>/state`
     /// and a subscriber on each of `cfg.subscribe`'s keys, and starts the publisher thread
     /// (`mesh-pub`), which registers itself with `outbox_rx`. Returns once the listeners are
     /// bound; neighbours not reachable yet are connected to in the background. Allocates and
@@ -78,6 +80,7 @@ impl Mesh {
             .iter()
             .map(|dg| Ok((dg.as_str(), state_key(&cfg.scenario, dg)?)))
             .collect::<Result<Vec<_>, MeshError>>()?;
+        crate::observe::install();
         let session = zenoh::open(zenoh_config(cfg)?)
             .wait()
             .map_err(MeshError::Zenoh)?;
@@ -121,6 +124,7 @@ impl Mesh {
             published,
             keys,
             inbox: inbox_tx,
+            tls: cfg.tls.is_some(),
         })
     }
 
@@ -144,6 +148,7 @@ impl Mesh {
         let r = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
         MeshStats {
             key: self.publisher.key_expr().as_str().to_owned(),
+            tls: self.tls,
             published: r(&self.published.published),
             put_errors: r(&self.published.put_errors),
             inbox_dropped: self.inbox.dropped(),
@@ -152,6 +157,7 @@ impl Mesh {
                 .iter()
                 .map(|(k, c)| (k.clone(), c.snapshot()))
                 .collect(),
+            refused: crate::observe::refusals(),
         }
     }
 

@@ -19,9 +19,11 @@
 //!   publishing thread and ignores congestion control, so one stalled neighbour's full TCP
 //!   buffer would block the publisher, and every other neighbour's copy, until the link's
 //!   lease expired (10 s). Measured with `resync bench mesh` it was no faster here.
+//! - With `tls`: mutual TLS on every link and the access control of `security`.
 
 use crate::config::MeshConfig;
 use crate::error::MeshError;
+use crate::security;
 
 /// How long a `put` waits for room in a link's queue before dropping the message, µs (Zenoh's
 /// default: 1000). A put is routed to each neighbour's link in turn, so a stalled neighbour
@@ -54,11 +56,16 @@ pub(crate) fn zenoh_config(cfg: &MeshConfig) -> Result<zenoh::Config, MeshError>
         c.insert_json5(key, &value)
             .map_err(|e| MeshError::Config(format!("{key} = {value}: {e}")))?;
     }
+    if let Some(tls) = &cfg.tls {
+        security::insert_tls(&mut c, tls)?;
+        c.insert_json5("access_control", &security::access_control(cfg)?)
+            .map_err(|e| MeshError::Config(format!("access_control: {e}")))?;
+    }
     Ok(c)
 }
 
 /// `s` as a JSON string literal.
-fn json_string(s: &str) -> String {
+pub(crate) fn json_string(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');
     for ch in s.chars() {
@@ -86,6 +93,8 @@ mod tests {
             connect: vec!["tcp/127.0.0.1:7452".into(), "tcp/127.0.0.1:7453".into()],
             subscribe: vec!["dg2".into()],
             expect: vec![],
+            tls: None,
+            readers: vec![],
         };
         let c = zenoh_config(&cfg).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");
@@ -109,6 +118,24 @@ mod tests {
             ..cfg
         };
         assert!(zenoh_config(&bad).is_err());
+        assert_eq!(c.get_json("access_control/enabled").unwrap(), "false");
+        let tls = MeshConfig {
+            listen: vec!["tls/127.0.0.1:7451".into()],
+            connect: vec![],
+            tls: Some(security::TlsFiles {
+                ca: "/c/ca.pem".into(),
+                cert: "/c/dg1.pem".into(),
+                key: "/c/dg1.key".into(),
+            }),
+            ..bad
+        };
+        let c = zenoh_config(&tls).unwrap();
+        assert_eq!(c.get_json("transport/link/tls/enable_mtls").unwrap(), "true");
+        assert_eq!(
+            c.get_json("transport/link/tls/root_ca_certificate").unwrap(),
+            "\"/c/ca.pem\""
+        );
+        assert_eq!(c.get_json("access_control/enabled").unwrap(), "true");
         assert_eq!(json_string("a\"b\\c\n"), "\"a\\\"b\\\\c\\u000a\"");
     }
 }

@@ -2,6 +2,7 @@
 //! callbacks (one `fetch_add` a message), read into a serialisable [`MeshStats`] for a run's
 //! summary.
 
+use crate::observe::Refusals;
 use controller::neighbour::MsgError;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -12,6 +13,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub struct MeshStats {
     /// The key this agent publishes on.
     pub key: String,
+    /// Mutual TLS and access control on (false: plain TCP, `--insecure`).
+    pub tls: bool,
     /// Messages handed to Zenoh (`put` returned Ok). With congestion control `Drop`, Zenoh
     /// may still drop one on a congested link without saying so.
     pub published: u64,
@@ -22,6 +25,9 @@ pub struct MeshStats {
     pub inbox_dropped: u64,
     /// By subscribed key.
     pub received: BTreeMap<String, KeyStats>,
+    /// What Zenoh itself refused in this process: TLS handshakes, access-control decisions
+    /// (`observe`).
+    pub refused: Refusals,
 }
 
 /// One subscribed key's messages.

@@ -49,6 +49,8 @@ fn agent(
         connect: connect.iter().map(|&s| s.into()).collect(),
         subscribe: subscribe.iter().map(|&(d, _)| d.into()).collect(),
         expect: subscribe.iter().map(|&(d, i)| (d.into(), i)).collect(),
+        tls: None,
+        readers: vec![],
     };
     let Exchange {
         outbox,
@@ -287,6 +289,8 @@ fn a_listen_endpoint_in_use_is_an_error_at_open() {
         connect: vec![],
         subscribe: vec![],
         expect: vec![],
+        tls: None,
+        readers: vec![],
     };
     assert!(Mesh::open(&cfg, outbox_rx, inbox_tx).is_err());
 }

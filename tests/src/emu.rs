@@ -1,4 +1,5 @@
-//! The `op5650-emu` binary, for the tests that run the emulator as a process of its own.
+//! The `op5650-emu` binary, for the tests that run the emulator as a process of its own, and
+//! the other helper binaries of the workspace's tests (the mesh's intruder).
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::SocketAddr;
@@ -11,6 +12,18 @@ use std::process::{Child, Command, Stdio};
 /// For test binaries outside the `op5650-emu` package: there `CARGO_BIN_EXE_op5650-emu` does
 /// not exist.
 pub fn emulator_binary() -> PathBuf {
+    built("op5650-emu", "--bin", "op5650-emu", "op5650-emu")
+}
+
+/// The intruder of the security tests (`mesh/examples/intruder.rs`), built with
+/// `cargo build -p resync-mesh --example intruder` like [`emulator_binary`].
+pub fn intruder_binary() -> PathBuf {
+    built("resync-mesh", "--example", "intruder", "examples/intruder")
+}
+
+/// Builds `package`'s target `kind name` (`--bin op5650-emu`) in the profile and target
+/// directory of the running test binary, and returns `target/<profile>/<path>`.
+fn built(package: &str, kind: &str, name: &str, path: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("path of the test binary");
     // target/<profile>/deps/<test>-<hash> → target/<profile>
     let profile_dir = exe
@@ -30,15 +43,15 @@ pub fn emulator_binary() -> PathBuf {
         .expect("workspace root above tests/");
     let mut cmd = Command::new(cargo);
     cmd.current_dir(workspace)
-        .args(["build", "-q", "-p", "op5650-emu", "--bin", "op5650-emu"]);
+        .args(["build", "-q", "-p", package, kind, name]);
     // `debug` is the dev profile's directory; every other profile's directory is its name.
     if profile != "debug" {
         cmd.args(["--profile", &profile]);
     }
     cmd.env("CARGO_TARGET_DIR", target_dir);
-    let st = cmd.status().expect("running cargo build for op5650-emu");
-    assert!(st.success(), "building op5650-emu failed");
-    let bin = profile_dir.join("op5650-emu");
+    let st = cmd.status().expect("running cargo build");
+    assert!(st.success(), "building {package} {kind} {name} failed");
+    let bin = profile_dir.join(path);
     assert!(bin.exists(), "{} missing after the build", bin.display());
     bin
 }

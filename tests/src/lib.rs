@@ -23,7 +23,7 @@ pub mod run;
 
 pub use alloc::{count, CountingAllocator};
 pub use bands::{assert_bands, VOD_BAND_V};
-pub use emu::{emulator_binary, spawn_emulator, wait_listening};
+pub use emu::{emulator_binary, intruder_binary, spawn_emulator, wait_listening};
 pub use net::free_port;
 pub use peer::{peer_lab, peer_report, python3_available, PeerLab};
 pub use run::{json_u64, last_row_t, one_at_a_time, stop_flag, summary_json};

@@ -67,6 +67,8 @@ impl ZenohRow {
             connect: vec![connect.into()],
             subscribe: subscribe.iter().map(|&s| s.into()).collect(),
             expect: subscribe.iter().map(|&s| (s.into(), 0)).collect(),
+            tls: None,
+            readers: vec![],
         };
         let xa = exchange();
         let Exchange {

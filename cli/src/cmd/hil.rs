@@ -72,6 +72,10 @@ pub struct SilArgs {
     /// (`OUT/compare.png`), as `resync sim --compare`.
     #[arg(long, requires = "distributed", conflicts_with = "law")]
     pub compare: bool,
+    /// With `--distributed`: plain TCP between the agents, no TLS, no access control
+    /// (default: mutual TLS with throw-away certificates; recorded in the summary).
+    #[arg(long, requires = "distributed")]
+    pub insecure: bool,
 }
 
 #[derive(clap::Args, Clone, Debug)]

@@ -54,8 +54,9 @@ pub fn run(a: &AgentArgs) -> anyhow::Result<Status> {
 }
 
 /// The mesh's configuration for agent `dg`: it listens on its own endpoint, connects to every
-/// neighbour's (in and out, so a restarted agent reaches them all by itself) and subscribes to
-/// its in-neighbours. O(N).
+/// neighbour's (in and out, so a restarted agent reaches them all by itself), subscribes to
+/// its in-neighbours and lets its out-neighbours read its key (with TLS, the access control
+/// allows nothing else); its TLS files checked ([`Loaded::tls_files`]). O(N).
 pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::MeshConfig> {
     let s = &loaded.scenario;
     let graph = Graph::new(&s.graph)?;
@@ -79,6 +80,8 @@ pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::Mes
             .collect(),
         subscribe: ins.iter().map(|&j| names[j].clone()).collect(),
         expect: ins.iter().map(|&j| (names[j].clone(), j as u16)).collect(),
+        tls: loaded.tls_files(dg)?,
+        readers: outs.iter().map(|&j| names[j].clone()).collect(),
     })
 }
 

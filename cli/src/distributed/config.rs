@@ -10,13 +10,20 @@
 //! drop_after_periods = 50          # … and past this, dropped from ξ_i
 //! faults = "link=dg1-dg2:cut=8..10"   # optional, the cyber-link grammar
 //! rt_priority = 0                  # optional: the agents' SCHED_FIFO priority (0: none)
+//! ca = "certs/ca.pem"              # the lab CA (`resync certs`); every link is mutual TLS
+//! # insecure = true                # instead of `ca`, certs and keys: plain TCP, no authentication
 //! # optional overrides of the scenario: law, attack, rate_hz, duration_s, discretisation,
 //! # log_every, predict_actuation, delay_compensation
 //! [agents.dg1]
 //! local = "127.0.0.1:9101"         # the agent's end of its link to the plant
 //! remote = "127.0.0.1:9001"        # the plant's end (the OP5650's AsyncIP for dev_id 1)
-//! mesh = "tcp/127.0.0.1:7451"      # its Zenoh endpoint; its neighbours connect to it
+//! mesh = "tls/127.0.0.1:7451"      # its Zenoh endpoint (tcp/… with insecure); neighbours connect to it
+//! cert = "certs/dg1.pem"           # its certificate (common name dg1) and key (mode 0600)
+//! key = "certs/dg1.key"
 //! ```
+//!
+//! Paths are relative to the deployment file. The CA is checked at load; an agent checks its
+//! own certificate and key when it starts (a board has only its own key).
 
 use crate::scenario::{Overrides, Scenario};
 use anyhow::{bail, Context};
@@ -48,8 +55,15 @@ pub struct AgentAddrs {
     pub local: SocketAddr,
     /// The plant's end.
     pub remote: SocketAddr,
-    /// Its Zenoh endpoint (`tcp/HOST:PORT`), listened on; its neighbours connect to it.
+    /// Its Zenoh endpoint (`tls/HOST:PORT`, or `tcp/HOST:PORT` with `insecure`), listened
+    /// on; its neighbours connect to it.
     pub mesh: String,
+    /// Its certificate, issued by the lab CA with its DG's name as common name (TLS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cert: Option<PathBuf>,
+    /// Its private key (TLS; mode 0600: refused if the group or others may read it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub key: Option<PathBuf>,
 }
 
 /// The deployment file (module doc).
@@ -77,6 +91,13 @@ pub struct Deployment {
     /// Cyber-link faults (`controller::neighbour::faults`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<String>,
+    /// The lab CA's certificate: mutual TLS on every agent's links, and Zenoh's access
+    /// control by certificate name (`docs/distributed.md`, "Security").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ca: Option<PathBuf>,
+    /// Plain TCP between the agents instead: no authentication, no access control.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub insecure: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub law: Option<LawKind>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -132,7 +153,8 @@ impl Deployment {
 
     /// Loads the scenario (a file relative to `dir`) with the overrides and checks the
     /// agents and faults against its graph.
-    pub fn resolve(self, dir: &Path) -> anyhow::Result<Loaded> {
+    pub fn resolve(mut self, dir: &Path) -> anyhow::Result<Loaded> {
+        self.check_security(dir)?;
         let file = dir.join(&self.scenario);
         let name = if file.is_file() {
             file.to_string_lossy().to_string()
@@ -172,14 +194,6 @@ impl Deployment {
                 bail!("agents: no addresses for follower `{f}` (every DG needs its agent)");
             }
         }
-        for (name, a) in &self.agents {
-            if !a.mesh.starts_with("tcp/") {
-                bail!(
-                    "agents.{name}.mesh: `{}` is not a tcp/HOST:PORT endpoint",
-                    a.mesh
-                );
-            }
-        }
         let idx = |n: &str| -> anyhow::Result<usize> {
             followers.iter().position(|f| f == n).ok_or_else(|| {
                 anyhow::anyhow!("faults: `{n}` is not a follower ({})", followers.join(", "))
@@ -205,6 +219,61 @@ impl Deployment {
         })
     }
 
+    /// Checks the TLS keys against `insecure` and each endpoint's scheme, makes the paths
+    /// absolute (relative to `dir`) and reads the CA's certificate.
+    fn check_security(&mut self, dir: &Path) -> anyhow::Result<()> {
+        let scheme = if self.insecure { "tcp/" } else { "tls/" };
+        let abs = |p: &mut Option<PathBuf>| {
+            if let Some(x) = p.as_mut() {
+                *x = dir.join(&*x);
+            }
+        };
+        abs(&mut self.ca);
+        for (name, a) in self.agents.iter_mut() {
+            if !a.mesh.starts_with(scheme) {
+                bail!(
+                    "agents.{name}.mesh: `{}` is not a {scheme}HOST:PORT endpoint ({})",
+                    a.mesh,
+                    if self.insecure {
+                        "insecure = true: plain TCP"
+                    } else {
+                        "mutual TLS, the default"
+                    }
+                );
+            }
+            for (key, v) in [("cert", &a.cert), ("key", &a.key)] {
+                match (self.insecure, v) {
+                    (true, Some(_)) => bail!(
+                        "agents.{name}.{key}: given with insecure = true (plain TCP uses no certificate): remove one"
+                    ),
+                    (false, None) => bail!(
+                        "agents.{name}.{key}: missing: mutual TLS (the default) needs each agent's certificate and key (`resync certs`), or insecure = true"
+                    ),
+                    _ => {}
+                }
+            }
+            abs(&mut a.cert);
+            abs(&mut a.key);
+        }
+        match (self.insecure, &self.ca) {
+            (true, Some(_)) => {
+                bail!("ca: given with insecure = true (plain TCP uses no certificate): remove one")
+            }
+            (false, None) => bail!(
+                "ca: missing: mutual TLS (the default) needs the lab CA's certificate (`resync certs --out DIR --dgs …` makes one), or insecure = true"
+            ),
+            (false, Some(ca)) => {
+                let pem = std::fs::read_to_string(ca)
+                    .with_context(|| format!("ca: cannot read {}", ca.display()))?;
+                if !pem.contains("-----BEGIN CERTIFICATE-----") {
+                    bail!("ca: {} holds no PEM certificate", ca.display());
+                }
+            }
+            (true, None) => {}
+        }
+        Ok(())
+    }
+
     /// Writes the file (`resync sil --distributed`).
     pub fn write(&self, path: &Path) -> anyhow::Result<()> {
         let text = toml::to_string(self).context("serialising the deployment")?;
@@ -222,6 +291,38 @@ impl Loaded {
                 f.join(", ")
             )
         })
+    }
+
+    /// Agent `dg`'s TLS files (`None`: insecure), its certificate and key checked readable
+    /// and the key not readable by the group or others (errors name the key).
+    pub fn tls_files(&self, dg: &str) -> anyhow::Result<Option<resync_mesh::TlsFiles>> {
+        use std::os::unix::fs::PermissionsExt;
+        let d = &self.deployment;
+        let (Some(ca), Some(a)) = (&d.ca, d.agents.get(dg)) else {
+            return Ok(None);
+        };
+        let (Some(cert), Some(key)) = (&a.cert, &a.key) else {
+            bail!("agents.{dg}: a certificate and a key are needed with TLS");
+        };
+        let pem = std::fs::read_to_string(cert)
+            .with_context(|| format!("agents.{dg}.cert: cannot read {}", cert.display()))?;
+        if !pem.contains("-----BEGIN CERTIFICATE-----") {
+            bail!("agents.{dg}.cert: {} holds no PEM certificate", cert.display());
+        }
+        let f = std::fs::File::open(key)
+            .with_context(|| format!("agents.{dg}.key: cannot read {}", key.display()))?;
+        let mode = f.metadata()?.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            bail!(
+                "agents.{dg}.key: {} has mode {mode:04o}: a private key must be readable by its owner only (chmod 600)",
+                key.display()
+            );
+        }
+        Ok(Some(resync_mesh::TlsFiles {
+            ca: ca.clone(),
+            cert: cert.clone(),
+            key: key.clone(),
+        }))
     }
 
     /// The faults on the links into agent `i`: (sender j, fault).

@@ -82,6 +82,8 @@ pub struct DistributedRun<'a> {
     /// Cyber-link faults (`controller::neighbour::faults`).
     pub faults: Option<String>,
     pub kills: Vec<KillPlan>,
+    /// Plain TCP between the agents (otherwise mutual TLS with a throw-away lab CA).
+    pub insecure: bool,
     /// The `resync` binary the agents run.
     pub exe: PathBuf,
 }
@@ -184,6 +186,19 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         SilMode::Realtime => AgentMode::Realtime,
         SilMode::Lockstep => AgentMode::Lockstep,
     };
+    // The run's certificates, in a private temporary directory removed when the run ends
+    // (`certs`): never in OUT, the summary or a log.
+    let certs = if r.insecure {
+        None
+    } else {
+        let dir = tempfile::Builder::new()
+            .prefix("resync-certs-")
+            .tempdir()
+            .context("a temporary directory for the run's certificates")?;
+        let set = resync_mesh::certs::make(dir.path(), &names, 1, false)?;
+        Some((dir, set))
+    };
+    let scheme = if r.insecure { "tcp" } else { "tls" };
     // Addresses: the twin's end and the agent's end of each DG's link, and each mesh endpoint.
     let mut agents = BTreeMap::new();
     let mut emu_links = Vec::new();
@@ -195,7 +210,9 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
             AgentAddrs {
                 local,
                 remote: plant,
-                mesh: format!("tcp/{mesh}"),
+                mesh: format!("{scheme}/{mesh}"),
+                cert: certs.as_ref().map(|(_, set)| set.agents[name].0.clone()),
+                key: certs.as_ref().map(|(_, set)| set.agents[name].1.clone()),
             },
         );
     }
@@ -212,6 +229,8 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         drop_after_periods: controller::neighbour::DEFAULT_DROP_AFTER_PERIODS,
         rt_priority: (cores < names.len() + 1).then_some(SHARED_CPU_PRIORITY),
         faults: r.faults.clone(),
+        ca: certs.as_ref().map(|(_, set)| set.ca.clone()),
+        insecure: r.insecure,
         law: a.law.map(Into::into),
         attack: a.attack,
         rate_hz: a.rate_hz,
@@ -302,7 +321,15 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     summary.link = Some(serde_json::json!({
         "emulator": emu_report,
         "merge": merged,
+        "mesh": { "tls": !r.insecure, "access_control": !r.insecure },
     }));
+    if r.insecure {
+        summary.warn(
+            "--insecure: the agents' links were plain TCP, unauthenticated, without access control"
+                .into(),
+        );
+    }
+    drop(certs);
     let wall = emu_start.elapsed().as_secs_f64();
     summary.realtime_factor = if wall > 0.0 {
         summary.covered_s / wall
@@ -366,6 +393,7 @@ fn run_one(
         mode: a.mode,
         faults: a.faults.clone(),
         kills: a.kill_agent.clone(),
+        insecure: a.insecure,
         exe: std::env::current_exe().context("the path of the resync binary")?,
     };
     let result = run(&request, out)?;

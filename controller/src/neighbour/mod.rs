@@ -15,9 +15,11 @@
 //! with Assumption 1 re-checked on the graph without agent i's dropped in-edges (precomputed
 //! for every subset at start-up); the leaders' references are configuration (each pinned
 //! agent has its g_ik and the leader's ω_k, V_k from the scenario), so a pinned agent never
-//! loses its leader.
+//! loses its leader. A message is taken only if it is fresh (`fresh`: its period newer than
+//! the last one taken, its time its period's, not from further ahead than the plant allows).
 
 pub mod faults;
+pub mod fresh;
 
 mod exchange;
 mod msg;
@@ -54,8 +56,16 @@ pub struct NeighbourCounts {
     pub received: u64,
     /// Messages used (newer than the last one used).
     pub accepted: u64,
-    /// Messages refused because they were not newer than the last one used.
+    /// Messages refused because they were not newer than the last one used (a replay, a
+    /// duplicate, a reorder: `fresh`).
     pub not_newer: u64,
+    /// Messages refused because they were more than `fresh::MAX_AHEAD_PERIODS` ahead of
+    /// this agent's own period.
+    pub ahead: u64,
+    /// Messages refused because their plant time was not their period's.
+    pub bad_time: u64,
+    /// Times the last accepted message was dropped because the plant's time went back.
+    pub resets: u64,
     /// Lost by a `loss` fault.
     pub fault_lost: u64,
     /// Lost inside a `cut`.
@@ -262,12 +272,20 @@ impl Neighbours {
 
     /// The plant period of plant time `t_s`. O(1).
     pub fn period_of(&self, t_s: f64) -> u64 {
-        (t_s / self.period_s).round().max(0.0) as u64
+        fresh::period(t_s, self.period_s)
     }
 
-    /// Takes every message the middleware delivered: refuses foreign ones, applies the link
-    /// faults, keeps each neighbour's newest. O(messages queued).
-    pub fn drain(&mut self) {
+    /// At the agent's plant time `t_s` (its newest frame's): takes every message the
+    /// middleware delivered, refuses foreign ones, applies the link faults, keeps each
+    /// neighbour's newest fresh one (`fresh`). O(degree + messages queued).
+    pub fn drain(&mut self, t_s: f64) {
+        let own_k = self.period_of(t_s);
+        for s in self.slots.iter_mut() {
+            if s.latest.is_some_and(|l| fresh::plant_went_back(&l, own_k)) {
+                s.latest = None;
+                s.counts.resets += 1;
+            }
+        }
         while let Ok(mut m) = self.inbox.try_recv() {
             let Some(s) = self.slots.iter_mut().find(|s| s.j == usize::from(m.from)) else {
                 self.foreign += 1;
@@ -294,19 +312,23 @@ impl Neighbours {
                 },
             };
             if due <= m.t_s {
-                Self::take(s, m);
+                Self::take(s, m, own_k, self.period_s);
             } else if s.pending.push_back((due, m)).is_err() {
                 s.counts.pending_overflow += 1;
             }
         }
     }
 
-    fn take(s: &mut Slot, m: StateMsg) {
-        if s.latest.is_some_and(|l| m.k <= l.k) {
-            s.counts.not_newer += 1;
-        } else {
-            s.counts.accepted += 1;
-            s.latest = Some(m);
+    fn take(s: &mut Slot, m: StateMsg, own_k: u64, period_s: f64) {
+        let c = &mut s.counts;
+        match fresh::judge(&m, s.latest.as_ref(), own_k, period_s) {
+            Ok(()) => {
+                c.accepted += 1;
+                s.latest = Some(m);
+            }
+            Err(fresh::Stale::NotNewer) => c.not_newer += 1,
+            Err(fresh::Stale::Ahead) => c.ahead += 1,
+            Err(fresh::Stale::BadTime) => c.bad_time += 1,
         }
     }
 
@@ -332,7 +354,7 @@ impl Neighbours {
                     break;
                 }
                 s.pending.pop_front();
-                Self::take(s, m);
+                Self::take(s, m, k, self.period_s);
             }
             let age = s.latest.map(|m| k.saturating_sub(m.k));
             let (stale, dropped) = match age {

@@ -48,7 +48,7 @@ fn ages_staleness_and_the_mask() {
     let (mut nb, tx, _out) = agent(0, "");
     let mut meas = [DgMeasurement::default(); 4];
     // Nothing heard: both stale, both bits clear.
-    nb.drain();
+    nb.drain(0.0);
     let p = nb.fill(0.0, &mut meas);
     assert_eq!(p & 0b1010, 0);
     for k in 0..5 {
@@ -57,7 +57,7 @@ fn ages_staleness_and_the_mask() {
     }
     tx.deliver(msg(2, 4)); // dg3 is no in-neighbour of dg1
     tx.deliver(msg(1, 3)); // older than the newest
-    nb.drain();
+    nb.drain(4.0 * H);
     assert!(nb.ready_for(4) && !nb.ready_for(5));
     let p = nb.fill(4.0 * H, &mut meas);
     assert_eq!(p & 0b1010, 0b1010);
@@ -67,7 +67,7 @@ fn ages_staleness_and_the_mask() {
     let mut dropped_at = None;
     for k in 5..20 {
         tx.deliver(msg(3, k));
-        nb.drain();
+        nb.drain(k as f64 * H);
         let p = nb.fill(k as f64 * H, &mut meas);
         assert_ne!(p & 0b1000, 0);
         if p & 0b10 == 0 && dropped_at.is_none() {
@@ -85,7 +85,7 @@ fn ages_staleness_and_the_mask() {
     // dg2 back.
     tx.deliver(msg(1, 20));
     tx.deliver(msg(3, 20));
-    nb.drain();
+    nb.drain(20.0 * H);
     assert_ne!(nb.fill(20.0 * H, &mut meas) & 0b10, 0);
     let r = nb.report();
     assert_eq!(r.foreign, 1);
@@ -114,7 +114,7 @@ fn cut_and_delay_on_one_link_only() {
     for k in 0..20u64 {
         tx.deliver(msg(1, k));
         tx.deliver(msg(3, k));
-        nb.drain();
+        nb.drain(k as f64 * H);
         let p = nb.fill(k as f64 * H, &mut meas);
         // dg4's value is 2 periods late: fresh from k = 2, age exactly 2.
         if k >= 2 {
@@ -165,4 +165,64 @@ fn publish_reaches_the_middleware_side() {
         .unwrap()
         .unwrap();
     assert_eq!((m.from, m.k, m.omega_n), (2, 7, 377.0));
+}
+
+/// A replay of captured messages changes nothing the law reads, and each refusal is counted
+/// by its reason; a restarted neighbour (its sequence is the plant's period) is taken back at
+/// once; a plant restarted under the agent empties the slot.
+#[test]
+fn replays_forgeries_from_the_future_and_restarts() {
+    let (mut nb, tx, _out) = agent(0, "");
+    let mut meas = [DgMeasurement::default(); 4];
+    let captured: Vec<StateMsg> = (0..50).map(|k| msg(1, k)).collect();
+    for k in 0..50u64 {
+        tx.deliver(captured[k as usize]);
+        tx.deliver(msg(3, k));
+        nb.drain(k as f64 * H);
+        nb.fill(k as f64 * H, &mut meas);
+    }
+    // The replay, in order and shuffled, with genuine news between.
+    for (i, m) in captured.iter().enumerate().rev() {
+        tx.deliver(*m);
+        if i % 10 == 0 {
+            tx.deliver(StateMsg {
+                omega_n: 999.0,
+                ..*m
+            });
+        }
+    }
+    // Forgeries: a time that is not its period's; a message 2 s ahead.
+    tx.deliver(StateMsg {
+        t_s: 0.0,
+        omega_n: 999.0,
+        ..msg(1, 51)
+    });
+    tx.deliver(StateMsg {
+        omega_n: 999.0,
+        ..msg(1, 2_050)
+    });
+    tx.deliver(msg(1, 50));
+    nb.drain(50.0 * H);
+    nb.fill(50.0 * H, &mut meas);
+    assert_eq!(meas[1].omega_n, 301.0, "the genuine value of period 50");
+    let c = nb.report().neighbours[0].1;
+    assert_eq!(nb.report().neighbours[0].0, 2);
+    assert_eq!((c.accepted, c.not_newer, c.bad_time, c.ahead), (51, 55, 1, 1));
+    // dg2 restarted at period 400: its first message is taken at once.
+    tx.deliver(StateMsg {
+        omega_n: 302.0,
+        ..msg(1, 400)
+    });
+    nb.drain(400.0 * H);
+    nb.fill(400.0 * H, &mut meas);
+    assert_eq!(meas[1].omega_n, 302.0);
+    // Plant time goes on to period 5 000; then the plant restarts (its time back to 0):
+    // dg2's slot is emptied and the new run's first message taken.
+    tx.deliver(msg(1, 5_000));
+    nb.drain(5_000.0 * H);
+    tx.deliver(msg(1, 1));
+    nb.drain(1.0 * H);
+    assert_ne!(nb.fill(1.0 * H, &mut meas) & 0b10, 0, "dg2 present again");
+    let c = nb.report().neighbours[0].1;
+    assert_eq!((c.resets, c.accepted, c.not_newer), (1, 54, 55));
 }
