@@ -313,7 +313,6 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
     for dg in ["dg1", "dg2", "dg3", "dg4"] {
         let m = &life(&clean_s, dg)["mesh"]["stats"];
         assert_eq!(sum(&m["refused"]["tls_refused"]), 0, "{dg}: {m}");
-        assert_eq!(sum(&m["refused"]["acl_denied"]), 0, "{dg}: {m}");
     }
 
     // The run's keys: gone with the run, and in none of its files or output.

@@ -2,7 +2,8 @@
 //! (`resync certs`; `resync sil --distributed` makes a throw-away set for each run).
 //!
 //! Files: `DIR/ca.pem` (the CA's certificate, 0644), `DIR/<dg>.pem` (the agent's certificate:
-//! common name and DNS name the DG's name, issued by the CA, for server and client use, 0644),
+//! common name and DNS name the DG's name, issued by the CA (named `resync lab CA <time of
+//! making, ns>`, so two sets' CAs differ), for server and client use, 0644),
 //! `DIR/<dg>.key` (its ECDSA P-256 private key, PKCS#8 PEM, created 0600; `DIR` itself is
 //! created 0700). The CA's own key is never written: it exists in memory while the set is
 //! made, so no file on the lab's machines can issue another agent's certificate; to add an
@@ -80,7 +81,8 @@ pub fn make(dir: &Path, dgs: &[String], days: u32, force: bool) -> Result<CertSe
     let ca_key = KeyPair::generate().map_err(|e| fail(format!("the CA's key: {e}")))?;
     let mut ca = CertificateParams::new(Vec::<String>::new())
         .map_err(|e| fail(format!("the CA: {e}")))?;
-    ca.distinguished_name = name("resync lab CA");
+    // A name of its own per CA, so another set's certificates are told apart by issuer.
+    ca.distinguished_name = name(&format!("resync lab CA {}", now.unix_timestamp_nanos()));
     ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
     ca.key_usages = vec![
         KeyUsagePurpose::KeyCertSign,

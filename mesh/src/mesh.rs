@@ -49,6 +49,8 @@ pub struct Mesh {
     keys: Vec<(String, Arc<KeyCounters>)>,
     inbox: InboxTx,
     tls: bool,
+    /// (certificate name, key) pairs the access control allows something on.
+    allowed: Vec<(String, String)>,
 }
 
 impl std::fmt::Debug for Mesh {
@@ -125,6 +127,14 @@ impl Mesh {
             keys,
             inbox: inbox_tx,
             tls: cfg.tls.is_some(),
+            allowed: cfg
+                .subscribe
+                .iter()
+                .map(|j| Ok((j.clone(), state_key(&cfg.scenario, j)?.as_str().to_owned())))
+                .chain(cfg.readers.iter().map(|r| {
+                    Ok((r.clone(), state_key(&cfg.scenario, &cfg.dg)?.as_str().to_owned()))
+                }))
+                .collect::<Result<_, MeshError>>()?,
         })
     }
 
@@ -157,7 +167,15 @@ impl Mesh {
                 .iter()
                 .map(|(k, c)| (k.clone(), c.snapshot()))
                 .collect(),
-            refused: crate::observe::refusals(),
+            // A denial on a key the certificate is given something on is a decision for a
+            // message kind it never sent (`observe`): not a refusal.
+            refused: crate::observe::refusals_where(|text| {
+                let (cn, key) = crate::observe::denial_cn_and_key(text);
+                !self
+                    .allowed
+                    .iter()
+                    .any(|(c, k)| Some(c.as_str()) == cn && Some(k.as_str()) == key)
+            }),
         }
     }
 

@@ -10,11 +10,12 @@
 //!   counted by [`TlsRefusal`] category. (Zenoh then pauses that listener's accept loop for
 //!   100 ms: a flood of bad handshakes delays good ones, it does not let them in.)
 //! - target `zenoh::net::routing::interceptor::access_control`, level TRACE, an
-//!   "is unauthorized" or "authorization error" decision: counted by the action (`Put
-//!   (ingress)`, `Declare Subscriber (egress)`, …) and kept, up to [`KEPT`] distinct ones,
-//!   with the subject (the certificate's common name) and the key. Zenoh caches a decision
-//!   per link and declared key expression, so this counts *decisions*, not messages: one
-//!   forged publisher is one or a few denials however many messages it sends.
+//!   "is unauthorized" or "authorization error" decision: kept, up to [`KEPT`] distinct ones,
+//!   with the subject (the certificate's common name), the action and the key, and counted.
+//!   Zenoh decides per link and key expression, for every kind of message at once when it
+//!   first meets the key (and caches it), so this counts *decisions*, not messages, and
+//!   includes decisions for message kinds never sent; [`refusals_where`] keeps those the
+//!   caller calls refusals (the mesh: a certificate the graph gives nothing on that key).
 //!
 //! One agent per process: the counts are the process's (a bench with two meshes in one
 //! process reports both together). Filtering is per call site (`register_callsite`), so every
@@ -31,7 +32,7 @@ use tracing::subscriber::Interest;
 use tracing::{Event, Level, Metadata, Subscriber};
 
 /// Distinct access-control denials kept with their text.
-pub const KEPT: usize = 32;
+pub const KEPT: usize = 256;
 const TLS_TARGET: &str = "zenoh_link_tls";
 const ACL_TARGET: &str = "zenoh::net::routing::interceptor::access_control";
 
@@ -79,16 +80,16 @@ pub struct Refusals {
     pub observed: bool,
     /// Connections the TLS listener refused, by reason.
     pub tls_refused: BTreeMap<TlsRefusal, u64>,
-    /// Access-control denials (decisions, see the module doc), by action.
-    pub acl_denied: BTreeMap<String, u64>,
-    /// The first [`KEPT`] distinct denials: who (the link's subject), what, on which key.
+    /// Access-control denials kept (decisions, see the module doc).
+    pub acl_denied: u64,
+    /// The distinct denials kept: who (the link's subject), what, on which key.
     pub acl_denials: Vec<String>,
 }
 
 #[derive(Default)]
 struct Counts {
     tls: Mutex<BTreeMap<TlsRefusal, u64>>,
-    acl: Mutex<(BTreeMap<String, u64>, Vec<String>)>,
+    acl: Mutex<BTreeMap<String, u64>>,
 }
 
 static COUNTS: OnceLock<Counts> = OnceLock::new();
@@ -103,18 +104,29 @@ pub fn install() -> bool {
     })
 }
 
-/// The refusals counted so far in this process. Allocates.
-pub fn refusals() -> Refusals {
+/// The refusals counted so far in this process, the access-control denials among them those
+/// whose text (`"<subject> is unauthorized to <action> on <key>"`) `keep` accepts. Allocates.
+pub fn refusals_where(keep: impl Fn(&str) -> bool) -> Refusals {
     let Some(c) = COUNTS.get() else {
         return Refusals::default();
     };
     let acl = c.acl.lock().unwrap_or_else(|e| e.into_inner());
+    let kept: Vec<(&String, &u64)> = acl.iter().filter(|(w, _)| keep(w)).collect();
     Refusals {
         observed: INSTALLED.get().copied().unwrap_or(false),
         tls_refused: c.tls.lock().unwrap_or_else(|e| e.into_inner()).clone(),
-        acl_denied: acl.0.clone(),
-        acl_denials: acl.1.clone(),
+        acl_denied: kept.iter().map(|(_, n)| **n).sum(),
+        acl_denials: kept.into_iter().map(|(w, _)| w.clone()).collect(),
     }
+}
+
+/// The subject's certificate common name and the key of a denial's text, if it names them.
+pub fn denial_cn_and_key(text: &str) -> (Option<&str>, Option<&str>) {
+    let cn = text
+        .split_once("CertCommonName(")
+        .and_then(|(_, r)| r.split_once(')'))
+        .map(|(cn, _)| cn);
+    (cn, text.rsplit_once(" on ").map(|(_, k)| k))
 }
 
 struct Counter;
@@ -159,15 +171,12 @@ impl Visit for Text {
     }
 }
 
-/// `"{zid} on {subject} is unauthorized to {action} on {key}"` → (action, the whole text
-/// without the zid).
-fn denial(text: &str) -> Option<(&str, &str)> {
-    let verb = [" is unauthorized to ", " has an authorization error to "]
+/// `"{zid} on {subject} is unauthorized to {action} on {key}"` → the text without the zid.
+fn denial(text: &str) -> Option<&str> {
+    [" is unauthorized to ", " has an authorization error to "]
         .into_iter()
-        .find_map(|v| text.split_once(v))?;
-    let action = verb.1.split(" on ").next().unwrap_or(verb.1);
-    let who = text.split_once(" on ").map_or(text, |(_, rest)| rest);
-    Some((action, who))
+        .find(|v| text.contains(v))?;
+    Some(text.split_once(" on ").map_or(text, |(_, rest)| rest))
 }
 
 impl Subscriber for Counter {
@@ -205,11 +214,12 @@ impl Subscriber for Counter {
         if e.metadata().target().starts_with(TLS_TARGET) {
             let mut tls = c.tls.lock().unwrap_or_else(|e| e.into_inner());
             *tls.entry(TlsRefusal::of(text)).or_insert(0) += 1;
-        } else if let Some((action, who)) = denial(text) {
+        } else if let Some(who) = denial(text) {
             let mut acl = c.acl.lock().unwrap_or_else(|e| e.into_inner());
-            *acl.0.entry(action.to_owned()).or_insert(0) += 1;
-            if acl.1.len() < KEPT && !acl.1.iter().any(|w| w == who) {
-                acl.1.push(who.to_owned());
+            if let Some(n) = acl.get_mut(who) {
+                *n += 1;
+            } else if acl.len() < KEPT {
+                acl.insert(who.to_owned(), 1);
             }
         }
     }
@@ -242,12 +252,15 @@ mod tests {
             TlsRefusal::of("Timeout during TLS handshake. Hint: …"),
             TlsRefusal::Timeout
         );
-        let (action, who) = denial(
-            "1f2e on Subject{cert_common_name: dg3} is unauthorized to Put (ingress) on resync/paper/dg2/state",
+        let who = denial(
+            "1f2e on Interface(lo)+CertCommonName(dg3)+Transport(Tls)+41bb is unauthorized to Put (ingress) on resync/paper/dg2/state",
         )
         .unwrap();
-        assert_eq!(action, "Put (ingress)");
-        assert!(who.starts_with("Subject{cert_common_name: dg3}"), "{who}");
+        assert!(who.starts_with("Interface(lo)+CertCommonName(dg3)"), "{who}");
+        assert_eq!(
+            denial_cn_and_key(who),
+            (Some("dg3"), Some("resync/paper/dg2/state"))
+        );
         assert!(denial("1f2e on x is authorized to Put (ingress) on k").is_none());
         let mut t = Text {
             buf: [0; 512],

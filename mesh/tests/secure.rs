@@ -145,7 +145,11 @@ fn tls_and_the_access_control_admit_the_graph_and_nothing_else() {
     let mut k = 0;
     let mut genuine = 0;
     let mut forged = 0;
+    let t0 = Instant::now();
     wait_for("the refusals", || {
+        if t0.elapsed() > PATIENCE - Duration::from_millis(50) {
+            eprintln!("dg2's counters: {:?}", b.mesh.stats());
+        }
         a.outbox.publish(msg(0, k));
         k += 1;
         for m in b.inbox.try_iter() {
@@ -164,7 +168,7 @@ fn tls_and_the_access_control_admit_the_graph_and_nothing_else() {
         ]
         .iter()
         .all(|c| r.tls_refused.get(c).copied().unwrap_or(0) > 0);
-        tls_seen && !r.acl_denied.is_empty() && st.received[dg3_key].wrong_sender > 0
+        tls_seen && r.acl_denied > 0 && st.received[dg3_key].wrong_sender > 0
     });
     let (none, foreign_ca, dg3) = (report(none), report(foreign_ca), report(dg3));
     for m in b.inbox.try_iter() {
@@ -187,7 +191,10 @@ fn tls_and_the_access_control_admit_the_graph_and_nothing_else() {
     assert!(st.tls);
     assert!(st.refused.observed);
     assert!(
-        st.refused.acl_denials.iter().any(|d| d.contains("dg3") && d.contains(dg1_key)),
+        st.refused
+            .acl_denials
+            .iter()
+            .any(|d| d.contains("CertCommonName(dg3)") && d.contains(dg1_key)),
         "{:?}",
         st.refused
     );

@@ -15,22 +15,34 @@ pub fn emulator_binary() -> PathBuf {
     built("op5650-emu", "--bin", "op5650-emu", "op5650-emu")
 }
 
-/// The intruder of the security tests (`mesh/examples/intruder.rs`), built with
-/// `cargo build -p resync-mesh --example intruder` like [`emulator_binary`].
+/// The intruder of the security tests (`mesh/examples/intruder.rs`): the one `cargo test`
+/// built beside the test binary (`target/<profile>/examples/intruder`, when newer than its
+/// source), else built with `cargo build -p resync-mesh --example intruder` like
+/// [`emulator_binary`] (a build of its own may recompile Zenoh once: Cargo unifies features
+/// per invocation).
 pub fn intruder_binary() -> PathBuf {
-    built("resync-mesh", "--example", "intruder", "examples/intruder")
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../mesh/examples/intruder.rs");
+    let built_one = profile_dir().join("examples/intruder");
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    match (modified(&built_one), modified(&source)) {
+        (Some(b), Some(s)) if b >= s => built_one,
+        _ => built("resync-mesh", "--example", "intruder", "examples/intruder"),
+    }
+}
+
+/// `target/<profile>` of the running test binary (`target/<profile>/deps/<test>-<hash>`).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("path of the test binary");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("test binary under target/<profile>/deps")
+        .to_path_buf()
 }
 
 /// Builds `package`'s target `kind name` (`--bin op5650-emu`) in the profile and target
 /// directory of the running test binary, and returns `target/<profile>/<path>`.
 fn built(package: &str, kind: &str, name: &str, path: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("path of the test binary");
-    // target/<profile>/deps/<test>-<hash> → target/<profile>
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("test binary under target/<profile>/deps")
-        .to_path_buf();
+    let profile_dir = profile_dir();
     let profile = profile_dir
         .file_name()
         .and_then(|n| n.to_str())
