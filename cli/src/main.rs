@@ -47,10 +47,16 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // Zenoh reads its runtime sizes once, from the environment: set them while this process
     // still has one thread (only the command that opens Zenoh sessions needs them).
-    if let Command::Bench(resync::bench::BenchArgs {
-        what: resync::bench::BenchWhat::Mesh(_),
-    }) = &cli.command
-    {
+    // An agent's must be one worker: Zenoh 1.10.2's TLS link reads and writes one rustls
+    // connection from its rx and tx tasks at once, a data race on two threads
+    // (`docs/distributed.md`, "Security").
+    if matches!(
+        &cli.command,
+        Command::Agent(_)
+            | Command::Bench(resync::bench::BenchArgs {
+                what: resync::bench::BenchWhat::Mesh(_),
+            })
+    ) {
         resync_mesh::runtime::limit_threads();
     }
     let ok = |r: anyhow::Result<()>| r.map(|()| Status::Ok);

@@ -195,6 +195,8 @@ fn replay(o: &Opts, until: Instant) -> String {
 }
 
 fn main() {
+    // One Zenoh worker thread, as the agents (Zenoh 1.10.2's TLS link is not safe on two).
+    resync_mesh::runtime::limit_threads();
     let mut args = std::env::args().skip(1);
     let mode = args.next().expect("intruder: forge or replay");
     let o = Opts::parse(args);
