@@ -72,10 +72,7 @@ fn session(endpoints: &[&str], ca: Option<&str>, id: Option<(&str, &str)>) -> ze
         ("scouting/multicast/enabled", "false".into()),
         ("scouting/gossip/enabled", "false".into()),
         ("transport/link/tls/verify_name_on_connect", "false".into()),
-        (
-            "transport/link/tls/enable_mtls",
-            id.is_some().to_string(),
-        ),
+        ("transport/link/tls/enable_mtls", id.is_some().to_string()),
     ];
     if let Some(ca) = ca {
         set.push(("transport/link/tls/root_ca_certificate", q(ca)));

@@ -13,8 +13,8 @@
 use crate::error::MeshError;
 use crate::keys::check_chunk;
 use rcgen::{
-    BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose,
-    IsCa, KeyPair, KeyUsagePurpose,
+    BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose, IsCa,
+    KeyPair, KeyUsagePurpose,
 };
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -79,8 +79,8 @@ pub fn make(dir: &Path, dgs: &[String], days: u32, force: bool) -> Result<CertSe
     let now = OffsetDateTime::now_utc();
     let until = now + Duration::days(i64::from(days));
     let ca_key = KeyPair::generate().map_err(|e| fail(format!("the CA's key: {e}")))?;
-    let mut ca = CertificateParams::new(Vec::<String>::new())
-        .map_err(|e| fail(format!("the CA: {e}")))?;
+    let mut ca =
+        CertificateParams::new(Vec::<String>::new()).map_err(|e| fail(format!("the CA: {e}")))?;
     // A name of its own per CA, so another set's certificates are told apart by issuer.
     ca.distinguished_name = name(&format!("resync lab CA {}", now.unix_timestamp_nanos()));
     ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
@@ -170,7 +170,11 @@ mod tests {
         let der = der_of(&pem);
         // The DG's name is in the certificate (subject CN and SAN): the ACL reads the CN.
         assert!(der.windows(3).filter(|w| *w == b"dg2").count() >= 2);
-        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 5, "no CA key written");
+        assert_eq!(
+            std::fs::read_dir(&d).unwrap().count(),
+            5,
+            "no CA key written"
+        );
         let e = make(&d, &dgs, 2, false).unwrap_err().to_string();
         assert!(e.contains("exists") && e.contains("--force"), "{e}");
         assert_eq!(std::fs::read_to_string(k2).unwrap(), key, "untouched");

@@ -132,7 +132,10 @@ impl Mesh {
                 .iter()
                 .map(|j| Ok((j.clone(), state_key(&cfg.scenario, j)?.as_str().to_owned())))
                 .chain(cfg.readers.iter().map(|r| {
-                    Ok((r.clone(), state_key(&cfg.scenario, &cfg.dg)?.as_str().to_owned()))
+                    Ok((
+                        r.clone(),
+                        state_key(&cfg.scenario, &cfg.dg)?.as_str().to_owned(),
+                    ))
                 }))
                 .collect::<Result<_, MeshError>>()?,
         })

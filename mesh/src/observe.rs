@@ -32,7 +32,7 @@ use tracing::subscriber::Interest;
 use tracing::{Event, Level, Metadata, Subscriber};
 
 /// Distinct access-control denials kept with their text.
-pub const KEPT: usize = 256;
+pub const KEPT: usize = 4096;
 const TLS_TARGET: &str = "zenoh_link_tls";
 const ACL_TARGET: &str = "zenoh::net::routing::interceptor::access_control";
 
@@ -256,7 +256,10 @@ mod tests {
             "1f2e on Interface(lo)+CertCommonName(dg3)+Transport(Tls)+41bb is unauthorized to Put (ingress) on resync/paper/dg2/state",
         )
         .unwrap();
-        assert!(who.starts_with("Interface(lo)+CertCommonName(dg3)"), "{who}");
+        assert!(
+            who.starts_with("Interface(lo)+CertCommonName(dg3)"),
+            "{who}"
+        );
         assert_eq!(
             denial_cn_and_key(who),
             (Some("dg3"), Some("resync/paper/dg2/state"))
@@ -268,6 +271,10 @@ mod tests {
         };
         let long = "é".repeat(400);
         write!(t, "{long}").unwrap();
-        assert_eq!(t.as_str().chars().count(), 256, "cut on a character boundary");
+        assert_eq!(
+            t.as_str().chars().count(),
+            256,
+            "cut on a character boundary"
+        );
     }
 }

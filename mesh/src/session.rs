@@ -130,9 +130,13 @@ mod tests {
             ..bad
         };
         let c = zenoh_config(&tls).unwrap();
-        assert_eq!(c.get_json("transport/link/tls/enable_mtls").unwrap(), "true");
         assert_eq!(
-            c.get_json("transport/link/tls/root_ca_certificate").unwrap(),
+            c.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
+        assert_eq!(
+            c.get_json("transport/link/tls/root_ca_certificate")
+                .unwrap(),
             "\"/c/ca.pem\""
         );
         assert_eq!(c.get_json("access_control/enabled").unwrap(), "true");

@@ -107,8 +107,13 @@ fn s(v: &str) -> String {
 #[test]
 fn tls_and_the_access_control_admit_the_graph_and_nothing_else() {
     let dir = tempfile::tempdir().unwrap();
-    let lab = certs::make(&dir.path().join("lab"), &[s("dg1"), s("dg2"), s("dg3")], 1, false)
-        .unwrap();
+    let lab = certs::make(
+        &dir.path().join("lab"),
+        &[s("dg1"), s("dg2"), s("dg3")],
+        1,
+        false,
+    )
+    .unwrap();
     let other = certs::make(&dir.path().join("other"), &[s("dg1")], 1, false).unwrap();
     let (p1, p2) = (free_port(), free_port());
     let a = agent(&lab, "dg1", p1, &[p2], &[], &["dg2"]);
@@ -120,7 +125,13 @@ fn tls_and_the_access_control_admit_the_graph_and_nothing_else() {
     let ca = lab.ca.to_string_lossy().into_owned();
     let path = |p: &std::path::Path| p.to_string_lossy().into_owned();
     let forge = |extra: &[String], keys: &[&str]| {
-        let mut v = vec![s("forge"), s("--connect"), tls.clone(), s("--ca"), ca.clone()];
+        let mut v = vec![
+            s("forge"),
+            s("--connect"),
+            tls.clone(),
+            s("--ca"),
+            ca.clone(),
+        ];
         v.extend_from_slice(extra);
         for k in keys {
             v.extend([s("--put"), s(k)]);
@@ -130,10 +141,7 @@ fn tls_and_the_access_control_admit_the_graph_and_nothing_else() {
     };
     let dg1_key = "resync/s/dg1/state";
     let dg3_key = "resync/s/dg3/state";
-    let none = forge(
-        &[s("--connect"), format!("tcp/127.0.0.1:{p2}")],
-        &[dg1_key],
-    );
+    let none = forge(&[s("--connect"), format!("tcp/127.0.0.1:{p2}")], &[dg1_key]);
     let (oc, ok) = &other.agents["dg1"];
     let foreign_ca = forge(&[s("--cert"), path(oc), s("--key"), path(ok)], &[dg1_key]);
     let (c3, k3) = &lab.agents["dg3"];

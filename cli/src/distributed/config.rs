@@ -307,7 +307,10 @@ impl Loaded {
         let pem = std::fs::read_to_string(cert)
             .with_context(|| format!("agents.{dg}.cert: cannot read {}", cert.display()))?;
         if !pem.contains("-----BEGIN CERTIFICATE-----") {
-            bail!("agents.{dg}.cert: {} holds no PEM certificate", cert.display());
+            bail!(
+                "agents.{dg}.cert: {} holds no PEM certificate",
+                cert.display()
+            );
         }
         let f = std::fs::File::open(key)
             .with_context(|| format!("agents.{dg}.key: cannot read {}", key.display()))?;

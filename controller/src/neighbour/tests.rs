@@ -207,7 +207,10 @@ fn replays_forgeries_from_the_future_and_restarts() {
     assert_eq!(meas[1].omega_n, 301.0, "the genuine value of period 50");
     let c = nb.report().neighbours[0].1;
     assert_eq!(nb.report().neighbours[0].0, 2);
-    assert_eq!((c.accepted, c.not_newer, c.bad_time, c.ahead), (51, 55, 1, 1));
+    assert_eq!(
+        (c.accepted, c.not_newer, c.bad_time, c.ahead),
+        (51, 55, 1, 1)
+    );
     // dg2 restarted at period 400: its first message is taken at once.
     tx.deliver(StateMsg {
         omega_n: 302.0,
