@@ -7,15 +7,23 @@
 use resync_tests::run::{one_at_a_time, summary_json};
 use serde_json::Value;
 use std::collections::BTreeMap;
+use std::io::BufRead;
 use std::io::Read;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 const RESYNC: &str = env!("CARGO_BIN_EXE_resync");
-/// Plant seconds of the intruded run and of the clean run it is compared with.
-const DURATION_S: &str = "3";
+/// Plant seconds of the intruded run and of the clean run it is compared with. The intruders
+/// are at work before the intruded run's plant starts (it is held until they are), so its
+/// length only decides how long they are at it: 1 000 lockstep periods.
+const DURATION_S: &str = "1";
+/// How long an intruder may take to be at work before the test fails (not a wait: the test
+/// goes on as soon as each says so).
+const ACTIVE_WITHIN: Duration = Duration::from_secs(300);
 
 fn ok(o: &Output, what: &str) {
     assert!(
@@ -56,24 +64,82 @@ fn deployment(out: &Path, run: &mut Child) -> toml::Value {
     }
 }
 
-fn intruder(args: &[String]) -> Child {
-    Command::new(resync_tests::intruder_binary())
+/// An intruder process (`mesh/examples/intruder.rs`), its output read as it comes.
+struct Intruder {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    stderr: JoinHandle<Vec<u8>>,
+}
+
+fn intruder(args: &[String]) -> Intruder {
+    let mut child = Command::new(resync_tests::intruder_binary())
         .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap()
+        .unwrap();
+    let (tx, lines) = mpsc::channel();
+    let out = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    let mut err = child.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = err.read_to_end(&mut b);
+        b
+    });
+    Intruder {
+        child,
+        lines,
+        stderr,
+    }
+}
+
+/// Returns once intruder `what` says it is at work (`active`); fails if it ends first or
+/// takes longer than [`ACTIVE_WITHIN`].
+fn await_active(i: &Intruder, what: &str) {
+    match i.lines.recv_timeout(ACTIVE_WITHIN) {
+        Ok(l) if l == "active" => {}
+        other => panic!("intruder {what}: not at work: {other:?}"),
+    }
 }
 
 /// Stops an intruder (its stdin closed) and returns its report and its whole output.
-fn stop(mut c: Child) -> (Value, String) {
-    drop(c.stdin.take());
-    let o = c.wait_with_output().unwrap();
-    ok(&o, "intruder");
-    let text = String::from_utf8_lossy(&o.stdout).into_owned();
-    let v = serde_json::from_str(text.trim()).unwrap();
-    (v, text + &String::from_utf8_lossy(&o.stderr))
+fn stop(mut i: Intruder) -> (Value, String) {
+    drop(i.child.stdin.take());
+    let status = i.child.wait().unwrap();
+    let lines: Vec<String> = i.lines.iter().collect();
+    let err = String::from_utf8_lossy(&i.stderr.join().unwrap()).into_owned();
+    assert!(status.success(), "intruder: {status}\n{err}");
+    let report = lines.last().expect("the intruder's report");
+    let v = serde_json::from_str(report).unwrap();
+    (v, lines.join("\n") + &err)
+}
+
+/// Waits until every agent of the run in `out` has its mesh open (its `ready` line in
+/// `agents/<dg>/agent.log`).
+fn agents_ready(out: &Path, run: &mut Child) {
+    let t0 = Instant::now();
+    for dg in ["dg1", "dg2", "dg3", "dg4"] {
+        let log = out.join("agents").join(dg).join("agent.log");
+        while !std::fs::read_to_string(&log)
+            .is_ok_and(|t| t.lines().any(|l| l.starts_with("ready")))
+        {
+            assert!(run.try_wait().unwrap().is_none(), "the run ended early");
+            assert!(t0.elapsed() < Duration::from_secs(120), "{dg} never ready");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+/// SIGSTOP or SIGCONT to `pid`: the run's process (and with it the plant, which runs in it)
+/// held and let go; its lockstep agents wait for the plant, in plant time nothing passes.
+fn signal(sig: &str, pid: u32) {
+    resync_tests::sh(&["kill", sig, &pid.to_string()]).unwrap();
 }
 
 /// The base64 lines of a PEM file's body (what a leak of it would contain).
@@ -129,10 +195,6 @@ fn sum(v: &Value) -> u64 {
 }
 
 #[test]
-#[ignore = "not finished: its last run (after raising observe::KEPT) did not end within 400 s on a \
-            machine at load ~40–100, not diagnosed; the run before passed every assertion up to \
-            the access-control one (which KEPT fixes). Run: cargo test -p resync --test security \
-            -- --ignored"]
 fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
     let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
@@ -167,6 +229,9 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
         }));
     }
     let d = deployment(&dirty, &mut run);
+    // The agents up, the plant held: the intruders go to work before its first period.
+    agents_ready(&dirty, &mut run);
+    signal("-STOP", run.id());
     let agent = |dg: &str, key: &str| d["agents"][dg][key].as_str().unwrap().to_owned();
     let ca = d["ca"].as_str().unwrap().to_owned();
     let tls = |dg: &str| agent(dg, "mesh");
@@ -184,7 +249,7 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
     let dg3_key = s("resync/paper/dg3/state");
     let forge = |connect: &[String], id: Option<(String, String)>, puts: &[&String]| {
         let mut a = vec![s("forge"), s("--ca"), ca.clone(), s("--from"), s("1")];
-        a.extend([s("--seconds"), s("120")]);
+        a.extend([s("--seconds"), s("600")]);
         for c in connect {
             a.extend([s("--connect"), c.clone()]);
         }
@@ -243,8 +308,12 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
         s("--lag"),
         s("20"),
         s("--seconds"),
-        s("120"),
+        s("600"),
     ]);
+    for (i, what) in [(&a, "a"), (&b, "b"), (&c, "c"), (&replay, "replay")] {
+        await_active(i, what);
+    }
+    signal("-CONT", run.id());
     let status = run.wait().unwrap();
     let output: Vec<Vec<u8>> = streams.into_iter().map(|t| t.join().unwrap()).collect();
     assert!(
@@ -276,25 +345,24 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
             assert!(t[why].as_u64().unwrap_or(0) > 0, "{dg}: {why}: {m}");
         }
     }
-    // The access control: (c)'s puts on dg2's key, refused at dg1 and dg3 (the decision
-    // that hides their subscription from dg3's certificate, or the put itself).
-    let denials: Vec<String> = ["dg1", "dg3"]
-        .iter()
-        .flat_map(|dg| {
-            mesh(dg)["refused"]["acl_denials"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|d| d.as_str().unwrap().to_owned())
-                .collect::<Vec<_>>()
-        })
-        .collect();
-    assert!(
-        denials
+    // The access control: (c)'s puts on dg2's key, refused at dg1 and dg3, each of which
+    // names dg3's certificate and denies it everything (the decision that hides their
+    // subscription to dg2's key from it, so its puts there never had a subscriber).
+    for dg in ["dg1", "dg3"] {
+        let denials = mesh(dg)["refused"]["acl_denials"].clone();
+        let denials: Vec<&str> = denials
+            .as_array()
+            .unwrap()
             .iter()
-            .any(|d| d.contains("dg3") && d.contains(dg2_key.as_str())),
-        "{denials:?}"
-    );
+            .map(|d| d.as_str().unwrap())
+            .collect();
+        assert!(
+            denials.iter().any(|d| d.contains("CertCommonName(dg3)")
+                && d.contains("Declare Subscriber (egress)")
+                && d.ends_with(dg2_key.as_str())),
+            "{dg}: {denials:?}"
+        );
+    }
     assert_eq!(
         reports[2].0["puts_matched"][dg2_key.as_str()],
         0,
@@ -306,7 +374,14 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
         let r = &mesh(dg)["received"][dg3_key.as_str()];
         assert!(r["wrong_sender"].as_u64().unwrap() > 0, "{dg}: {r}");
     }
-    // (a) and (b) never became a peer; (c) and the replay did.
+    // (a) and (b) never became a peer, every one of their links refused; (c) and the replay
+    // did.
+    for r in &reports[..2] {
+        let refused = r.0["refused"].as_object().unwrap();
+        assert!(refused.values().all(|n| n.as_u64().unwrap() > 0), "{r:?}");
+    }
+    assert_eq!(reports[0].0["refused"].as_object().unwrap().len(), 4);
+    assert_eq!(reports[1].0["refused"].as_object().unwrap().len(), 2);
     assert_eq!(reports[0].0["most_peers"], 0, "{:?}", reports[0]);
     assert_eq!(reports[1].0["most_peers"], 0, "{:?}", reports[1]);
     assert!(reports[2].0["most_peers"].as_u64().unwrap() > 0);

@@ -16,12 +16,19 @@
 //!     through links to the inject endpoints with the inject credentials
 //! ```
 //!
-//! It stops after S seconds or when its standard input closes, whichever comes first.
+//! It stops after S seconds or when its standard input closes, whichever comes first. It
+//! prints `active` on a line of its own, once, as soon as it is doing what it came for (the
+//! test holds the run until then): `forge`, when every endpoint has refused its link at
+//! least once (no certificate, another CA's), or when it is a peer of every endpoint and a
+//! put of it had a subscriber (a lab certificate); `replay`, when its capture side has a peer and its inject side
+//! is a peer of every inject endpoint with a subscriber for its puts. Then, at its end, the
+//! report: one JSON line.
 
 use controller::neighbour::StateMsg;
-use std::collections::VecDeque;
-use std::io::Read;
+use std::collections::{BTreeMap, VecDeque};
+use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
@@ -100,6 +107,85 @@ fn peers(s: &zenoh::Session) -> usize {
     s.info().peers_zid().wait().count()
 }
 
+/// Prints `active` once (module doc).
+fn active(done: &mut bool) {
+    if !*done {
+        *done = true;
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "active");
+        let _ = out.flush();
+    }
+}
+
+/// Links refused to this process, per endpoint: Zenoh's connector logs each failed attempt
+/// ("Unable to connect to [configured peer] EP! …", DEBUG or WARN, `zenoh::net::runtime`),
+/// and nothing else tells a session its link was refused.
+static REFUSED: Mutex<BTreeMap<String, u64>> = Mutex::new(BTreeMap::new());
+
+/// The `tracing` subscriber that counts [`REFUSED`] for the endpoints given.
+struct Refusals(Vec<String>);
+
+struct Message(String);
+
+impl tracing::field::Visit for Message {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        if field.name() == "message" {
+            self.0 = format!("{value:?}");
+        }
+    }
+}
+
+fn counted(m: &tracing::Metadata<'_>) -> bool {
+    m.is_event() && m.target().starts_with("zenoh::net::runtime")
+}
+
+impl tracing::Subscriber for Refusals {
+    fn register_callsite(
+        &self,
+        m: &'static tracing::Metadata<'static>,
+    ) -> tracing::subscriber::Interest {
+        if counted(m) {
+            tracing::subscriber::Interest::always()
+        } else {
+            tracing::subscriber::Interest::never()
+        }
+    }
+    fn enabled(&self, m: &tracing::Metadata<'_>) -> bool {
+        counted(m)
+    }
+    fn new_span(&self, _: &tracing::span::Attributes<'_>) -> tracing::span::Id {
+        tracing::span::Id::from_u64(1)
+    }
+    fn record(&self, _: &tracing::span::Id, _: &tracing::span::Record<'_>) {}
+    fn record_follows_from(&self, _: &tracing::span::Id, _: &tracing::span::Id) {}
+    fn event(&self, e: &tracing::Event<'_>) {
+        let mut m = Message(String::new());
+        e.record(&mut m);
+        let Some(rest) = m.0.split_once("Unable to connect to ").map(|(_, r)| r) else {
+            return;
+        };
+        let rest = rest.strip_prefix("configured peer ").unwrap_or(rest);
+        if let Some(ep) = self.0.iter().find(|ep| rest.starts_with(&format!("{ep}!"))) {
+            let mut r = REFUSED.lock().unwrap_or_else(|e| e.into_inner());
+            *r.entry(ep.clone()).or_insert(0) += 1;
+        }
+    }
+    fn enter(&self, _: &tracing::span::Id) {}
+    fn exit(&self, _: &tracing::span::Id) {}
+}
+
+/// Every endpoint of `eps` has refused a link at least once.
+fn all_refused(eps: &[&str]) -> bool {
+    let r = REFUSED.lock().unwrap_or_else(|e| e.into_inner());
+    eps.iter().all(|ep| r.get(*ep).is_some_and(|&n| n > 0))
+}
+
+fn refused_json() -> String {
+    let r = REFUSED.lock().unwrap_or_else(|e| e.into_inner());
+    let v: Vec<String> = r.iter().map(|(ep, n)| format!("\"{ep}\": {n}")).collect();
+    format!("{{{}}}", v.join(", "))
+}
+
 fn forge(o: &Opts, until: Instant) -> String {
     let from: u16 = o.need("from").parse().expect("--from N");
     let id = o.one("cert").map(|c| (c, o.need("key")));
@@ -117,6 +203,8 @@ fn forge(o: &Opts, until: Instant) -> String {
     let (mut puts, mut most_peers) = (0u64, 0);
     let mut matched = vec![0u64; pubs.len()];
     let mut k = 0u64;
+    let connect = o.all("connect");
+    let mut done = false;
     while running(until) {
         let m = StateMsg {
             from,
@@ -134,6 +222,12 @@ fn forge(o: &Opts, until: Instant) -> String {
             }
         }
         most_peers = most_peers.max(peers(&s));
+        // Refused everywhere (no certificate, another CA's), or a peer everywhere with a
+        // subscriber for a put (a lab certificate).
+        if all_refused(&connect) || (most_peers >= connect.len() && matched.iter().any(|&n| n > 0))
+        {
+            active(&mut done);
+        }
         k += 1;
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -144,8 +238,9 @@ fn forge(o: &Opts, until: Instant) -> String {
         .collect();
     let _ = s.close().wait();
     format!(
-        "{{\"mode\": \"forge\", \"puts\": {puts}, \"most_peers\": {most_peers}, \"puts_matched\": {{{}}}}}",
-        matched.join(", ")
+        "{{\"mode\": \"forge\", \"puts\": {puts}, \"most_peers\": {most_peers}, \"puts_matched\": {{{}}}, \"refused\": {}}}",
+        matched.join(", "),
+        refused_json()
     )
 }
 
@@ -174,7 +269,19 @@ fn replay(o: &Opts, until: Instant) -> String {
         .expect("intruder: publisher");
     let mut kept: VecDeque<Vec<u8>> = VecDeque::new();
     let (mut captured, mut replayed) = (0u64, 0u64);
+    let injects = o.all("inject").len();
+    let mut done = false;
     while running(until) {
+        if !done
+            && peers(&capture) > 0
+            && peers(&inject) >= injects
+            && publisher
+                .matching_status()
+                .wait()
+                .is_ok_and(|m| m.matching())
+        {
+            active(&mut done);
+        }
         let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(50)) else {
             continue;
         };
@@ -197,6 +304,12 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let mode = args.next().expect("intruder: forge or replay");
     let o = Opts::parse(args);
+    let eps = ["connect", "capture", "inject"]
+        .iter()
+        .flat_map(|n| o.all(n))
+        .map(str::to_owned)
+        .collect();
+    tracing::subscriber::set_global_default(Refusals(eps)).expect("intruder: tracing");
     let secs: f64 = o.need("seconds").parse().expect("--seconds S");
     let until = Instant::now() + Duration::from_secs_f64(secs);
     std::thread::spawn(|| {

@@ -18,6 +18,7 @@ use serde::Deserialize;
 /// subscribe = ["dg1", "dg3"]
 /// expect = [["dg1", 0], ["dg3", 2]]
 /// readers = ["dg1", "dg3"]
+/// others = ["dg2", "dg4"]
 /// [tls]
 /// ca = "certs/ca.pem"
 /// cert = "certs/dg2.pem"
@@ -53,6 +54,14 @@ pub struct MeshConfig {
     /// access control lets only their certificates do so; without it, unused.
     #[serde(default)]
     pub readers: Vec<String>,
+    /// The lab's other certificate names (the scenario's DGs that are neither in `subscribe`
+    /// nor in `readers`, this agent's own name among them). With `tls`, the access control
+    /// names them and denies them everything, so that what a valid certificate for the wrong
+    /// DG tries is refused *and counted with its name* (`observe`): Zenoh applies its default
+    /// deny to a certificate no subject names without logging any decision. Without `tls`,
+    /// unused.
+    #[serde(default)]
+    pub others: Vec<String>,
 }
 
 impl MeshConfig {
@@ -89,6 +98,17 @@ impl MeshConfig {
             if *r == self.dg || self.readers[..i].contains(r) {
                 return Err(MeshError::Config(format!(
                     "readers: {r:?} is this agent's own DG or given twice"
+                )));
+            }
+        }
+        for (i, o) in self.others.iter().enumerate() {
+            check_chunk("others", o)?;
+            if self.subscribe.contains(o)
+                || self.readers.contains(o)
+                || self.others[..i].contains(o)
+            {
+                return Err(MeshError::Config(format!(
+                    "others: {o:?} is subscribed to, a reader, or given twice"
                 )));
             }
         }

@@ -20,14 +20,15 @@
 //! | --- | --- | --- |
 //! | an in-neighbour j | `put` on `resync/<s>/<j>/state` (ingress) | declare its subscriber on j's key (egress) |
 //! | an out-neighbour m (`readers`) | declare a subscriber on i's key (ingress) | `put` i's state (egress) |
-//! | anyone else | nothing | nothing |
+//! | the lab's other names (`others`: non-neighbours, this agent's own) | nothing, refused by an explicit deny rule (logged with the name) | nothing |
+//! | anyone else | nothing (the default) | nothing |
 //!
 //! So a certificate for dg3 cannot publish as dg2 (its `put` on dg2's key is dropped at the
 //! receiving agent's ingress) nor read a key the graph does not give it.
 
 use crate::config::MeshConfig;
 use crate::error::MeshError;
-use crate::keys::state_key;
+use crate::keys::{check_chunk, state_key};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -43,6 +44,22 @@ pub struct TlsFiles {
     /// This agent's private key (keep it mode 0600).
     pub key: PathBuf,
 }
+
+/// The id of the rule that denies the lab's other names everything.
+const DENIED: &str = "others-denied";
+
+/// Every message kind Zenoh's access control knows (`zenoh_config::AclMessage`).
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
 
 /// One ACL rule: `id`, what it allows, in which direction, on which key.
 fn rule(id: &str, message: &str, flow: &str, key: &str) -> String {
@@ -113,6 +130,32 @@ pub(crate) fn access_control(cfg: &MeshConfig) -> Result<String, MeshError> {
             ids.join(", ")
         ));
     }
+    // The lab's other names: denied everything, explicitly, so the decisions are logged with
+    // the certificate's name (a certificate no subject names gets the default silently).
+    let others: Vec<&String> = cfg
+        .others
+        .iter()
+        .filter(|o| !cfg.subscribe.contains(o) && !cfg.readers.contains(o))
+        .collect();
+    if !others.is_empty() {
+        rules.push(format!(
+            "{{\"id\": \"{DENIED}\", \"messages\": [{}], \"flows\": [\"ingress\", \"egress\"], \
+             \"permission\": \"deny\", \"key_exprs\": [\"**\"]}}",
+            ALL_MESSAGES.map(|m| format!("\"{m}\"")).join(", ")
+        ));
+        let mut ids = Vec::new();
+        for o in others {
+            check_chunk("others", o)?;
+            subjects.push(format!(
+                "{{\"id\": \"{o}\", \"cert_common_names\": [\"{o}\"]}}"
+            ));
+            ids.push(format!("\"{o}\""));
+        }
+        policies.push(format!(
+            "{{\"rules\": [\"{DENIED}\"], \"subjects\": [{}]}}",
+            ids.join(", ")
+        ));
+    }
     Ok(format!(
         "{{\"enabled\": true, \"default_permission\": \"deny\", \"rules\": [{}], \
          \"subjects\": [{}], \"policies\": [{}]}}",
@@ -137,6 +180,7 @@ mod tests {
             expect: vec![],
             tls: None,
             readers: vec!["dg2".into(), "dg4".into()],
+            others: vec!["dg1".into(), "dg3".into()],
         };
         let acl = access_control(&cfg).unwrap();
         let mut c = zenoh::Config::default();
@@ -144,15 +188,33 @@ mod tests {
         let v: serde_json::Value =
             serde_json::from_str(&c.get_json("access_control").unwrap()).unwrap();
         assert_eq!(v["default_permission"], "deny");
-        assert_eq!(v["subjects"].as_array().unwrap().len(), 2);
+        assert_eq!(v["subjects"].as_array().unwrap().len(), 4);
         let rules = v["rules"].as_array().unwrap();
         let find = |id: &str| rules.iter().find(|r| r["id"] == id).unwrap();
         assert_eq!(find("dg2-puts")["key_exprs"][0], "resync/paper/dg2/state");
         assert_eq!(find("dg2-puts")["flows"][0], "ingress");
         assert_eq!(find("dg4-gets")["key_exprs"][0], "resync/paper/dg1/state");
         assert_eq!(find("dg4-gets")["flows"][0], "egress");
+        // The others are named, and denied everything.
+        let denied = find(DENIED);
+        assert_eq!(denied["permission"], "deny");
+        assert_eq!(denied["key_exprs"][0], "**");
+        assert_eq!(
+            denied["messages"].as_array().unwrap().len(),
+            ALL_MESSAGES.len()
+        );
+        let names: Vec<&str> = v["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["id"].as_str().unwrap())
+            .collect();
+        assert_eq!(names, ["dg2", "dg4", "dg1", "dg3"]);
         // No rule lets anyone put on a key other than their own.
-        for r in rules.iter().filter(|r| r["messages"][0] == "put") {
+        for r in rules
+            .iter()
+            .filter(|r| r["messages"][0] == "put" && r["permission"] == "allow")
+        {
             let who = r["id"].as_str().unwrap().split('-').next().unwrap();
             let key = r["key_exprs"][0].as_str().unwrap();
             let ingress = r["flows"][0] == "ingress";

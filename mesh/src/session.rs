@@ -95,6 +95,7 @@ mod tests {
             expect: vec![],
             tls: None,
             readers: vec![],
+            others: vec![],
         };
         let c = zenoh_config(&cfg).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");

@@ -51,6 +51,7 @@ fn agent(
         expect: subscribe.iter().map(|&(d, i)| (d.into(), i)).collect(),
         tls: None,
         readers: vec![],
+        others: vec![],
     };
     let Exchange {
         outbox,
@@ -291,6 +292,7 @@ fn a_listen_endpoint_in_use_is_an_error_at_open() {
         expect: vec![],
         tls: None,
         readers: vec![],
+        others: vec![],
     };
     assert!(Mesh::open(&cfg, outbox_rx, inbox_tx).is_err());
 }

@@ -54,6 +54,7 @@ fn agent(
         expect: subscribe.iter().map(|&(d, i)| (d.into(), i)).collect(),
         tls: set.tls(dg),
         readers: readers.iter().map(|&r| r.into()).collect(),
+        others: vec![],
     };
     let Exchange {
         outbox,

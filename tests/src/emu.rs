@@ -12,21 +12,29 @@ use std::process::{Child, Command, Stdio};
 /// For test binaries outside the `op5650-emu` package: there `CARGO_BIN_EXE_op5650-emu` does
 /// not exist.
 pub fn emulator_binary() -> PathBuf {
-    built("op5650-emu", "--bin", "op5650-emu", "op5650-emu")
+    built(&["-p", "op5650-emu"], "--bin", "op5650-emu", "op5650-emu")
 }
 
 /// The intruder of the security tests (`mesh/examples/intruder.rs`): the one `cargo test`
 /// built beside the test binary (`target/<profile>/examples/intruder`, when newer than its
-/// source), else built with `cargo build -p resync-mesh --example intruder` like
-/// [`emulator_binary`] (a build of its own may recompile Zenoh once: Cargo unifies features
-/// per invocation).
+/// source), else built with `cargo build --workspace --example intruder` (the intruder
+/// tests hold their run's plant until their intruders are at work, so the build's time
+/// changes nothing but the test's length).
 pub fn intruder_binary() -> PathBuf {
     let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../mesh/examples/intruder.rs");
     let built_one = profile_dir().join("examples/intruder");
     let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
     match (modified(&built_one), modified(&source)) {
         (Some(b), Some(s)) if b >= s => built_one,
-        _ => built("resync-mesh", "--example", "intruder", "examples/intruder"),
+        // With the workspace's features, as `cargo test --workspace` built the rest: `-p
+        // resync-mesh` alone resolves other features and rebuilt Zenoh and its dependencies
+        // (20 minutes on the 2-core machine) while the test waited for its intruders.
+        _ => built(
+            &["--workspace"],
+            "--example",
+            "intruder",
+            "examples/intruder",
+        ),
     }
 }
 
@@ -39,9 +47,10 @@ fn profile_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Builds `package`'s target `kind name` (`--bin op5650-emu`) in the profile and target
-/// directory of the running test binary, and returns `target/<profile>/<path>`.
-fn built(package: &str, kind: &str, name: &str, path: &str) -> PathBuf {
+/// Builds the target `kind name` (`--bin op5650-emu`) of the packages `select`ed (`-p
+/// op5650-emu`, `--workspace`) in the profile and target directory of the running test
+/// binary, and returns `target/<profile>/<path>`.
+fn built(select: &[&str], kind: &str, name: &str, path: &str) -> PathBuf {
     let profile_dir = profile_dir();
     let profile = profile_dir
         .file_name()
@@ -55,14 +64,16 @@ fn built(package: &str, kind: &str, name: &str, path: &str) -> PathBuf {
         .expect("workspace root above tests/");
     let mut cmd = Command::new(cargo);
     cmd.current_dir(workspace)
-        .args(["build", "-q", "-p", package, kind, name]);
+        .args(["build", "-q"])
+        .args(select)
+        .args([kind, name]);
     // `debug` is the dev profile's directory; every other profile's directory is its name.
     if profile != "debug" {
         cmd.args(["--profile", &profile]);
     }
     cmd.env("CARGO_TARGET_DIR", target_dir);
     let st = cmd.status().expect("running cargo build");
-    assert!(st.success(), "building {package} {kind} {name} failed");
+    assert!(st.success(), "building {select:?} {kind} {name} failed");
     let bin = profile_dir.join(path);
     assert!(bin.exists(), "{} missing after the build", bin.display());
     bin

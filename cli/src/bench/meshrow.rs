@@ -69,6 +69,7 @@ impl ZenohRow {
             expect: subscribe.iter().map(|&s| (s.into(), 0)).collect(),
             tls: None,
             readers: vec![],
+            others: vec![],
         };
         let xa = exchange();
         let Exchange {

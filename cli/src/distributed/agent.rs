@@ -62,7 +62,8 @@ pub fn run(a: &AgentArgs) -> anyhow::Result<Status> {
 /// The mesh's configuration for agent `dg`: it listens on its own endpoint, connects to every
 /// neighbour's (in and out, so a restarted agent reaches them all by itself), subscribes to
 /// its in-neighbours and lets its out-neighbours read its key (with TLS, the access control
-/// allows nothing else); its TLS files checked ([`Loaded::tls_files`]). O(N).
+/// allows nothing else, and names every other follower to deny it everything); its TLS files
+/// checked ([`Loaded::tls_files`]). O(N).
 pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::MeshConfig> {
     let s = &loaded.scenario;
     let graph = Graph::new(&s.graph)?;
@@ -88,6 +89,11 @@ pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::Mes
         expect: ins.iter().map(|&j| (names[j].clone(), j as u16)).collect(),
         tls: loaded.tls_files(dg)?,
         readers: outs.iter().map(|&j| names[j].clone()).collect(),
+        // Every other name the lab CA issues a certificate for, this agent's own included.
+        others: (0..names.len())
+            .filter(|j| !peers.contains(j))
+            .map(|j| names[j].clone())
+            .collect(),
     })
 }
 
