@@ -68,7 +68,31 @@ fn deployment(out: &Path, run: &mut Child) -> toml::Value {
 struct Intruder {
     child: Child,
     lines: mpsc::Receiver<String>,
-    stderr: JoinHandle<Vec<u8>>,
+    stderr: Option<JoinHandle<Vec<u8>>>,
+}
+
+impl Drop for Intruder {
+    /// A test that failed leaves no intruder behind (one that ended is not signalled again).
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The intruded run: a test that failed while its plant was held lets it go and stops it
+/// (SIGTERM: the run stops its agents), so no agent is left waiting for the plant.
+struct Run(Child);
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            signal("-CONT", self.0.id());
+            signal("-TERM", self.0.id());
+            let _ = self.0.wait();
+        }
+    }
 }
 
 fn intruder(args: &[String]) -> Intruder {
@@ -95,7 +119,7 @@ fn intruder(args: &[String]) -> Intruder {
     Intruder {
         child,
         lines,
-        stderr,
+        stderr: Some(stderr),
     }
 }
 
@@ -113,7 +137,8 @@ fn stop(mut i: Intruder) -> (Value, String) {
     drop(i.child.stdin.take());
     let status = i.child.wait().unwrap();
     let lines: Vec<String> = i.lines.iter().collect();
-    let err = String::from_utf8_lossy(&i.stderr.join().unwrap()).into_owned();
+    let err = i.stderr.take().unwrap().join().unwrap();
+    let err = String::from_utf8_lossy(&err).into_owned();
     assert!(status.success(), "intruder: {status}\n{err}");
     let report = lines.last().expect("the intruder's report");
     let v = serde_json::from_str(report).unwrap();
@@ -139,7 +164,9 @@ fn agents_ready(out: &Path, run: &mut Child) {
 /// SIGSTOP or SIGCONT to `pid`: the run's process (and with it the plant, which runs in it)
 /// held and let go; its lockstep agents wait for the plant, in plant time nothing passes.
 fn signal(sig: &str, pid: u32) {
-    resync_tests::sh(&["kill", sig, &pid.to_string()]).unwrap();
+    if let Err(e) = resync_tests::sh(&["kill", sig, &pid.to_string()]) {
+        eprintln!("{e}");
+    }
 }
 
 /// The base64 lines of a PEM file's body (what a leak of it would contain).
@@ -211,16 +238,16 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
         .unwrap();
     ok(&o, "resync certs");
 
-    let mut run = lockstep(&dirty, &[])
+    let mut run = Run(lockstep(&dirty, &[])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
+        .unwrap());
     // Read the run's output as it comes (a full pipe would stall it).
     let mut streams = Vec::new();
     for mut r in [
-        Box::new(run.stdout.take().unwrap()) as Box<dyn Read + Send>,
-        Box::new(run.stderr.take().unwrap()),
+        Box::new(run.0.stdout.take().unwrap()) as Box<dyn Read + Send>,
+        Box::new(run.0.stderr.take().unwrap()),
     ] {
         streams.push(std::thread::spawn(move || {
             let mut b = Vec::new();
@@ -228,10 +255,10 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
             b
         }));
     }
-    let d = deployment(&dirty, &mut run);
+    let d = deployment(&dirty, &mut run.0);
     // The agents up, the plant held: the intruders go to work before its first period.
-    agents_ready(&dirty, &mut run);
-    signal("-STOP", run.id());
+    agents_ready(&dirty, &mut run.0);
+    signal("-STOP", run.0.id());
     let agent = |dg: &str, key: &str| d["agents"][dg][key].as_str().unwrap().to_owned();
     let ca = d["ca"].as_str().unwrap().to_owned();
     let tls = |dg: &str| agent(dg, "mesh");
@@ -313,8 +340,8 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
     for (i, what) in [(&a, "a"), (&b, "b"), (&c, "c"), (&replay, "replay")] {
         await_active(i, what);
     }
-    signal("-CONT", run.id());
-    let status = run.wait().unwrap();
+    signal("-CONT", run.0.id());
+    let status = run.0.wait().unwrap();
     let output: Vec<Vec<u8>> = streams.into_iter().map(|t| t.join().unwrap()).collect();
     assert!(
         status.success(),

@@ -234,6 +234,17 @@ fn publish_loop(
             Err(Closed) => break,
         }
     }
+    // What the RT side published before the stop goes out too: a lockstep agent's last
+    // state, published as its last frame came, is what its neighbours wait for to take their
+    // own last step, and it cannot publish it again once it has ended (under load this
+    // thread often had not run yet when the run ended, and the run's others waited for ever).
+    while let Ok(Some(m)) = outbox.next(Duration::ZERO) {
+        let c = match publisher.put(m.encode()).wait() {
+            Ok(()) => &counters.published,
+            Err(_) => &counters.put_errors,
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    }
 }
 
 /// A subscriber callback, on Zenoh's receive thread: decodes `s`, checks its sender against
