@@ -216,11 +216,6 @@ fn about(s: &Value, dg: &str, about: u64) -> Value {
     n[1].clone()
 }
 
-fn sum(v: &Value) -> u64 {
-    v.as_object()
-        .map_or(0, |o| o.values().filter_map(Value::as_u64).sum())
-}
-
 #[test]
 fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
     let _one = one_at_a_time();
@@ -427,10 +422,20 @@ fn intruders_change_nothing_and_each_refusal_is_counted_where_it_happened() {
         replays_refused += n(&dirty_n).saturating_sub(n(&clean_n));
     }
     assert!(replays_refused > 0, "no replay refused");
-    // Nothing of the clean run was refused anywhere.
+    // Nothing of the clean run was refused anywhere for what an intruder is refused for
+    // (its genuine peers' links can fail otherwise: a handshake cut short under load, counted
+    // `other` or `timeout`; seen: 3 `other` at dg1 at load ~80).
     for dg in ["dg1", "dg2", "dg3", "dg4"] {
         let m = &life(&clean_s, dg)["mesh"]["stats"];
-        assert_eq!(sum(&m["refused"]["tls_refused"]), 0, "{dg}: {m}");
+        let t = &m["refused"]["tls_refused"];
+        for why in [
+            "no_certificate",
+            "unknown_issuer",
+            "bad_certificate",
+            "not_tls",
+        ] {
+            assert_eq!(t[why].as_u64().unwrap_or(0), 0, "{dg}: {why}: {m}");
+        }
     }
 
     // The run's keys: gone with the run, and in none of its files or output.
