@@ -36,6 +36,8 @@ enum Command {
     Replay(resync::cmd::replay::ReplayArgs),
     /// One DG's controller alone, as one agent of a distributed controller (neighbours over Zenoh)
     Agent(resync::distributed::agent::AgentArgs),
+    /// A lab CA and one certificate and key per agent, for the agents' mutual TLS
+    Certs(resync::distributed::certs::CertsArgs),
     /// Export the plant: network.json, steady.json, network.dss (OpenDSS), single-line.png
     Plant(resync::cmd::plant::PlantArgs),
 }
@@ -45,10 +47,16 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // Zenoh reads its runtime sizes once, from the environment: set them while this process
     // still has one thread (only the command that opens Zenoh sessions needs them).
-    if let Command::Bench(resync::bench::BenchArgs {
-        what: resync::bench::BenchWhat::Mesh(_),
-    }) = &cli.command
-    {
+    // An agent's must be one worker: Zenoh 1.10.2's TLS link reads and writes one rustls
+    // connection from its rx and tx tasks at once, a data race on two threads
+    // (`docs/distributed.md`, "Security").
+    if matches!(
+        &cli.command,
+        Command::Agent(_)
+            | Command::Bench(resync::bench::BenchArgs {
+                what: resync::bench::BenchWhat::Mesh(_),
+            })
+    ) {
         resync_mesh::runtime::limit_threads();
     }
     let ok = |r: anyhow::Result<()>| r.map(|()| Status::Ok);
@@ -63,6 +71,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => resync::cmd::replay::run(&a),
         Command::Plant(a) => resync::cmd::plant::run(&a),
         Command::Agent(a) => resync::distributed::agent::run(&a),
+        Command::Certs(a) => resync::distributed::certs::run(&a),
     };
     match result {
         Ok(status) => status.into(),

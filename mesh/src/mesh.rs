@@ -48,6 +48,9 @@ pub struct Mesh {
     published: Arc<PubCounters>,
     keys: Vec<(String, Arc<KeyCounters>)>,
     inbox: InboxTx,
+    tls: bool,
+    /// (certificate name, key) pairs the access control allows something on.
+    allowed: Vec<(String, String)>,
 }
 
 impl std::fmt::Debug for Mesh {
@@ -61,7 +64,8 @@ impl std::fmt::Debug for Mesh {
 
 impl Mesh {
     /// Opens `cfg`'s session (a peer on `cfg.listen`, connecting to `cfg.connect`, no
-    /// scouting: see `session`), declares the publisher on `resync/<scenario>/<dg>/state`
+    /// scouting, with `cfg.tls` mutual TLS and access control: see `session`, `security`;
+    /// the process's counting `tracing` subscriber is installed first, `observe`), declares the publisher on `resync/<scenario>/<dg>/state`
     /// and a subscriber on each of `cfg.subscribe`'s keys, and starts the publisher thread
     /// (`mesh-pub`), which registers itself with `outbox_rx`. Returns once the listeners are
     /// bound; neighbours not reachable yet are connected to in the background. Allocates and
@@ -78,6 +82,7 @@ impl Mesh {
             .iter()
             .map(|dg| Ok((dg.as_str(), state_key(&cfg.scenario, dg)?)))
             .collect::<Result<Vec<_>, MeshError>>()?;
+        crate::observe::install();
         let session = zenoh::open(zenoh_config(cfg)?)
             .wait()
             .map_err(MeshError::Zenoh)?;
@@ -121,6 +126,18 @@ impl Mesh {
             published,
             keys,
             inbox: inbox_tx,
+            tls: cfg.tls.is_some(),
+            allowed: cfg
+                .subscribe
+                .iter()
+                .map(|j| Ok((j.clone(), state_key(&cfg.scenario, j)?.as_str().to_owned())))
+                .chain(cfg.readers.iter().map(|r| {
+                    Ok((
+                        r.clone(),
+                        state_key(&cfg.scenario, &cfg.dg)?.as_str().to_owned(),
+                    ))
+                }))
+                .collect::<Result<_, MeshError>>()?,
         })
     }
 
@@ -144,6 +161,7 @@ impl Mesh {
         let r = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
         MeshStats {
             key: self.publisher.key_expr().as_str().to_owned(),
+            tls: self.tls,
             published: r(&self.published.published),
             put_errors: r(&self.published.put_errors),
             inbox_dropped: self.inbox.dropped(),
@@ -152,6 +170,15 @@ impl Mesh {
                 .iter()
                 .map(|(k, c)| (k.clone(), c.snapshot()))
                 .collect(),
+            // A denial on a key the certificate is given something on is a decision for a
+            // message kind it never sent (`observe`): not a refusal.
+            refused: crate::observe::refusals_where(|text| {
+                let (cn, key) = crate::observe::denial_cn_and_key(text);
+                !self
+                    .allowed
+                    .iter()
+                    .any(|(c, k)| Some(c.as_str()) == cn && Some(k.as_str()) == key)
+            }),
         }
     }
 
@@ -210,6 +237,10 @@ fn publish_loop(
             Err(Closed) => return,
         }
     }
+    // What the RT side published before the stop goes out too: a lockstep agent's last
+    // state, published as its last frame came, is what its neighbours wait for to take their
+    // own last step, and it cannot publish it again once it has ended (under load this
+    // thread often had not run yet when the run ended, and the run's others waited for ever).
     while let Ok(Some(m)) = outbox.next(Duration::ZERO) {
         put(m);
     }

@@ -49,6 +49,9 @@ fn agent(
         connect: connect.iter().map(|&s| s.into()).collect(),
         subscribe: subscribe.iter().map(|&(d, _)| d.into()).collect(),
         expect: subscribe.iter().map(|&(d, i)| (d.into(), i)).collect(),
+        tls: None,
+        readers: vec![],
+        others: vec![],
     };
     let Exchange {
         outbox,
@@ -287,6 +290,9 @@ fn a_listen_endpoint_in_use_is_an_error_at_open() {
         connect: vec![],
         subscribe: vec![],
         expect: vec![],
+        tls: None,
+        readers: vec![],
+        others: vec![],
     };
     assert!(Mesh::open(&cfg, outbox_rx, inbox_tx).is_err());
 }

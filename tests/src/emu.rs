@@ -1,4 +1,5 @@
-//! The `op5650-emu` binary, for the tests that run the emulator as a process of its own.
+//! The `op5650-emu` binary, for the tests that run the emulator as a process of its own, and
+//! the other helper binaries of the workspace's tests (the mesh's intruder).
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::SocketAddr;
@@ -11,13 +12,46 @@ use std::process::{Child, Command, Stdio};
 /// For test binaries outside the `op5650-emu` package: there `CARGO_BIN_EXE_op5650-emu` does
 /// not exist.
 pub fn emulator_binary() -> PathBuf {
+    built(&["-p", "op5650-emu"], "--bin", "op5650-emu", "op5650-emu")
+}
+
+/// The intruder of the security tests (`mesh/examples/intruder.rs`): the one `cargo test`
+/// built beside the test binary (`target/<profile>/examples/intruder`, when newer than its
+/// source), else built with `cargo build --workspace --example intruder` (the intruder
+/// tests hold their run's plant until their intruders are at work, so the build's time
+/// changes nothing but the test's length).
+pub fn intruder_binary() -> PathBuf {
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../mesh/examples/intruder.rs");
+    let built_one = profile_dir().join("examples/intruder");
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    match (modified(&built_one), modified(&source)) {
+        (Some(b), Some(s)) if b >= s => built_one,
+        // With the workspace's features, as `cargo test --workspace` built the rest: `-p
+        // resync-mesh` alone resolves other features and rebuilt Zenoh and its dependencies
+        // (20 minutes on the 2-core machine) while the test waited for its intruders.
+        _ => built(
+            &["--workspace"],
+            "--example",
+            "intruder",
+            "examples/intruder",
+        ),
+    }
+}
+
+/// `target/<profile>` of the running test binary (`target/<profile>/deps/<test>-<hash>`).
+fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("path of the test binary");
-    // target/<profile>/deps/<test>-<hash> → target/<profile>
-    let profile_dir = exe
-        .parent()
+    exe.parent()
         .and_then(Path::parent)
         .expect("test binary under target/<profile>/deps")
-        .to_path_buf();
+        .to_path_buf()
+}
+
+/// Builds the target `kind name` (`--bin op5650-emu`) of the packages `select`ed (`-p
+/// op5650-emu`, `--workspace`) in the profile and target directory of the running test
+/// binary, and returns `target/<profile>/<path>`.
+fn built(select: &[&str], kind: &str, name: &str, path: &str) -> PathBuf {
+    let profile_dir = profile_dir();
     let profile = profile_dir
         .file_name()
         .and_then(|n| n.to_str())
@@ -30,15 +64,17 @@ pub fn emulator_binary() -> PathBuf {
         .expect("workspace root above tests/");
     let mut cmd = Command::new(cargo);
     cmd.current_dir(workspace)
-        .args(["build", "-q", "-p", "op5650-emu", "--bin", "op5650-emu"]);
+        .args(["build", "-q"])
+        .args(select)
+        .args([kind, name]);
     // `debug` is the dev profile's directory; every other profile's directory is its name.
     if profile != "debug" {
         cmd.args(["--profile", &profile]);
     }
     cmd.env("CARGO_TARGET_DIR", target_dir);
-    let st = cmd.status().expect("running cargo build for op5650-emu");
-    assert!(st.success(), "building op5650-emu failed");
-    let bin = profile_dir.join("op5650-emu");
+    let st = cmd.status().expect("running cargo build");
+    assert!(st.success(), "building {select:?} {kind} {name} failed");
+    let bin = profile_dir.join(path);
     assert!(bin.exists(), "{} missing after the build", bin.display());
     bin
 }
