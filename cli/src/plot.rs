@@ -7,6 +7,8 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
 
+/// DGs named in a panel's legend (the 500 px panel has room for about this many rows).
+const LEGEND_ROWS: usize = 16;
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 const COLOURS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
@@ -172,15 +174,20 @@ where
             c.stroke_width(2),
         ))?;
         let row = 45 + 20 * i as i32;
-        legend_area.draw(&PathElement::new(
-            vec![(5, row), (25, row)],
-            c.stroke_width(2),
-        ))?;
-        legend_area.draw(&Text::new(
-            format!("DG{}", i + 1),
-            (30, row - 7),
-            ("sans-serif", 13),
-        ))?;
+        if i < LEGEND_ROWS {
+            legend_area.draw(&PathElement::new(
+                vec![(5, row), (25, row)],
+                c.stroke_width(2),
+            ))?;
+        }
+        // Past LEGEND_ROWS DGs (`mesh64`) the colours repeat; the legend says how many more.
+        if i < LEGEND_ROWS || i == LEGEND_ROWS && y.len() > i {
+            let text = match i < LEGEND_ROWS {
+                true => format!("DG{}", i + 1),
+                false => format!("+{} DGs", y.len() - LEGEND_ROWS),
+            };
+            legend_area.draw(&Text::new(text, (30, row - 7), ("sans-serif", 13)))?;
+        }
     }
     Ok(())
 }

@@ -4,9 +4,10 @@
 //! byte. Runs on the non-real-time side (it allocates and does file I/O).
 
 use crate::scenario::ReportConfig;
+use crate::scenario::MAX_RUN_DG;
 use controller::law::AgentOutput;
 use controller::telemetry;
-use hil_bridge::signals::{DgMeasurement, PlantFrameLayout, MAX_DG};
+use hil_bridge::signals::{DgMeasurement, PlantFrameLayout};
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -86,13 +87,14 @@ impl DgRow {
     }
 }
 
-/// One controller step of the whole microgrid.
+/// One controller step of the whole microgrid ([`MAX_RUN_DG`] DGs at most: a row is a fixed
+/// array, so `sim` allocates nothing per step).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepRow {
     /// Controller time, s.
     pub t: f64,
     pub n: usize,
-    pub dg: [DgRow; MAX_DG],
+    pub dg: [DgRow; MAX_RUN_DG],
 }
 
 impl StepRow {
@@ -100,7 +102,7 @@ impl StepRow {
         StepRow {
             t,
             n,
-            dg: [DgRow::default(); MAX_DG],
+            dg: [DgRow::default(); MAX_RUN_DG],
         }
     }
 

@@ -9,7 +9,6 @@ use crate::scenario::Scenario;
 use anyhow::Context;
 use controller::law::Law;
 use hil_bridge::signals::DgMeasurement as Measurement;
-use hil_bridge::signals::MAX_DG;
 use plant_model::actuation::{ActuationFaults, DelayLine};
 use plant_model::attack::Attack;
 use plant_model::Plant;
@@ -64,10 +63,6 @@ pub fn run_faulty(
     faults: ActuationFaults,
 ) -> anyhow::Result<SimOutcome> {
     let n = s.graph.followers.len();
-    anyhow::ensure!(
-        n <= MAX_DG,
-        "at most {MAX_DG} DGs per run, the scenario has {n}"
-    );
     let mut plant = Plant::new(&s.plant)?;
     let mut line = DelayLine::new(faults, &plant, s.period_s())?;
     let mut law = s.build_law();

@@ -1,5 +1,6 @@
 //! The operating-system calls of the real-time loop, and nothing else: the monotonic clock,
-//! absolute sleeps, SCHED_FIFO, `mlockall`, CPU affinity and the SIGINT/SIGTERM flag.
+//! absolute sleeps, SCHED_FIFO, `mlockall`, CPU affinity, the SIGINT/SIGTERM flag, and the
+//! process's resource usage (for summaries).
 //!
 //! Every request reports what was granted ([`RtReport`]); whether a refusal is fatal is the
 //! caller's decision (`--require-rt`), and printing the report is the binary's job. SCHED_FIFO is
@@ -275,6 +276,34 @@ pub fn terminate(pid: u32) -> std::io::Result<()> {
         return Err(std::io::Error::last_os_error());
     }
     Ok(())
+}
+
+/// What the process has used so far (`getrusage(RUSAGE_SELF)`): CPU time of all its threads
+/// and its peak resident set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Usage {
+    /// User CPU time, s.
+    pub user_s: f64,
+    /// System CPU time, s.
+    pub system_s: f64,
+    /// Peak resident set size, KiB (`ru_maxrss`).
+    pub max_rss_kib: u64,
+}
+
+/// The process's [`Usage`] (an error names the OS's reason). Not for the real-time path.
+pub fn usage() -> std::io::Result<Usage> {
+    // SAFETY: an all-zero rusage is a valid value of the plain C struct.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `ru` is a valid out-pointer.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    Ok(Usage {
+        user_s: secs(ru.ru_utime),
+        system_s: secs(ru.ru_stime),
+        max_rss_kib: u64::try_from(ru.ru_maxrss).unwrap_or(0),
+    })
 }
 
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);

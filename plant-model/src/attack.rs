@@ -101,7 +101,16 @@ pub struct AttackConfig {
     /// `"controller"`).
     #[serde(default)]
     pub at: AttackSite,
+    /// With a preset: its DG rows applied to every `every`-th DG instead of DGs 1–4 — DG
+    /// 1 + m·every gets the row of the preset's DG (m mod 4) + 1, m = 0, 1, … (`every = 4` on
+    /// 64 DGs: Table 1 on DGs 1, 5, 9, …, 61, its four rows in turn). Explicit signals are
+    /// not moved.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub every: Option<usize>,
 }
+
+/// DGs a preset's rows are written for (Table 1's four).
+const PRESET_DGS: usize = 4;
 
 /// Where the attack μ is added (eq 5+) in a run against a plant over the link.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -232,6 +241,12 @@ pub enum AttackError {
         /// End of the window [s].
         to: f64,
     },
+    /// `every` is 0, or given without a preset.
+    #[error("attack.every = {every}: must be >= 1, with a preset")]
+    BadEvery {
+        /// The refused value.
+        every: usize,
+    },
     /// A shape parameter (a, b or ρ) is NaN or infinite.
     #[error("attack.signal[{index}]: a shape parameter is not finite")]
     NonFinite {
@@ -250,6 +265,21 @@ impl Attack {
     /// Validates against `n_dg` DGs. Allocates; call at load.
     pub fn new(cfg: &AttackConfig, n_dg: usize) -> Result<Self, AttackError> {
         let mut signals = cfg.preset.map(Preset::signals).unwrap_or_default();
+        if let Some(every) = cfg.every {
+            if every == 0 || cfg.preset.is_none() {
+                return Err(AttackError::BadEvery { every });
+            }
+            let rows = signals;
+            signals = (0..)
+                .map(|m| (m, 1 + m * every))
+                .take_while(|&(_, dg)| dg <= n_dg)
+                .flat_map(|(m, dg)| {
+                    rows.iter()
+                        .filter(move |s| s.dg == m % PRESET_DGS + 1)
+                        .map(move |s| Signal { dg, ..*s })
+                })
+                .collect();
+        }
         signals.extend_from_slice(&cfg.signals);
         for (index, s) in signals.iter().enumerate() {
             if s.dg == 0 || s.dg > n_dg {
@@ -395,5 +425,42 @@ mod tests {
             Attack::new(&bad, 4),
             Err(AttackError::BadWindow { .. })
         ));
+    }
+
+    #[test]
+    fn every_fourth_dg_takes_table1_rows_in_turn() {
+        let cfg = AttackConfig {
+            preset: Some(Preset::Table1),
+            every: Some(4),
+            ..Default::default()
+        };
+        let a = Attack::new(&cfg, 64).unwrap();
+        let mut mu = [(0.0, 0.0); 64];
+        a.eval(6.0, &mut mu);
+        let mut four = [(0.0, 0.0); 4];
+        table1().eval(6.0, &mut four);
+        for (d, m) in mu.iter().enumerate() {
+            if d % 4 == 0 {
+                // DG 1 + 4m carries Table 1's row of DG (m mod 4) + 1.
+                assert_eq!(*m, four[(d / 4) % 4], "DG {}", d + 1);
+            } else {
+                assert_eq!(*m, (0.0, 0.0), "DG {}", d + 1);
+            }
+        }
+        for bad in [
+            AttackConfig {
+                every: Some(0),
+                ..cfg.clone()
+            },
+            AttackConfig {
+                preset: None,
+                ..cfg
+            },
+        ] {
+            assert!(matches!(
+                Attack::new(&bad, 64),
+                Err(AttackError::BadEvery { .. })
+            ));
+        }
     }
 }

@@ -25,7 +25,8 @@ pub mod solver;
 
 pub use error::PlantError;
 pub use params::{
-    DgParams, LineParams, LoadParams, PlantParams, IEEE34_PLANT_TOML, PAPER_PLANT_TOML,
+    DgParams, LineParams, LoadParams, PlantParams, IEEE34_PLANT_TOML, MESH16_PLANT_TOML,
+    MESH64_PLANT_TOML, PAPER_PLANT_TOML,
 };
 pub use plant::{DgMeasurement, Plant, PowerBalance};
 pub use solver::{Rk4, System};

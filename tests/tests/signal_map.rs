@@ -59,8 +59,8 @@ fn a_permuted_subset_map_runs_lockstep_sil_to_the_same_law_results() {
     let _one = one_at_a_time();
     let default = paper_for(1.0);
     let permuted = with_signals(PERMUTED, 1.0);
-    assert_eq!(permuted.signals.plant_layout().seq, 21);
-    assert_eq!(permuted.signals.plant_layout().dg[0].p, None);
+    assert_eq!(permuted.maps().unwrap().plant_layout().seq, 21);
+    assert_eq!(permuted.maps().unwrap().plant_layout().dg[0].p, None);
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     run_sil(&default, SilMode::Lockstep, a.path(), false).unwrap();
     run_sil(&permuted, SilMode::Lockstep, b.path(), false).unwrap();

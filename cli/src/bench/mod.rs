@@ -24,6 +24,7 @@
 //! - **mesh**: the neighbour exchange of the distributed controller, one way from agent A's
 //!   cycle to agent B's, through `resync-mesh` (Zenoh peers on loopback TCP) beside a bare UDP
 //!   datagram sent and polled the same way (`docs/distributed.md`).
+//! - **scale**: the distributed controller in lockstep at 4, 16 and 64 agents ([`scale`]).
 //!
 //! Results go to `DIR/jitter.json` / `DIR/rtt.json` and PNG histograms (log-scale counts), and
 //! `DIR/bench-mesh.json`.
@@ -35,7 +36,7 @@
 //! average and machine facts), `load` (the CPU load generator), `cyclictest` (install, run,
 //! parse), `probe` (the RTT probe transport), `sil` (one probed SIL run), `jitter`, `pingpong`
 //! (the rtt baseline), `rtt` and `plot` (histogram panels), `meshrow` (the mesh bench's two
-//! paths), `meshblock` (one block of it) and `mesh`; here, the command-line arguments.
+//! paths), `meshblock` (one block of it), `mesh` and `scale`; here, the command-line arguments.
 
 mod cyclictest;
 mod jitter;
@@ -48,6 +49,7 @@ mod pingpong;
 mod plot;
 mod probe;
 mod rtt;
+pub mod scale;
 mod sil;
 mod stats;
 pub mod tolerance;
@@ -79,6 +81,10 @@ pub enum BenchWhat {
     /// The distributed controller's neighbour exchange, one way between two agents' cycles:
     /// over Zenoh (resync-mesh) beside bare UDP
     Mesh(MeshArgs),
+    /// The distributed controller at 4, 16 and 64 agents (paper, mesh16, mesh64) in lockstep:
+    /// wall time per simulated second, CPU per agent step, memory per agent; each run's CSV
+    /// checked equal to resync sim's
+    Scale(scale::ScaleArgs),
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -195,7 +201,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<crate::exit::Status> {
         }
         BenchWhat::Rtt(r) => check_cpu("--cpu", r.cpu)?,
         BenchWhat::Mesh(m) => check_cpu("--cpu", m.cpu)?,
-        BenchWhat::Tolerance(_) => {}
+        BenchWhat::Tolerance(_) | BenchWhat::Scale(_) => {}
     }
     controller::rtsys::install_shutdown_signals()?;
     match &a.what {
@@ -203,6 +209,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<crate::exit::Status> {
         BenchWhat::Rtt(r) => rtt(r),
         BenchWhat::Mesh(m) => mesh(m),
         BenchWhat::Tolerance(t) => tolerance::run(t),
+        BenchWhat::Scale(s) => scale::run(s),
     }?;
     Ok(
         if controller::rtsys::shutdown_flag().load(std::sync::atomic::Ordering::SeqCst) {

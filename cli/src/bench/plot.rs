@@ -124,6 +124,82 @@ where
     Ok(())
 }
 
+/// `resync bench scale`'s figure: wall time per simulated second, CPU per agent step and
+/// peak RSS per agent against the number of agents (log–log), one panel each, medians with
+/// the agents' maxima dashed.
+pub(super) fn plot_scale(
+    path: &Path,
+    rows: &[super::scale::Row],
+) -> Result<(), Box<dyn std::error::Error>> {
+    crate::plot::register_font();
+    let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((1, 3));
+    let n: Vec<f64> = rows.iter().map(|r| r.agents as f64).collect();
+    let panels: [(&str, &str, Vec<f64>, Option<Vec<f64>>); 3] = [
+        (
+            "wall time per simulated second (lockstep)",
+            "s / s",
+            rows.iter().map(|r| r.wall_per_sim_s).collect(),
+            None,
+        ),
+        (
+            "CPU per agent step (process, median; max dashed)",
+            "µs",
+            rows.iter().map(|r| r.cpu_per_step_us.median).collect(),
+            Some(rows.iter().map(|r| r.cpu_per_step_us.max).collect()),
+        ),
+        (
+            "peak RSS per agent (median; max dashed)",
+            "MiB",
+            rows.iter().map(|r| r.max_rss_mib.median).collect(),
+            Some(rows.iter().map(|r| r.max_rss_mib.max).collect()),
+        ),
+    ];
+    for (area, (title, unit, y, ymax)) in areas.iter().zip(panels) {
+        let all = y.iter().chain(ymax.iter().flatten()).copied();
+        let (lo, hi) = all
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .fold((f64::INFINITY, 0f64), |(l, h), v| (l.min(v), h.max(v)));
+        let (lo, hi) = if lo.is_finite() {
+            (lo / 2.0, hi * 2.0)
+        } else {
+            (0.1, 10.0)
+        };
+        let (x0, x1) = (
+            n.iter().copied().fold(f64::INFINITY, f64::min) / 1.5,
+            n.iter().copied().fold(1.0, f64::max) * 1.5,
+        );
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 16))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0..x1).log_scale(), (lo..hi).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc("agents (DGs)")
+            .y_desc(unit)
+            .label_style(("sans-serif", 13))
+            .draw()?;
+        let col = COLOURS[0];
+        let pts: Vec<(f64, f64)> = n.iter().copied().zip(y).collect();
+        chart.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?;
+        chart.draw_series(pts.into_iter().map(|pt| Circle::new(pt, 4, col.filled())))?;
+        if let Some(m) = ymax {
+            let col = COLOURS[2];
+            chart.draw_series(DashedLineSeries::new(
+                n.iter().copied().zip(m),
+                6,
+                4,
+                col.stroke_width(2),
+            ))?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

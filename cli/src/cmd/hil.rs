@@ -245,8 +245,8 @@ where
         AttackSite::Plant => run_firmware_inner(s, setup, stop, wrap, None),
         AttackSite::Controller => {
             let n = s.graph.followers.len();
-            let plant = s.signals.plant_layout().clone();
-            let ctrl = s.signals.controller_layout().clone();
+            let plant = s.maps()?.plant_layout().clone();
+            let ctrl = s.maps()?.controller_layout().clone();
             let attack = s.build_attack();
             run_firmware_inner(
                 s,
@@ -286,7 +286,8 @@ where
     T: Transport + Send + 'static,
     F: FnOnce(Link) -> T,
 {
-    let n = s.signals.n_dg();
+    let maps = s.maps()?;
+    let n = maps.n_dg();
     let first = agent.as_ref().map_or(0, |a| a.index);
     let period = Nanos::from_secs_f64(s.period_s());
     let m_p: Vec<f64> = s.plant.dg[first..first + n].iter().map(|d| d.m_p).collect();
@@ -301,7 +302,7 @@ where
         setup.steps,
     )
     .with_context(|| format!("cannot create {}", csv_path.display()))?
-    .carrying(s.signals.plant_layout());
+    .carrying(maps.plant_layout());
     let rec_path = setup.out.join("session.rec");
     let rec_file = std::io::BufWriter::new(
         std::fs::File::create(&rec_path)
@@ -336,7 +337,7 @@ where
         steps: setup.steps,
         law: s.build_law(),
         envelope: s.report.envelope(),
-        signals: s.signals.clone(),
+        signals: maps.clone(),
         wall_limit: setup.wall_limit,
         agent,
     };
@@ -611,8 +612,8 @@ pub(crate) fn run_sil_inner(
     };
     // The emulator speaks the scenario's signal maps, as an OPAL model built from the same
     // file would.
-    emu_cfg.plant_map = Some(s.signals.plant_to_controller().clone());
-    emu_cfg.controller_map = Some(s.signals.controller_to_plant().clone());
+    emu_cfg.plant_map = Some(s.maps()?.plant_to_controller().clone());
+    emu_cfg.controller_map = Some(s.maps()?.controller_to_plant().clone());
     emu_cfg.period_s = s.period_s();
     emu_cfg.actuation = actuation;
     emu_cfg.mode = match mode {
@@ -712,11 +713,11 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     let maps = [
         (
             "OP5650 → resync (OpAsyncSend)",
-            s.signals.plant_to_controller(),
+            s.maps()?.plant_to_controller(),
         ),
         (
             "resync → OP5650 (OpAsyncRecv)",
-            s.signals.controller_to_plant(),
+            s.maps()?.controller_to_plant(),
         ),
     ];
     // Check every map before printing anything.

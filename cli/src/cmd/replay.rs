@@ -436,7 +436,7 @@ pub fn replay(
         "the scenario has [attack] at = \"controller\": its record holds the frames as they \
          went on the wire, with μ added, and replay does not add it again (not supported)"
     );
-    let maps = &s.signals;
+    let maps = s.maps()?;
     let link = ReplayTransport::new(reader, maps)?;
     if link.peek().is_none() {
         match link.read_error() {

@@ -96,7 +96,7 @@ pub fn run_agent(
     let mut s = loaded.scenario.clone();
     // The agent's link carries its own DG alone, named dg1 in the link's maps (the dev_id
     // says which DG it is), with t_sim: ages are counted in plant time.
-    s.signals = SignalMaps::default_for(1);
+    s.signals = Some(SignalMaps::default_for(1));
     let graph = Graph::new(&s.graph)?;
     let ex = exchange();
     let neighbours = Neighbours::new(
@@ -174,6 +174,8 @@ pub fn run_agent(
             "stats": stats,
         },
         "neighbours": neighbours,
+        // The whole process (RT cycle, mesh and Zenoh threads) over its life.
+        "process": controller::rtsys::usage().ok(),
     }));
     report::write_summary(out, &result.summary)?;
     Ok(result)

@@ -98,12 +98,20 @@ struct Life {
     ready: Arc<AtomicBool>,
 }
 
-fn free_udp() -> std::io::Result<SocketAddr> {
-    std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()
-}
-
-fn free_tcp() -> std::io::Result<SocketAddr> {
-    std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()
+/// Free loopback ports for every agent: (the twin's UDP end, the agent's UDP end, its Zenoh
+/// TCP endpoint) each. The sockets are held until all are found, so no two agents are given
+/// the same port (64 agents ask for 192; the kernel may hand a port just released out again).
+fn free_ports(n: usize) -> std::io::Result<Vec<(SocketAddr, SocketAddr, SocketAddr)>> {
+    let mut held = Vec::with_capacity(n);
+    for _ in 0..n {
+        let plant = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let local = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let mesh = std::net::TcpListener::bind("127.0.0.1:0")?;
+        held.push((plant, local, mesh));
+    }
+    held.iter()
+        .map(|(p, l, m)| Ok((p.local_addr()?, l.local_addr()?, m.local_addr()?)))
+        .collect()
 }
 
 /// Starts `resync agent` for `dg`, its stdout and stderr into `out/agent.log`; `ready` is set
@@ -187,8 +195,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     // Addresses: the twin's end and the agent's end of each DG's link, and each mesh endpoint.
     let mut agents = BTreeMap::new();
     let mut emu_links = Vec::new();
-    for name in &names {
-        let (plant, local, mesh) = (free_udp()?, free_udp()?, free_tcp()?);
+    for (name, (plant, local, mesh)) in names.iter().zip(free_ports(names.len())?) {
         emu_links.push(LinkConfig::new(plant, local, Format::OpalAsyncIp));
         agents.insert(
             name.clone(),
@@ -508,6 +515,7 @@ fn agent_json(
             "timing": own.as_ref().map(|o| o["timing"].clone()),
             "neighbours": own.as_ref().map(|o| o["agent"]["neighbours"].clone()),
             "mesh": own.as_ref().map(|o| o["agent"]["mesh"].clone()),
+            "process": own.as_ref().map(|o| o["agent"]["process"].clone()),
         }));
     }
     Ok(serde_json::json!({

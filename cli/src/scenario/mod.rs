@@ -1,7 +1,8 @@
 //! A scenario: graph, law, attack, plant and reporting, loaded from TOML and validated as a
 //! whole at load, so that a bad file is refused with the key and the reason before anything
-//! runs. The shipped scenarios are embedded (`paper`, `ieee34`, `ieee34-hil`: see
-//! [`EMBEDDED_SCENARIOS`]); `--scenario FILE` reads another one.
+//! runs. The shipped scenarios are embedded (`paper`, `ieee34`, `ieee34-hil`, `mesh16`,
+//! `mesh64`: see [`EMBEDDED_SCENARIOS`]); `--scenario FILE` reads another one. A `[cells]`
+//! table repeats the graph ([`cells`]), as a `[cells]` plant file repeats the plant.
 //!
 //! Composition: a scenario file may start from another with `extends = "paper"` (an embedded
 //! name, or a file relative to it) and write only what differs; its tables are merged key by
@@ -12,6 +13,8 @@ use controller::divergence::{DivergenceConfig, Envelope};
 use controller::graph::{Graph, GraphConfig};
 use controller::law::{Discretisation, Law, LawConfig, LawKind};
 use hil_bridge::signals::{SignalMaps, SignalMapsConfig, MAX_DG};
+
+pub mod cells;
 use plant_model::attack::{Attack, AttackConfig, Preset};
 use plant_model::PlantParams;
 use serde::{Deserialize, Serialize};
@@ -30,12 +33,20 @@ pub const EMBEDDED_SCENARIOS: &[(&str, &str)] = &[
         "ieee34-hil",
         include_str!("../../../scenarios/ieee34-hil.toml"),
     ),
+    ("mesh16", include_str!("../../../scenarios/mesh16.toml")),
+    ("mesh64", include_str!("../../../scenarios/mesh64.toml")),
 ];
+
+/// The most DGs a run may have: the distributed agents' neighbour mask is 64 bits
+/// (`controller::neighbour`), and a run's rows ([`crate::report::StepRow`]) hold as many.
+pub const MAX_RUN_DG: usize = 64;
 
 /// The plant files shipped in the binary, by the file name a scenario's `plant` key gives.
 const EMBEDDED_PLANTS: &[(&str, &str)] = &[
     ("paper-plant.toml", plant_model::PAPER_PLANT_TOML),
     ("ieee34-plant.toml", plant_model::IEEE34_PLANT_TOML),
+    ("mesh16-plant.toml", plant_model::MESH16_PLANT_TOML),
+    ("mesh64-plant.toml", plant_model::MESH64_PLANT_TOML),
 ];
 
 /// How deep `extends` may chain (a loop is refused at this depth).
@@ -93,6 +104,9 @@ struct ScenarioFile {
     rate_hz: f64,
     plant: toml::Value,
     graph: GraphConfig,
+    /// Copies of `graph` ([`cells`]).
+    #[serde(default)]
+    cells: Option<cells::CellsConfig>,
     law: LawConfig,
     #[serde(default)]
     attack: AttackConfig,
@@ -181,9 +195,11 @@ pub struct Scenario {
     pub watchdog: Option<controller::watchdog::WatchdogConfig>,
     /// `[signals]` as written (`None`: the default maps for the plant's DGs).
     pub signals_config: Option<SignalMapsConfig>,
-    /// The signal maps both ends speak (`[signals]`, or the defaults), validated against the
-    /// link's format and the plant's DGs at load.
-    pub signals: SignalMaps,
+    /// The signal maps both ends of one link speak (`[signals]`, or the defaults), validated
+    /// against the link's format and the plant's DGs at load; `None` when the plant has more
+    /// DGs than one frame carries ([`MAX_DG`]): such a scenario runs in `sim` or with one link
+    /// per DG (`sil --distributed`) only ([`Scenario::maps`]).
+    pub signals: Option<SignalMaps>,
 }
 
 /// A refused scenario: which key, and why.
@@ -257,7 +273,12 @@ impl Scenario {
                 .map_err(|e| err("extends", format!("cannot re-serialise the merge: {e}")))?;
             return Self::from_toml(&text, source_name, base_dir);
         }
-        let file: ScenarioFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
+        let mut file: ScenarioFile = parse_toml(text).map_err(|(key, reason)| err(&key, reason))?;
+        if let Some(c) = &file.cells {
+            file.graph = c
+                .expand(&file.graph)
+                .map_err(|(key, reason)| err(&key, reason))?;
+        }
         let plant = match &file.plant {
             toml::Value::String(name) => {
                 let in_dir = base_dir.map(|d| d.join(name)).filter(|p| p.exists());
@@ -305,7 +326,7 @@ impl Scenario {
             executor: None,
             watchdog: file.watchdog,
             signals_config: file.signals,
-            signals: SignalMaps::default_for(0),
+            signals: None,
         };
         let mut s = s
             .with_executor(file.executor)
@@ -363,10 +384,10 @@ impl Scenario {
     /// `signals.plant_to_controller[4]` and the reason), the link format's slot limit
     /// (`opal-asyncip` without a `[link]`), and the plant's number of DGs; the defaults for
     /// the plant's DGs when the table is absent.
-    fn resolve_signals(&self) -> Result<SignalMaps, (String, String)> {
+    fn resolve_signals(&self) -> Result<Option<SignalMaps>, (String, String)> {
         let n = self.plant.dg.len();
         let Some(cfg) = &self.signals_config else {
-            return Ok(SignalMaps::default_for(n));
+            return Ok((n <= MAX_DG).then(|| SignalMaps::default_for(n)));
         };
         let format = self.link.as_ref().map(|l| l.format).unwrap_or_default();
         let key = |e: &hil_bridge::signals::SignalError| match e.key() {
@@ -387,7 +408,23 @@ impl Scenario {
                 format!("the maps address {} DGs but the plant has {n}", maps.n_dg()),
             ));
         }
-        Ok(maps)
+        Ok(Some(maps))
+    }
+
+    /// The signal maps of one link to the plant carrying every DG (`resync sil`, `run`,
+    /// `opal-map`, `replay`), or the error naming the frame's limit for a scenario with more
+    /// DGs than [`MAX_DG`].
+    pub fn maps(&self) -> Result<&SignalMaps, ScenarioError> {
+        self.signals.as_ref().ok_or_else(|| {
+            ScenarioError::new(
+                &self.name,
+                "graph.followers",
+                format!(
+                    "{} DGs: one link's frame carries at most {MAX_DG} (hil_bridge::signals::MAX_DG:                      seq, t_sim, echo_seq and six values per DG fit one 64-value opal-asyncip                      frame); run it with `resync sim` or `resync sil --distributed` (one link                      per DG)",
+                    self.graph.followers.len()
+                ),
+            )
+        })
     }
 
     /// A lab file ([`LabFile`]): loads the scenario it names, then adds its `[link]`,
@@ -490,6 +527,8 @@ impl Scenario {
                 preset: Some(p),
                 signals: vec![],
                 at: self.attack.at,
+                // The scenario's choice of DGs stays (`mesh64`: every fourth DG).
+                every: self.attack.every,
             };
         }
         if let Some(r) = o.rate_hz {
@@ -530,12 +569,12 @@ impl Scenario {
             ));
         }
         let n = self.graph.followers.len();
-        if n > MAX_DG {
+        if n > MAX_RUN_DG {
             return Err((
                 "graph.followers".into(),
                 format!(
-                    "{n} DGs: at most {MAX_DG} (hil_bridge::signals::MAX_DG: seq, t_sim, echo_seq \
-                     and six values per DG fit one 64-value opal-asyncip frame)"
+                    "{n} DGs: at most {MAX_RUN_DG} (the distributed agents' 64-bit neighbour \
+                     mask, controller::neighbour)"
                 ),
             ));
         }
@@ -645,10 +684,14 @@ impl Scenario {
         Attack::new(&self.attack, self.graph.followers.len()).expect("validated at load")
     }
 
-    /// A short label of the attack for summaries: the preset name, `custom`, or `none`.
+    /// A short label of the attack for summaries: the preset name (`table1-every4` on every
+    /// fourth DG), `custom`, or `none`.
     pub fn attack_label(&self) -> String {
         match (self.attack.preset, self.attack.signals.is_empty()) {
-            (Some(p), true) => p.name().into(),
+            (Some(p), true) => match self.attack.every {
+                Some(k) if p != Preset::None => format!("{}-every{k}", p.name()),
+                _ => p.name().into(),
+            },
             (None, true) => "none".into(),
             _ => "custom".into(),
         }

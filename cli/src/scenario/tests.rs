@@ -82,12 +82,98 @@ fn a_toml_error_names_the_key_path_and_the_line() {
 }
 
 #[test]
-fn more_dgs_than_the_wire_carries_are_refused_at_load() {
+fn more_dgs_than_a_run_holds_are_refused_at_load() {
     let mut s = Scenario::paper();
-    s.graph.followers = (1..=MAX_DG + 1).map(|i| format!("dg{i}")).collect();
+    s.graph.followers = (1..=MAX_RUN_DG + 1).map(|i| format!("dg{i}")).collect();
     let (key, reason) = s.validate().unwrap_err();
     assert_eq!(key, "graph.followers");
-    assert!(reason.contains(&format!("at most {MAX_DG}")), "{reason}");
+    assert!(
+        reason.contains(&format!("at most {MAX_RUN_DG}")),
+        "{reason}"
+    );
+}
+
+#[test]
+fn more_dgs_than_one_frame_carries_are_refused_on_one_link() {
+    let s = Scenario::load("mesh16").unwrap();
+    assert!(s.signals.is_none());
+    let e = s.maps().unwrap_err();
+    assert_eq!(e.key, "graph.followers", "{e}");
+    assert!(e.reason.contains(&format!("at most {MAX_DG}")), "{e}");
+    assert!(e.reason.contains("--distributed"), "{e}");
+    assert!(Scenario::paper().maps().is_ok());
+}
+
+/// The mesh scenarios: N copies of the paper's cell, the graph by the `[cells]` rule, the
+/// plant by its `[cells]` file, Table 1 on every fourth DG.
+#[test]
+fn mesh_scenarios_expand_the_paper_cell() {
+    let paper = Scenario::paper();
+    for (name, cells) in [("mesh16", 4), ("mesh64", 16)] {
+        let s = Scenario::load(name).unwrap();
+        let n = 4 * cells;
+        assert_eq!(s.name, name);
+        assert_eq!(s.graph.followers.len(), n);
+        assert_eq!(s.plant.dg.len(), n);
+        assert_eq!(
+            s.plant.line.len(),
+            3 * cells + (cells - 1),
+            "{name}: lines and ties"
+        );
+        assert_eq!(s.law, paper.law);
+        let g = controller::graph::Graph::new(&s.graph).unwrap();
+        for c in 0..cells {
+            for i in 0..4 {
+                let k = 4 * c + i;
+                // The paper's ring inside the cell …
+                for j in 0..4 {
+                    assert_eq!(s.graph.adjacency[k][4 * c + j], paper.graph.adjacency[i][j]);
+                }
+                // … and dg2 of cell c ↔ dg4 of cell c + 1.
+                let ins: Vec<usize> = g.neighbours(k).iter().map(|e| e.from).collect();
+                let expect =
+                    2 + usize::from(i == 1 && c + 1 < cells) + usize::from(i == 3 && c > 0);
+                assert_eq!(ins.len(), expect, "{name}: dg{}: {ins:?}", k + 1);
+            }
+            // The paper's pins in every other cell.
+            let pinned = c % 2 == 0;
+            assert_eq!(!g.pins(4 * c).is_empty(), pinned, "{name} cell {}", c + 1);
+            assert_eq!(
+                !g.pins(4 * c + 2).is_empty(),
+                pinned,
+                "{name} cell {}",
+                c + 1
+            );
+            assert_eq!(s.plant.dg[4 * c + 2].kpc, paper.plant.dg[2].kpc);
+        }
+        assert_eq!(s.attack.every, Some(4));
+        let mut mu = vec![(0.0, 0.0); n];
+        s.build_attack().eval(6.0, &mut mu);
+        let attacked: Vec<usize> = (0..n).filter(|&i| mu[i] != (0.0, 0.0)).collect();
+        assert_eq!(attacked, (0..n).step_by(4).collect::<Vec<_>>(), "{name}");
+    }
+}
+
+#[test]
+fn a_bad_cells_table_names_its_key() {
+    let bad = [
+        ("count = 0", "cells.count"),
+        ("count = 2\npinned_every = 0", "cells.pinned_every"),
+        ("count = 2\nlinks = [[\"dg2\", \"dg9\"]]", "cells.links[0]"),
+    ];
+    for (table, key) in bad {
+        let text = format!("extends = \"paper\"\n[cells]\n{table}\n");
+        let e = Scenario::from_toml(&text, "t", None).unwrap_err();
+        assert_eq!(e.key, key, "{table}: {e}");
+    }
+    // Two cells of the paper's graph and its 4-DG plant: the counts disagree.
+    let text = "extends = \"paper\"\n[cells]\ncount = 2\nlinks = [[\"dg2\", \"dg4\"]]\n";
+    let e = Scenario::from_toml(text, "t", None).unwrap_err();
+    assert_eq!(e.key, "graph.followers", "{e}");
+    // Without a link the second cell is cut off from the leaders: Assumption 1 fails.
+    let text = "extends = \"paper\"\nplant = \"mesh16-plant.toml\"\n[cells]\ncount = 4\npinned_every = 2\n";
+    let e = Scenario::from_toml(text, "t", None).unwrap_err();
+    assert!(e.reason.contains("Assumption 1"), "{e}");
 }
 
 #[test]

@@ -163,6 +163,9 @@ impl Emulator {
     /// step, or before it with [`Reply::OnReceipt`]). False if the plant diverged.
     fn advance(&mut self, on_receipt: bool, start: Instant) -> bool {
         let all = 0..self.ports.len();
+        if self.k == 0 {
+            self.report.first_period_wall_s = Some(start.elapsed().as_secs_f64());
+        }
         if on_receipt {
             self.send_measurements(all.clone(), ns_since(start, Instant::now()));
         }

@@ -79,6 +79,10 @@ pub struct EmuReport {
     pub final_time_s: f64,
     /// Wall time of the run [s].
     pub wall_s: f64,
+    /// Lockstep: wall time from the start of the run to the first period advanced [s] (the
+    /// controllers' start-up); `wall_s` minus it is the time the periods took.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_period_wall_s: Option<f64>,
     /// Per DG: (ω_n [rad/s], V_n [V]) at exit.
     pub final_setpoints: Vec<(f64, f64)>,
     /// Setpoint saturation events of the plant.
@@ -200,6 +204,7 @@ impl EmuReport {
             last_controller_seq: None,
             final_time_s: 0.0,
             wall_s: 0.0,
+            first_period_wall_s: None,
             final_setpoints: Vec::with_capacity(n),
             saturation_events: 0,
             plant_error: None,

@@ -9,7 +9,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::PlantError;
 
+mod cells;
 mod elements;
+
+pub use cells::{replicate, Cells, TieLine, CELL_BASES};
 
 pub use elements::{
     base_peak_phase_v, rated_impedance, BusParams, BusRef, CapacitorParams, LineParams, LoadKind,
@@ -117,6 +120,14 @@ pub const PAPER_PLANT_TOML: &str = include_str!("../../../scenarios/paper-plant.
 /// `scenarios/ieee34-plant.toml` (docs/plant.md, "The IEEE 34-bus feeder").
 pub const IEEE34_PLANT_TOML: &str = include_str!("../../../scenarios/ieee34-plant.toml");
 
+/// Four copies of the paper's 4-DG cell joined by tie lines (16 DGs, [`Cells`]), as shipped in
+/// `scenarios/mesh16-plant.toml` (docs/plant.md, "Meshes of cells").
+pub const MESH16_PLANT_TOML: &str = include_str!("../../../scenarios/mesh16-plant.toml");
+
+/// Sixteen copies of the paper's 4-DG cell joined by tie lines (64 DGs), as shipped in
+/// `scenarios/mesh64-plant.toml`.
+pub const MESH64_PLANT_TOML: &str = include_str!("../../../scenarios/mesh64-plant.toml");
+
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> PlantError {
     PlantError::Invalid {
         key: key.into(),
@@ -153,9 +164,13 @@ impl PlantParams {
         Self::from_toml_str(IEEE34_PLANT_TOML).expect("the embedded IEEE 34 plant is valid")
     }
 
-    /// Parse and validate. Unknown keys are rejected (a typo is an error, not a default).
+    /// Parse and validate. Unknown keys are rejected (a typo is an error, not a default). A
+    /// file holding a `[cells]` table is expanded first ([`Cells`]).
     pub fn from_toml_str(s: &str) -> Result<Self, PlantError> {
-        let p: PlantParams = toml::from_str(s).map_err(|e| PlantError::Toml(e.to_string()))?;
+        let p: PlantParams = match Cells::parse(s)? {
+            Some(cells) => cells.expand()?,
+            None => toml::from_str(s).map_err(|e| PlantError::Toml(e.to_string()))?,
+        };
         p.validate()?;
         Ok(p)
     }
