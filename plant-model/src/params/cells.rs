@@ -6,9 +6,9 @@
 //! [cells]
 //! base = "paper-plant.toml"    # a shipped plant file (CELL_BASES)
 //! count = 16                   # copies
-//! [[cells.tie]]                # bus 4 of cell c to bus 1 of cell c + 1, c = 1 … count − 1
-//! from_bus = 4
-//! to_bus = 1
+//! [[cells.tie]]                # bus 2 of cell c to bus 2 of cell c + 1, c = 1 … count − 1
+//! from_bus = 2
+//! to_bus = 2
 //! r_ohm = 0.23
 //! l_h = 3.183098861837907e-4
 //! ```
@@ -207,7 +207,7 @@ mod tests {
         let tie = p.line.iter().find(|l| l.name == "tie3-4.1").unwrap();
         assert_eq!(
             (&tie.from_bus, &tie.to_bus),
-            (&BusRef::Number(12), &BusRef::Number(13))
+            (&BusRef::Number(10), &BusRef::Number(14))
         );
         assert_eq!(p.bus[12].name, "c4.1");
         assert_eq!(p.step_s, paper.step_s);
