@@ -45,7 +45,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // Zenoh reads its runtime sizes once, from the environment: set them while this process
     // still has one thread (only the command that opens Zenoh sessions needs them).
-    if let Command::Bench(resync::bench::BenchArgs {
+    if let Command::Agent(_)
+    | Command::Bench(resync::bench::BenchArgs {
         what: resync::bench::BenchWhat::Mesh(_),
     }) = &cli.command
     {

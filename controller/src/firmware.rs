@@ -23,6 +23,10 @@ use std::sync::Arc;
 
 /// Largest frame in values (the opal-asyncip limit).
 pub const MAX_VALUES: usize = 64;
+/// The most DGs the law of one firmware holds: all N of a distributed agent's law (which steps
+/// its own row, its neighbours' values filled in; the neighbour mask is 64 bits wide), while a
+/// frame carries at most `MAX_DG` of them.
+pub const MAX_LAW_DG: usize = 64;
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 
 /// `mode` slot values of the controller frame (see `docs/protocol.md`). By watchdog state: the
@@ -133,8 +137,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     rx: [f64; MAX_VALUES],
     tx: [f64; MAX_VALUES],
     /// Per law agent (all N, whatever the frame carries).
-    meas: [DgMeasurement; MAX_DG],
-    rates: [(f64, f64); MAX_DG],
+    meas: [DgMeasurement; MAX_LAW_DG],
+    rates: [(f64, f64); MAX_LAW_DG],
     /// DGs the frames carry: law agents `first..first + n`.
     n: usize,
     first: usize,
@@ -157,6 +161,9 @@ pub struct FirmwareCycle<L: Transport = Link> {
     last_t_sim: Option<f64>,
     /// Lockstep: the `t_sim` of the last frame that moved time on.
     lockstep_t_sim: Option<f64>,
+    /// Lockstep: timeouts in a row since the last frame that moved time on (the resends back
+    /// off, [`resend_now`]).
+    lockstep_timeouts: u32,
     have_frame: bool,
     steps_limit: u64,
     telemetry: TelemetryTx<Telemetry>,
@@ -224,7 +231,7 @@ impl<L: Transport> FirmwareCycle<L> {
             Some(a) => (a.index, Some(a.neighbours)),
             None => (0, None),
         };
-        assert!(n_law <= MAX_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
+        assert!(n_law <= MAX_LAW_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
         assert!(first + n <= n_law && (agent.is_some() || n == n_law));
         let mut kinds = [SignalKind::Finite; MAX_VALUES];
         for (k, kind) in kinds.iter_mut().zip(&p.kinds) {
@@ -248,8 +255,8 @@ impl<L: Transport> FirmwareCycle<L> {
             rate_max,
             rx: [0.0; MAX_VALUES],
             tx: [0.0; MAX_VALUES],
-            meas: [DgMeasurement::default(); MAX_DG],
-            rates: [(0.0, 0.0); MAX_DG],
+            meas: [DgMeasurement::default(); MAX_LAW_DG],
+            rates: [(0.0, 0.0); MAX_LAW_DG],
             n,
             first,
             agent,
@@ -261,6 +268,7 @@ impl<L: Transport> FirmwareCycle<L> {
             plant_periods: 0,
             last_t_sim: None,
             lockstep_t_sim: None,
+            lockstep_timeouts: 0,
             have_frame: false,
             steps_limit: p.steps_limit,
             telemetry: p.telemetry,
@@ -306,13 +314,13 @@ impl<L: Transport> FirmwareCycle<L> {
     /// Sends a `sync` frame (zero rates, mode 0): the emulator answers with its measurement
     /// without advancing. Used once before a lockstep run.
     pub fn send_sync(&mut self, now: Nanos) {
-        self.rates = [(0.0, 0.0); MAX_DG];
+        self.rates = [(0.0, 0.0); MAX_LAW_DG];
         self.send(now, mode::SYNC);
     }
 
     /// Sends the fail-safe frame (zero rates, mode 2); for shutdown and the supervisor.
     pub fn send_failsafe(&mut self, now: Nanos) {
-        self.rates = [(0.0, 0.0); MAX_DG];
+        self.rates = [(0.0, 0.0); MAX_LAW_DG];
         self.send(now, mode::FAILSAFE);
     }
 
@@ -515,6 +523,17 @@ impl<L: Transport> FrameSource for FirmwareCycle<L> {
     }
 }
 
+/// Lockstep: whether the `n`-th timeout in a row resends the last frame and state — the 1st,
+/// 2nd, 4th, 8th, … and then every [`RESEND_EVERY_MAX`]-th. A resend is for a datagram or a
+/// message lost on the way; on a starved machine (64 agents on two cores) every period outlasts
+/// the frame budget, and resending at each timeout answered the load with more load. O(1).
+fn resend_now(n: u32) -> bool {
+    n.is_power_of_two() || n % RESEND_EVERY_MAX == 0
+}
+
+/// The longest run of timeouts between two lockstep resends.
+const RESEND_EVERY_MAX: u32 = 64;
+
 impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
     fn run_cycle(&mut self, tick: &Tick) -> CycleControl {
         let now = tick.woke;
@@ -527,7 +546,11 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
         self.counts.cycles += 1;
         self.heartbeat.beat();
         let lockstep_timeout = self.clocking == (Clocking::OnFrame { resend: true })
-            && tick.trigger == Trigger::Timeout;
+            && tick.trigger == Trigger::Timeout
+            && {
+                self.lockstep_timeouts = self.lockstep_timeouts.saturating_add(1);
+                resend_now(self.lockstep_timeouts)
+            };
         if lockstep_timeout {
             self.republish();
         }
@@ -556,10 +579,13 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
             self.counts.repeated_frames += 1;
             got = false;
         }
+        if got {
+            self.lockstep_timeouts = 0;
+        }
         if self.clocking == (Clocking::OnFrame { resend: true }) && !got {
             // The plant waits for us in lockstep: our last frame may have been lost; send it
             // again (the emulator answers a repeated sequence without advancing).
-            if tick.trigger == Trigger::Timeout && self.seq > 0 {
+            if lockstep_timeout && self.seq > 0 {
                 self.seq = self.seq.wrapping_sub(1);
                 self.send(now, self.last_mode);
                 self.counts.resends += 1;
@@ -683,7 +709,7 @@ impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
                 self.law.hold(&mut self.rates[..n_law]);
             }
             (Reaction::FailSafe, _) => {
-                self.rates = [(0.0, 0.0); MAX_DG];
+                self.rates = [(0.0, 0.0); MAX_LAW_DG];
                 self.law.reset_prediction();
                 frame_mode = mode::FAILSAFE;
             }

@@ -188,8 +188,14 @@ where
         .map_err(io("cloning the link's socket"))?;
     let link = wrap(opened);
     let (tx, rx) = telemetry::channel::<Telemetry>(telemetry::DEFAULT_CAPACITY);
-    let logger = Logger::spawn("resync-log", rx, Duration::from_micros(200), sink)
-        .map_err(io("spawning the logger"))?;
+    // An agent's logger wakes less often: tens of agents' loggers polling every 200 µs were
+    // a fifth of the wake-ups of a 64-agent run on two cores (an agent logs ≤ 3 items a period).
+    let log_idle = match setup.agent {
+        Some(_) => AGENT_LOG_IDLE,
+        None => Duration::from_micros(200),
+    };
+    let logger =
+        Logger::spawn("resync-log", rx, log_idle, sink).map_err(io("spawning the logger"))?;
 
     let lockstep = setup.clocking == (Clocking::OnFrame { resend: true });
     let setup_is_agent = setup.agent.is_some();
@@ -367,6 +373,10 @@ fn spawn_stop_watcher(
         })?;
     Ok((rt_stop, handle))
 }
+
+/// A distributed agent's logger sleep while the telemetry channel is empty (2 ms: about six
+/// items queue meanwhile, of [`telemetry::DEFAULT_CAPACITY`]).
+const AGENT_LOG_IDLE: Duration = Duration::from_millis(2);
 
 /// The supervisor: when the RT thread's heartbeat stops for `stall_after`, it sends the
 /// fail-safe frame (zero rates, mode 2) from the link's own socket and records the stall.

@@ -111,13 +111,27 @@ impl Clock for MonotonicClock {
 /// controller, which shares the machine with its peers, the plant and its own middleware
 /// threads (Zenoh's, at normal priority: a SCHED_FIFO agent spinning for a neighbour's message
 /// would keep the very thread that delivers it off the CPU). A poll between frames sleeps
-/// [`SHARING_POLL`]; the spin before an expected frame is a sleep to it.
+/// [`SHARING_POLL`] (or what [`set_sharing_poll`] set); the spin before an expected frame is a
+/// sleep to it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SharingClock;
 
-/// [`SharingClock`]'s sleep between polls (a SCHED_FIFO thread has no timer slack: about this;
-/// a normal one up to 50 µs more).
+/// [`SharingClock`]'s default sleep between polls (a SCHED_FIFO thread has no timer slack:
+/// about this; a normal one up to 50 µs more).
 pub const SHARING_POLL: std::time::Duration = std::time::Duration::from_micros(20);
+
+/// The process's [`SharingClock`] poll sleep, ns ([`set_sharing_poll`]).
+static SHARING_POLL_NS: AtomicU64 = AtomicU64::new(SHARING_POLL.as_nanos() as u64);
+
+/// Sets the sleep between a [`SharingClock`]'s polls for this process, once at start-up
+/// (`resync agent`, from its deployment's `poll_us`): tens of agents polling two cores every
+/// 20 µs keep the threads that deliver their frames and messages off the CPUs.
+pub fn set_sharing_poll(poll: std::time::Duration) {
+    SHARING_POLL_NS.store(
+        u64::try_from(poll.as_nanos()).unwrap_or(u64::MAX),
+        Ordering::Relaxed,
+    );
+}
 
 impl Clock for SharingClock {
     #[inline]
@@ -134,7 +148,9 @@ impl Clock for SharingClock {
     }
     #[inline]
     fn relax(&mut self) {
-        std::thread::sleep(SHARING_POLL);
+        std::thread::sleep(std::time::Duration::from_nanos(
+            SHARING_POLL_NS.load(Ordering::Relaxed),
+        ));
     }
     #[inline]
     fn unix_now(&self) -> Option<Nanos> {

@@ -16,7 +16,6 @@ use controller::telemetry;
 use controller::time::Nanos;
 use controller::watchdog::WatchdogConfig;
 use hil_bridge::link::{Link, LinkConfig, Transport};
-use hil_bridge::signals::MAX_DG;
 use hil_bridge::wire::Format;
 use plant_model::actuation::ActuationFaults;
 use plant_model::attack::{Attack, AttackSite};
@@ -134,7 +133,7 @@ pub(crate) struct RunSink {
     /// the plant, or by [`ControllerAttack`]) reach the actuator; the row reports the μ of its
     /// time.
     pub(crate) attack: Attack,
-    pub(crate) mu: [(f64, f64); MAX_DG],
+    pub(crate) mu: [(f64, f64); crate::scenario::MAX_RUN_DG],
     /// The law agent of the rows' first DG (a distributed agent's own; 0 otherwise): the row's
     /// μ is the attack's on that DG.
     pub(crate) first_dg: usize,
@@ -157,7 +156,7 @@ impl RunSink {
             transitions: Vec::new(),
             consumed: None,
             attack,
-            mu: [(0.0, 0.0); MAX_DG],
+            mu: [(0.0, 0.0); crate::scenario::MAX_RUN_DG],
             first_dg: 0,
             progress: None,
             steps_seen: 0,
@@ -561,6 +560,27 @@ impl EmuThread {
     /// firmware can be silent that long, and a lockstep firmware whose twin has gone waits for
     /// an answer that never comes.
     pub(crate) fn spawn(cfg: &op5650_emu::EmuConfig, cpu: usize) -> anyhow::Result<EmuThread> {
+        Self::spawn_with(
+            cfg,
+            Some(controller::rtsys::RtRequest {
+                priority: 70,
+                mlockall: false,
+                cpu: Some(cpu),
+            }),
+        )
+    }
+
+    /// [`EmuThread::spawn`] at normal priority on any CPU: for a lockstep twin serving tens of
+    /// agent processes on the same two cores (its poll spins, yielding, for 2 ms after each
+    /// frame: at SCHED_FIFO it kept a whole core from them).
+    pub(crate) fn spawn_shared(cfg: &op5650_emu::EmuConfig) -> anyhow::Result<EmuThread> {
+        Self::spawn_with(cfg, None)
+    }
+
+    fn spawn_with(
+        cfg: &op5650_emu::EmuConfig,
+        rt: Option<controller::rtsys::RtRequest>,
+    ) -> anyhow::Result<EmuThread> {
         let mut cfg = cfg.clone();
         cfg.idle_exit_s = IN_PROCESS_IDLE_EXIT_S;
         let emulator = op5650_emu::Emulator::open(&cfg)?;
@@ -569,11 +589,9 @@ impl EmuThread {
         let thread = std::thread::Builder::new()
             .name("op5650-emu".into())
             .spawn(move || {
-                let _ = controller::rtsys::apply(&controller::rtsys::RtRequest {
-                    priority: 70,
-                    mlockall: false,
-                    cpu: Some(cpu),
-                });
+                if let Some(rt) = rt {
+                    let _ = controller::rtsys::apply(&rt);
+                }
                 emulator.run(&stop2)
             })?;
         Ok(EmuThread { stop, thread })

@@ -122,6 +122,9 @@ pub fn run_agent(
     outln!("{READY_LINE} {dg}")?;
     let mut link = LinkConfig::new(addrs.local, addrs.remote, Format::OpalAsyncIp);
     link.dev_id = (i + 1) as i16;
+    if let Some(us) = d.poll_us {
+        controller::time::set_sharing_poll(Duration::from_micros(us.into()));
+    }
     let mut executor = s.executor.clone().unwrap_or_default();
     executor.require_rt |= require_rt;
     let lockstep = d.mode == AgentMode::Lockstep;

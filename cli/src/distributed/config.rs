@@ -10,6 +10,7 @@
 //! drop_after_periods = 50          # … and past this, dropped from ξ_i
 //! faults = "link=dg1-dg2:cut=8..10"   # optional, the cyber-link grammar
 //! rt_priority = 0                  # optional: the agents' SCHED_FIFO priority (0: none)
+//! poll_us = 640                    # optional: the agents' sleep between polls, µs (20)
 //! # optional overrides of the scenario: law, attack, rate_hz, duration_s, discretisation,
 //! # log_every, predict_actuation, delay_compensation
 //! [agents.dg1]
@@ -74,6 +75,12 @@ pub struct Deployment {
     /// (four SCHED_FIFO agents polling on two cores keep the twin and the mesh off the CPUs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rt_priority: Option<u8>,
+    /// An agent's sleep between polls for its frame and its neighbours' messages, µs (default
+    /// 20, `controller::time::SHARING_POLL`). `resync sil --distributed` writes 10 µs a DG
+    /// beyond four agents: tens of agents polling two cores every 20 µs keep the middleware
+    /// and the twin off the CPUs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poll_us: Option<u32>,
     /// Cyber-link faults (`controller::neighbour::faults`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<String>,
@@ -151,6 +158,9 @@ impl Deployment {
         let mut s = Scenario::load(&name)?.with(&o)?;
         if let Some(d) = self.delay_compensation {
             s.law.delay_compensation = d;
+        }
+        if self.poll_us == Some(0) {
+            bail!("poll_us: must be >= 1 µs");
         }
         if self.drop_after_periods < self.stale_after_periods {
             bail!(

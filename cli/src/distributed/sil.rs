@@ -35,6 +35,12 @@ const READY_TIMEOUT: Duration = Duration::from_secs(60);
 /// The agents' SCHED_FIFO priority when they share the CPUs with each other and the twin:
 /// below the twin's 70 (the plant must keep its clock), above the machine's other work.
 const SHARED_CPU_PRIORITY: u8 = 60;
+/// Above this many agents their poll sleep grows with their number ([`POLL_US_PER_AGENT`]) and
+/// a lockstep twin runs at normal priority ([`EmuThread::spawn_shared`]): the paper's four keep
+/// the default 20 µs and a SCHED_FIFO twin.
+const POLL_SCALED_ABOVE: usize = 4;
+/// The agents' poll sleep per agent, µs (`mesh64`: 640 µs, some 100 000 polls a second in all).
+const POLL_US_PER_AGENT: u32 = 10;
 /// How often the children are looked at.
 const POLL: Duration = Duration::from_millis(5);
 
@@ -218,6 +224,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         stale_after_periods: controller::neighbour::DEFAULT_STALE_AFTER_PERIODS,
         drop_after_periods: controller::neighbour::DEFAULT_DROP_AFTER_PERIODS,
         rt_priority: (cores < names.len() + 1).then_some(SHARED_CPU_PRIORITY),
+        poll_us: (names.len() > POLL_SCALED_ABOVE).then(|| POLL_US_PER_AGENT * names.len() as u32),
         faults: r.faults.clone(),
         law: a.law.map(Into::into),
         attack: a.attack,
@@ -247,7 +254,11 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     let mut lives: Vec<Vec<Life>> = Vec::new();
     let mut emu = None;
     if r.mode == SilMode::Lockstep {
-        emu = Some(EmuThread::spawn(&emu_cfg, 1)?);
+        emu = Some(if names.len() > POLL_SCALED_ABOVE {
+            EmuThread::spawn_shared(&emu_cfg)?
+        } else {
+            EmuThread::spawn(&emu_cfg, 1)?
+        });
     }
     for name in &names {
         lives.push(vec![spawn_agent(

@@ -37,9 +37,10 @@ pub const EMBEDDED_SCENARIOS: &[(&str, &str)] = &[
     ("mesh64", include_str!("../../../scenarios/mesh64.toml")),
 ];
 
-/// The most DGs a run may have: the distributed agents' neighbour mask is 64 bits
-/// (`controller::neighbour`), and a run's rows ([`crate::report::StepRow`]) hold as many.
-pub const MAX_RUN_DG: usize = 64;
+/// The most DGs a run may have: the firmware's law holds as many
+/// ([`controller::firmware::MAX_LAW_DG`]: the distributed agents' neighbour mask is 64 bits),
+/// and so do a run's rows ([`crate::report::StepRow`]).
+pub const MAX_RUN_DG: usize = controller::firmware::MAX_LAW_DG;
 
 /// The plant files shipped in the binary, by the file name a scenario's `plant` key gives.
 const EMBEDDED_PLANTS: &[(&str, &str)] = &[
