@@ -105,8 +105,8 @@ fn mesh16_lockstep_with_16_agents_equals_sim_byte_for_byte() {
 }
 
 /// 64 agent processes and the twin with 64 links on the CI machine: a short run. Ignored: in
-/// two of three runs here (2 cores, other builds running) two agents near the end of the run
-/// were left waiting and the run never ended (not diagnosed yet; docs/distributed.md, "Scale").
+/// both runs here (2 cores, other builds running) two agents were left waiting near the end of
+/// the run, which then never ended (not diagnosed yet; docs/distributed.md, "Scale").
 #[test]
 #[ignore = "an agent is left waiting near the end of a 64-agent run (docs/distributed.md, Scale)"]
 fn mesh64_lockstep_with_64_agents_equals_sim_byte_for_byte() {
