@@ -124,6 +124,9 @@ where
     Ok(())
 }
 
+/// One panel of [`plot_scale`]: title, unit, the medians and (dashed) the maxima.
+type ScalePanel<'a> = (&'a str, &'a str, Vec<f64>, Option<Vec<f64>>);
+
 /// `resync bench scale`'s figure: wall time per simulated second, CPU per agent step and
 /// peak RSS per agent against the number of agents (log–log), one panel each, medians with
 /// the agents' maxima dashed.
@@ -136,7 +139,7 @@ pub(super) fn plot_scale(
     root.fill(&WHITE)?;
     let areas = root.split_evenly((1, 3));
     let n: Vec<f64> = rows.iter().map(|r| r.agents as f64).collect();
-    let panels: [(&str, &str, Vec<f64>, Option<Vec<f64>>); 3] = [
+    let panels: [ScalePanel; 3] = [
         (
             "wall time per simulated second (lockstep)",
             "s / s",
