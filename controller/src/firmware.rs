@@ -113,6 +113,9 @@ pub struct CycleCounts {
     /// A distributed agent in lockstep: cycles that found the plant frame waiting for a
     /// neighbour's message of the same period.
     pub neighbour_waits: u64,
+    /// A distributed agent in lockstep: cycles after its last law step, until the plant
+    /// answered its last frame (every neighbour had stepped on its last state).
+    pub finishing_cycles: u64,
     /// Realtime on-frame with `t_sim` mapped: plant periods whose frame never reached the law,
     /// from the plant's own clock (each gap of k periods between accepted frames counts
     /// k − 1). Loss seen in the plant's data, whatever the datagram headers say.
@@ -151,6 +154,13 @@ pub struct FirmwareCycle<L: Transport = Link> {
     /// timeout: a message the middleware dropped would otherwise leave a neighbour waiting for
     /// ever, as a lost frame would the plant without [`Clocking::OnFrame`]'s resend.
     last_state: Option<(u64, f64, f64, f64)>,
+    /// A lockstep agent past its last law step, staying until the plant answers its last
+    /// frame ([`FirmwareCycle::cycle`]): that answer comes once every port has sent its frame
+    /// for the last period, i.e. once every neighbour has stepped on our last state. Until
+    /// then it republishes that state on its timeouts (and resends its last frame); an agent
+    /// that left at once took a dropped last message with it, and a neighbour waited for it
+    /// for ever (the 64-agent run that did not end).
+    finishing: bool,
     seq: u32,
     /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
     /// the last `sent` numbers.
@@ -269,6 +279,7 @@ impl<L: Transport> FirmwareCycle<L> {
             first,
             agent,
             last_state: None,
+            finishing: false,
             seq: 0,
             sent: 0,
             last_mode: mode::SYNC,
@@ -402,6 +413,10 @@ impl<L: Transport> FirmwareCycle<L> {
     /// its frame at once, with each neighbour's newest message. O(degree + messages queued).
     fn awaiting_neighbours(&mut self) -> bool {
         if self.clocking != (Clocking::OnFrame { resend: true }) || !self.have_frame {
+            return false;
+        }
+        if self.finishing {
+            // Past the last step: the frame ends the run, no neighbour's message is needed.
             return false;
         }
         let Some(t_s) = self.plant.t_sim(&self.rx) else {
@@ -625,6 +640,15 @@ impl<L: Transport> FirmwareCycle<L> {
         if got {
             self.lockstep_timeouts = 0;
         }
+        if self.finishing {
+            self.counts.finishing_cycles += 1;
+        }
+        if self.finishing && got {
+            // The plant's answer to our last frame: every port sent its frame for the last
+            // period, so every neighbour has stepped on our last state.
+            self.stopped_reason = Some("duration");
+            return CycleControl::Stop;
+        }
         if self.clocking == (Clocking::OnFrame { resend: true }) && !got {
             // The plant waits for us in lockstep: our last frame may have been lost; send it
             // again (the emulator answers a repeated sequence without advancing).
@@ -769,6 +793,11 @@ impl<L: Transport> FirmwareCycle<L> {
         } else {
             self.counts.law_steps >= self.steps_limit
         };
+        if done && lockstep && self.agent.is_some() {
+            // Stay until the plant answers this frame (see `finishing`).
+            self.finishing = true;
+            return CycleControl::Continue;
+        }
         if done {
             self.stopped_reason = Some("duration");
             return CycleControl::Stop;

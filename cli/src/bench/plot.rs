@@ -127,19 +127,19 @@ where
 /// One panel of [`plot_scale`]: title, unit, the medians and (dashed) the maxima.
 type ScalePanel<'a> = (&'a str, &'a str, Vec<f64>, Option<Vec<f64>>);
 
-/// `resync bench scale`'s figure: wall time per simulated second, CPU per agent step and
-/// peak RSS per agent against the number of agents (log–log), one panel each, medians with
-/// the agents' maxima dashed.
+/// `resync bench scale`'s figure: wall time per simulated second, CPU per agent step, peak RSS
+/// per agent and the plant's cost per period against the number of agents (log–log), one
+/// panel each, medians with the agents' maxima dashed.
 pub(super) fn plot_scale(
     path: &Path,
     rows: &[super::scale::Row],
 ) -> Result<(), Box<dyn std::error::Error>> {
     crate::plot::register_font();
-    let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
+    let root = BitMapBackend::new(path, (2000, 450)).into_drawing_area();
     root.fill(&WHITE)?;
-    let areas = root.split_evenly((1, 3));
+    let areas = root.split_evenly((1, 4));
     let n: Vec<f64> = rows.iter().map(|r| r.agents as f64).collect();
-    let panels: [ScalePanel; 3] = [
+    let panels: [ScalePanel; 4] = [
         (
             "wall time per simulated second (lockstep)",
             "s / s",
@@ -157,6 +157,12 @@ pub(super) fn plot_scale(
             "MiB",
             rows.iter().map(|r| r.max_rss_mib.median).collect(),
             Some(rows.iter().map(|r| r.max_rss_mib.max).collect()),
+        ),
+        (
+            "the plant alone, per 1 ms period (DGs = agents)",
+            "µs",
+            rows.iter().map(|r| r.plant_us_per_period).collect(),
+            None,
         ),
     ];
     for (area, (title, unit, y, ymax)) in areas.iter().zip(panels) {

@@ -10,7 +10,10 @@
 //! - CPU per agent step: each agent's process CPU time (user + system, `getrusage`: its RT
 //!   cycle, the mesh's publisher, Zenoh's runtime, start-up included) over the periods, and the
 //!   RT cycle's own compute p99 (`timing.cycle_p99_us`: law step and send);
-//! - memory per agent: its peak RSS (`ru_maxrss`).
+//! - memory per agent: its peak RSS (`ru_maxrss`);
+//! - the plant's cost per period: the scenario's plant alone, in this process, stepped
+//!   [`PLANT_PERIODS`] periods (`advance` of one period and `measure`, as the twin does per
+//!   lockstep period), wall time per period — against the wall time per period of the run.
 //!
 //! Results: a table on stdout, `DIR/scale.json` (every figure, per agent too, and the load
 //! average before and after each run) and `DIR/scale.png` (the three figures against N).
@@ -70,6 +73,10 @@ pub struct Row {
     pub cycle_p99_us: Spread,
     /// Peak RSS per agent, MiB.
     pub max_rss_mib: Spread,
+    /// The plant alone: wall time per period (advance + measure), µs.
+    pub plant_us_per_period: f64,
+    /// The run's wall time per period over the plant's: what the plant is of a period.
+    pub plant_share: f64,
     /// All agents' CPU time over the plant time covered: CPUs the agents kept busy.
     pub agents_cpus: f64,
     pub loadavg_before: String,
@@ -84,6 +91,27 @@ fn first_lives(summary: &crate::report::Summary) -> Vec<Value> {
         .flatten()
         .map(|a| a["lives"][0].clone())
         .collect()
+}
+
+/// Periods of the plant-alone measurement.
+pub const PLANT_PERIODS: u32 = 2000;
+
+/// The plant of `s` alone: wall time per period of `advance(period)` and `measure`, with
+/// rates of both signs on its DGs, over [`PLANT_PERIODS`] periods, µs.
+fn plant_cost_us(s: &crate::scenario::Scenario) -> anyhow::Result<f64> {
+    let n = s.plant.dg.len();
+    let mut plant = plant_model::Plant::new(&s.plant)?;
+    let mut m = vec![plant_model::DgMeasurement::default(); n];
+    let u_f: Vec<f64> = (0..n).map(|i| [0.1, 0.0, -0.1, 0.0][i % 4]).collect();
+    let u_v: Vec<f64> = (0..n).map(|i| [0.0, 0.5, 0.0, -0.5][i % 4]).collect();
+    plant.set_rates(&u_f, &u_v);
+    let h = s.period_s();
+    let t0 = std::time::Instant::now();
+    for _ in 0..PLANT_PERIODS {
+        plant.advance(h)?;
+        plant.measure(&mut m);
+    }
+    Ok(t0.elapsed().as_secs_f64() / f64::from(PLANT_PERIODS) * 1e6)
 }
 
 fn measure(a: &ScaleArgs, scenario: &str) -> anyhow::Result<Row> {
@@ -129,6 +157,8 @@ fn measure(a: &ScaleArgs, scenario: &str) -> anyhow::Result<Row> {
         num(&emu["final_time_s"]),
     );
     let periods = dist.summary.steps;
+    let plant_us = plant_cost_us(&s)?;
+    let wall_per_sim_s = (wall - first) / (t_end - s.period_s()).max(f64::MIN_POSITIVE);
     let lives = first_lives(&dist.summary);
     let cpu_s: Vec<f64> = lives
         .iter()
@@ -140,7 +170,7 @@ fn measure(a: &ScaleArgs, scenario: &str) -> anyhow::Result<Row> {
         periods,
         equals_sim,
         startup_s: first,
-        wall_per_sim_s: (wall - first) / (t_end - s.period_s()).max(f64::MIN_POSITIVE),
+        wall_per_sim_s,
         cpu_per_step_us: Spread::of(
             cpu_s
                 .iter()
@@ -159,6 +189,8 @@ fn measure(a: &ScaleArgs, scenario: &str) -> anyhow::Result<Row> {
                 .map(|l| num(&l["process"]["max_rss_kib"]) / 1024.0)
                 .collect(),
         ),
+        plant_us_per_period: plant_us,
+        plant_share: plant_us * 1e-6 / (wall_per_sim_s * s.period_s()),
         agents_cpus: cpu_s.iter().sum::<f64>() / (wall - first).max(f64::MIN_POSITIVE),
         loadavg_before,
         loadavg_after,
@@ -172,7 +204,7 @@ pub fn run(a: &ScaleArgs) -> anyhow::Result<()> {
     let stop = controller::rtsys::shutdown_flag();
     let mut rows = Vec::new();
     outln!(
-        "{:<10} {:>6} {:>8} {:>9} {:>12} {:>22} {:>20} {:>18} {:>11}",
+        "{:<10} {:>6} {:>8} {:>9} {:>12} {:>22} {:>20} {:>18} {:>11} {:>16}",
         "scenario",
         "agents",
         "= sim",
@@ -181,7 +213,8 @@ pub fn run(a: &ScaleArgs) -> anyhow::Result<()> {
         "CPU/agent step µs",
         "cycle p99 µs",
         "RSS/agent MiB",
-        "agent CPUs"
+        "agent CPUs",
+        "plant µs/period"
     )?;
     for sc in &a.scenarios {
         if stop.load(std::sync::atomic::Ordering::SeqCst) {
@@ -189,7 +222,7 @@ pub fn run(a: &ScaleArgs) -> anyhow::Result<()> {
         }
         let r = measure(a, sc).with_context(|| format!("bench scale: {sc}"))?;
         outln!(
-            "{:<10} {:>6} {:>8} {:>9.1} {:>12.2} {:>10.0} (max {:>6.0}) {:>8.0} (max {:>5.0}) {:>6.1} (max {:>5.1}) {:>11.2}",
+            "{:<10} {:>6} {:>8} {:>9.1} {:>12.2} {:>10.0} (max {:>6.0}) {:>8.0} (max {:>5.0}) {:>6.1} (max {:>5.1}) {:>11.2} {:>16.1}",
             r.scenario,
             r.agents,
             if r.equals_sim { "yes" } else { "NO" },
@@ -201,7 +234,8 @@ pub fn run(a: &ScaleArgs) -> anyhow::Result<()> {
             r.cycle_p99_us.max,
             r.max_rss_mib.median,
             r.max_rss_mib.max,
-            r.agents_cpus
+            r.agents_cpus,
+            r.plant_us_per_period
         )?;
         rows.push(r);
     }

@@ -26,9 +26,18 @@ pub type NullLogger = Logger<fn(Telemetry)>;
 
 /// The firmware cycle of `s` (its law, period and divergence envelope) with the default signal
 /// maps for its DGs, around `link`: every plant slot finite-checked, the default watchdog and
-/// input ranges, on-frame without resend, no step limit.
+/// input ranges, on-frame without resend, no step limit (the others: [`cycle_with`]'s
+/// `clocking` and `steps_limit`).
+#[allow(dead_code)] // used by the bench and the allocation test, not by every test
 pub fn paper_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
-    cycle_with(s, link, None, false)
+    cycle_with(
+        s,
+        link,
+        None,
+        false,
+        Clocking::OnFrame { resend: false },
+        u64::MAX,
+    )
 }
 
 /// [`Telemetry::Live`] records the null sink has seen (all cycles of the process).
@@ -38,7 +47,14 @@ pub static LIVE_RECORDS: AtomicU64 = AtomicU64::new(0);
 /// [`LIVE_RECORDS`]).
 #[allow(dead_code)] // used by the allocation test, not by the bench
 pub fn monitored_cycle<L: Transport>(s: &Scenario, link: L) -> (FirmwareCycle<L>, NullLogger) {
-    cycle_with(s, link, None, true)
+    cycle_with(
+        s,
+        link,
+        None,
+        true,
+        Clocking::OnFrame { resend: false },
+        u64::MAX,
+    )
 }
 
 /// [`paper_cycle`] for one agent of a distributed controller: its frames carry its DG alone.
@@ -48,7 +64,33 @@ pub fn agent_cycle<L: Transport>(
     link: L,
     agent: AgentRole,
 ) -> (FirmwareCycle<L>, NullLogger) {
-    cycle_with(s, link, Some(agent), false)
+    cycle_with(
+        s,
+        link,
+        Some(agent),
+        false,
+        Clocking::OnFrame { resend: false },
+        u64::MAX,
+    )
+}
+
+/// [`agent_cycle`] in lockstep (`resync agent` of a lockstep deployment: resends, waits for
+/// its neighbours' messages of each period), ending after `steps` law steps.
+#[allow(dead_code)] // used by the lockstep agent's test, not by the bench
+pub fn lockstep_agent_cycle<L: Transport>(
+    s: &Scenario,
+    link: L,
+    agent: AgentRole,
+    steps: u64,
+) -> (FirmwareCycle<L>, NullLogger) {
+    cycle_with(
+        s,
+        link,
+        Some(agent),
+        false,
+        Clocking::OnFrame { resend: true },
+        steps,
+    )
 }
 
 fn cycle_with<L: Transport>(
@@ -56,6 +98,8 @@ fn cycle_with<L: Transport>(
     link: L,
     agent: Option<AgentRole>,
     live: bool,
+    clocking: Clocking,
+    steps_limit: u64,
 ) -> (FirmwareCycle<L>, NullLogger) {
     let n = if agent.is_some() {
         1
@@ -84,9 +128,9 @@ fn cycle_with<L: Transport>(
         ranges: wd.ranges,
         law: s.build_law(),
         watchdog: Watchdog::new(timeouts),
-        clocking: Clocking::OnFrame { resend: false },
+        clocking,
         period_s: s.period_s(),
-        steps_limit: u64::MAX,
+        steps_limit,
         telemetry: tx,
         heartbeat: Heartbeat::new(),
         seq_mirror: Arc::new(AtomicU32::new(0)),
