@@ -96,6 +96,12 @@ fn lockstep_equals_sim(scenario: &str, duration: &str, agents: usize) {
         let connect = life["mesh"]["connect"].as_array().unwrap();
         assert!((2..=3).contains(&connect.len()), "{a}");
         assert!(life["process"]["max_rss_kib"].as_u64().unwrap() > 0, "{a}");
+        // It stayed past its last step until the plant answered its last frame (the cycle that
+        // took the answer at least): no neighbour was left waiting on a message of it.
+        assert!(
+            life["cycles"]["finishing_cycles"].as_u64().unwrap() >= 1,
+            "{a}"
+        );
     }
 }
 
@@ -104,11 +110,10 @@ fn mesh16_lockstep_with_16_agents_equals_sim_byte_for_byte() {
     lockstep_equals_sim("mesh16", "1", 16);
 }
 
-/// 64 agent processes and the twin with 64 links on the CI machine: a short run. Ignored: in
-/// both runs here (2 cores, other builds running) two agents were left waiting near the end of
-/// the run, which then never ended (not diagnosed yet; docs/distributed.md, "Scale").
+/// 64 agent processes and the twin with 64 links on the CI machine: a short run (200 periods;
+/// the run that did not end, before the agents stayed for the plant's last answer, did not at
+/// this length either). Some 2 minutes of wall time on this loaded 2-core machine.
 #[test]
-#[ignore = "an agent is left waiting near the end of a 64-agent run (docs/distributed.md, Scale)"]
 fn mesh64_lockstep_with_64_agents_equals_sim_byte_for_byte() {
     lockstep_equals_sim("mesh64", "0.2", 64);
 }
