@@ -50,13 +50,11 @@ fn main() -> ExitCode {
     // An agent's must be one worker: Zenoh 1.10.2's TLS link reads and writes one rustls
     // connection from its rx and tx tasks at once, a data race on two threads
     // (`docs/distributed.md`, "Security").
-    if matches!(
-        &cli.command,
-        Command::Agent(_)
-            | Command::Bench(resync::bench::BenchArgs {
-                what: resync::bench::BenchWhat::Mesh(_),
-            })
-    ) {
+    if let Command::Agent(_)
+    | Command::Bench(resync::bench::BenchArgs {
+        what: resync::bench::BenchWhat::Mesh(_),
+    }) = &cli.command
+    {
         resync_mesh::runtime::limit_threads();
     }
     let ok = |r: anyhow::Result<()>| r.map(|()| Status::Ok);

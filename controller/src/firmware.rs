@@ -24,6 +24,10 @@ use std::sync::Arc;
 
 /// Largest frame in values (the opal-asyncip limit).
 pub const MAX_VALUES: usize = 64;
+/// The most DGs the law of one firmware holds: all N of a distributed agent's law (which steps
+/// its own row, its neighbours' values filled in; the neighbour mask is 64 bits wide), while a
+/// frame carries at most `MAX_DG` of them.
+pub const MAX_LAW_DG: usize = 64;
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 /// A lockstep agent waiting for a neighbour publishes its last state again at most this often
 /// (a message the middleware dropped costs at most this much).
@@ -112,6 +116,9 @@ pub struct CycleCounts {
     /// A distributed agent in lockstep: cycles that found the plant frame waiting for a
     /// neighbour's message of the same period.
     pub neighbour_waits: u64,
+    /// A distributed agent in lockstep: cycles after its last law step, until the plant
+    /// answered its last frame (every neighbour had stepped on its last state).
+    pub finishing_cycles: u64,
     /// Realtime on-frame with `t_sim` mapped: plant periods whose frame never reached the law,
     /// from the plant's own clock (each gap of k periods between accepted frames counts
     /// k − 1). Loss seen in the plant's data, whatever the datagram headers say.
@@ -139,8 +146,8 @@ pub struct FirmwareCycle<L: Transport = Link> {
     rx: [f64; MAX_VALUES],
     tx: [f64; MAX_VALUES],
     /// Per law agent (all N, whatever the frame carries).
-    meas: [DgMeasurement; MAX_DG],
-    rates: [(f64, f64); MAX_DG],
+    meas: [DgMeasurement; MAX_LAW_DG],
+    rates: [(f64, f64); MAX_LAW_DG],
     /// DGs the frames carry: law agents `first..first + n`.
     n: usize,
     first: usize,
@@ -154,6 +161,13 @@ pub struct FirmwareCycle<L: Transport = Link> {
     /// again only [`REPUBLISH_EVERY`] after it, not on every timeout (under load that flooded
     /// the neighbours' inboxes with copies).
     published_at: Option<Nanos>,
+    /// A lockstep agent past its last law step, staying until the plant answers its last
+    /// frame ([`FirmwareCycle::cycle`]): that answer comes once every port has sent its frame
+    /// for the last period, i.e. once every neighbour has stepped on our last state. Until
+    /// then it republishes that state on its timeouts (and resends its last frame); an agent
+    /// that left at once took a dropped last message with it, and a neighbour waited for it
+    /// for ever (the 64-agent run that did not end).
+    finishing: bool,
     seq: u32,
     /// Frames sent in this run (saturating): an echo names one of ours only if it is one of
     /// the last `sent` numbers.
@@ -167,6 +181,9 @@ pub struct FirmwareCycle<L: Transport = Link> {
     last_t_sim: Option<f64>,
     /// Lockstep: the `t_sim` of the last frame that moved time on.
     lockstep_t_sim: Option<f64>,
+    /// Lockstep: timeouts in a row since the last frame that moved time on (the resends back
+    /// off, [`resend_now`]).
+    lockstep_timeouts: u32,
     have_frame: bool,
     steps_limit: u64,
     telemetry: TelemetryTx<Telemetry>,
@@ -239,7 +256,7 @@ impl<L: Transport> FirmwareCycle<L> {
             Some(a) => (a.index, Some(a.neighbours)),
             None => (0, None),
         };
-        assert!(n_law <= MAX_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
+        assert!(n_law <= MAX_LAW_DG && p.plant.len <= MAX_VALUES && p.ctrl.len <= MAX_VALUES);
         assert!(first + n <= n_law && (agent.is_some() || n == n_law));
         let mut kinds = [SignalKind::Finite; MAX_VALUES];
         for (k, kind) in kinds.iter_mut().zip(&p.kinds) {
@@ -263,13 +280,14 @@ impl<L: Transport> FirmwareCycle<L> {
             rate_max,
             rx: [0.0; MAX_VALUES],
             tx: [0.0; MAX_VALUES],
-            meas: [DgMeasurement::default(); MAX_DG],
-            rates: [(0.0, 0.0); MAX_DG],
+            meas: [DgMeasurement::default(); MAX_LAW_DG],
+            rates: [(0.0, 0.0); MAX_LAW_DG],
             n,
             first,
             agent,
             last_state: None,
             published_at: None,
+            finishing: false,
             seq: 0,
             sent: 0,
             last_mode: mode::SYNC,
@@ -277,6 +295,7 @@ impl<L: Transport> FirmwareCycle<L> {
             plant_periods: 0,
             last_t_sim: None,
             lockstep_t_sim: None,
+            lockstep_timeouts: 0,
             have_frame: false,
             steps_limit: p.steps_limit,
             telemetry: p.telemetry,
@@ -323,7 +342,7 @@ impl<L: Transport> FirmwareCycle<L> {
     /// Sends a `sync` frame (zero rates, mode 0): the emulator answers with its measurement
     /// without advancing. Used once before a lockstep run.
     pub fn send_sync(&mut self, now: Nanos) {
-        self.rates = [(0.0, 0.0); MAX_DG];
+        self.rates = [(0.0, 0.0); MAX_LAW_DG];
         self.send(now, mode::SYNC);
     }
 
@@ -346,7 +365,7 @@ impl<L: Transport> FirmwareCycle<L> {
 
     /// Sends the fail-safe frame (zero rates, mode 2); for shutdown and the supervisor.
     pub fn send_failsafe(&mut self, now: Nanos) {
-        self.rates = [(0.0, 0.0); MAX_DG];
+        self.rates = [(0.0, 0.0); MAX_LAW_DG];
         self.send(now, mode::FAILSAFE);
     }
 
@@ -410,6 +429,10 @@ impl<L: Transport> FirmwareCycle<L> {
     /// its frame at once, with each neighbour's newest message. O(degree + messages queued).
     fn awaiting_neighbours(&mut self) -> bool {
         if self.clocking != (Clocking::OnFrame { resend: true }) || !self.have_frame {
+            return false;
+        }
+        if self.finishing {
+            // Past the last step: the frame ends the run, no neighbour's message is needed.
             return false;
         }
         let Some(t_s) = self.plant.t_sim(&self.rx) else {
@@ -557,6 +580,17 @@ impl<L: Transport> FrameSource for FirmwareCycle<L> {
     }
 }
 
+/// Lockstep: whether the `n`-th timeout in a row resends the last frame and state — the 1st,
+/// 2nd, 4th, 8th, … and then every [`RESEND_EVERY_MAX`]-th. A resend is for a datagram or a
+/// message lost on the way; on a starved machine (64 agents on two cores) every period outlasts
+/// the frame budget, and resending at each timeout answered the load with more load. O(1).
+fn resend_now(n: u32) -> bool {
+    n.is_power_of_two() || n % RESEND_EVERY_MAX == 0
+}
+
+/// The longest run of timeouts between two lockstep resends.
+const RESEND_EVERY_MAX: u32 = 64;
+
 impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
     /// [`FirmwareCycle::cycle`], then, in a monitored run, the cycle's wake-up latency and
     /// round trip into the batch, emitted every [`crate::live::LIVE_BATCH`] cycles.
@@ -586,7 +620,11 @@ impl<L: Transport> FirmwareCycle<L> {
         self.counts.cycles += 1;
         self.heartbeat.beat();
         let lockstep_timeout = self.clocking == (Clocking::OnFrame { resend: true })
-            && tick.trigger == Trigger::Timeout;
+            && tick.trigger == Trigger::Timeout
+            && {
+                self.lockstep_timeouts = self.lockstep_timeouts.saturating_add(1);
+                resend_now(self.lockstep_timeouts)
+            };
         if lockstep_timeout {
             self.republish(now);
         }
@@ -615,10 +653,22 @@ impl<L: Transport> FirmwareCycle<L> {
             self.counts.repeated_frames += 1;
             got = false;
         }
+        if got {
+            self.lockstep_timeouts = 0;
+        }
+        if self.finishing {
+            self.counts.finishing_cycles += 1;
+        }
+        if self.finishing && got {
+            // The plant's answer to our last frame: every port sent its frame for the last
+            // period, so every neighbour has stepped on our last state.
+            self.stopped_reason = Some("duration");
+            return CycleControl::Stop;
+        }
         if self.clocking == (Clocking::OnFrame { resend: true }) && !got {
             // The plant waits for us in lockstep: our last frame may have been lost; send it
             // again (the emulator answers a repeated sequence without advancing).
-            if tick.trigger == Trigger::Timeout && self.seq > 0 {
+            if lockstep_timeout && self.seq > 0 {
                 self.seq = self.seq.wrapping_sub(1);
                 self.send(now, self.last_mode);
                 self.counts.resends += 1;
@@ -742,7 +792,7 @@ impl<L: Transport> FirmwareCycle<L> {
                 self.law.hold(&mut self.rates[..n_law]);
             }
             (Reaction::FailSafe, _) => {
-                self.rates = [(0.0, 0.0); MAX_DG];
+                self.rates = [(0.0, 0.0); MAX_LAW_DG];
                 self.law.reset_prediction();
                 frame_mode = mode::FAILSAFE;
             }
@@ -759,6 +809,11 @@ impl<L: Transport> FirmwareCycle<L> {
         } else {
             self.counts.law_steps >= self.steps_limit
         };
+        if done && lockstep && self.agent.is_some() {
+            // Stay until the plant answers this frame (see `finishing`).
+            self.finishing = true;
+            return CycleControl::Continue;
+        }
         if done {
             self.stopped_reason = Some("duration");
             return CycleControl::Stop;

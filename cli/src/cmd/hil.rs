@@ -182,8 +182,8 @@ where
         AttackSite::Plant => run_firmware_inner(s, setup, stop, wrap, None),
         AttackSite::Controller => {
             let n = s.graph.followers.len();
-            let plant = s.signals.plant_layout().clone();
-            let ctrl = s.signals.controller_layout().clone();
+            let plant = s.maps()?.plant_layout().clone();
+            let ctrl = s.maps()?.controller_layout().clone();
             let attack = s.build_attack();
             run_firmware_inner(
                 s,
@@ -223,7 +223,8 @@ where
     T: Transport + Send + 'static,
     F: FnOnce(Link) -> T,
 {
-    let n = s.signals.n_dg();
+    let maps = s.maps()?;
+    let n = maps.n_dg();
     let first = agent.as_ref().map_or(0, |a| a.index);
     let period = Nanos::from_secs_f64(s.period_s());
     let m_p: Vec<f64> = s.plant.dg[first..first + n].iter().map(|d| d.m_p).collect();
@@ -238,7 +239,7 @@ where
         setup.steps,
     )
     .with_context(|| format!("cannot create {}", csv_path.display()))?
-    .carrying(s.signals.plant_layout());
+    .carrying(maps.plant_layout());
     let rec_path = setup.out.join("session.rec");
     let rec_file = std::io::BufWriter::new(
         std::fs::File::create(&rec_path)
@@ -274,7 +275,7 @@ where
         steps: setup.steps,
         law: s.build_law(),
         envelope: s.report.envelope(),
-        signals: s.signals.clone(),
+        signals: maps.clone(),
         wall_limit: setup.wall_limit,
         agent,
         live: sink.monitor.is_some(),
@@ -397,7 +398,7 @@ pub fn sil(a: &SilArgs) -> anyhow::Result<Status> {
     }
     let s = a.scenario.load()?;
     let out = a.scenario.out.clone();
-    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.signals.n_dg())?;
+    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.maps()?.n_dg())?;
     let feed = || monitor.as_ref().map(crate::monitor::Monitor::feed);
     controller::rtsys::install_shutdown_signals()?;
     let actuation = match (&a.faults, a.mode) {
@@ -521,6 +522,27 @@ impl EmuThread {
     /// firmware can be silent that long, and a lockstep firmware whose twin has gone waits for
     /// an answer that never comes.
     pub(crate) fn spawn(cfg: &op5650_emu::EmuConfig, cpu: usize) -> anyhow::Result<EmuThread> {
+        Self::spawn_with(
+            cfg,
+            Some(controller::rtsys::RtRequest {
+                priority: 70,
+                mlockall: false,
+                cpu: Some(cpu),
+            }),
+        )
+    }
+
+    /// [`EmuThread::spawn`] at normal priority on any CPU: for a lockstep twin serving tens of
+    /// agent processes on the same two cores (its poll spins, yielding, for 2 ms after each
+    /// frame: at SCHED_FIFO it kept a whole core from them).
+    pub(crate) fn spawn_shared(cfg: &op5650_emu::EmuConfig) -> anyhow::Result<EmuThread> {
+        Self::spawn_with(cfg, None)
+    }
+
+    fn spawn_with(
+        cfg: &op5650_emu::EmuConfig,
+        rt: Option<controller::rtsys::RtRequest>,
+    ) -> anyhow::Result<EmuThread> {
         let mut cfg = cfg.clone();
         cfg.idle_exit_s = IN_PROCESS_IDLE_EXIT_S;
         let emulator = op5650_emu::Emulator::open(&cfg)?;
@@ -529,11 +551,9 @@ impl EmuThread {
         let thread = std::thread::Builder::new()
             .name("op5650-emu".into())
             .spawn(move || {
-                let _ = controller::rtsys::apply(&controller::rtsys::RtRequest {
-                    priority: 70,
-                    mlockall: false,
-                    cpu: Some(cpu),
-                });
+                if let Some(rt) = rt {
+                    let _ = controller::rtsys::apply(&rt);
+                }
                 emulator.run(&stop2)
             })?;
         Ok(EmuThread { stop, thread })
@@ -579,8 +599,8 @@ pub(crate) fn run_sil_inner(
     };
     // The emulator speaks the scenario's signal maps, as an OPAL model built from the same
     // file would.
-    emu_cfg.plant_map = Some(s.signals.plant_to_controller().clone());
-    emu_cfg.controller_map = Some(s.signals.controller_to_plant().clone());
+    emu_cfg.plant_map = Some(s.maps()?.plant_to_controller().clone());
+    emu_cfg.controller_map = Some(s.maps()?.controller_to_plant().clone());
     emu_cfg.period_s = s.period_s();
     emu_cfg.actuation = actuation;
     emu_cfg.mode = match mode {
@@ -654,7 +674,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<Status> {
     }
     let mut executor = s.executor.clone().unwrap_or_default();
     executor.require_rt |= a.require_rt;
-    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.signals.n_dg())?;
+    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.maps()?.n_dg())?;
     let setup = RunSetup {
         link,
         executor,
@@ -684,11 +704,11 @@ pub fn opal_map(a: &OpalMapArgs) -> anyhow::Result<()> {
     let maps = [
         (
             "OP5650 → resync (OpAsyncSend)",
-            s.signals.plant_to_controller(),
+            s.maps()?.plant_to_controller(),
         ),
         (
             "resync → OP5650 (OpAsyncRecv)",
-            s.signals.controller_to_plant(),
+            s.maps()?.controller_to_plant(),
         ),
     ];
     // Check every map before printing anything.

@@ -7,7 +7,6 @@ use crate::report::{Recorder, StepRow};
 use controller::firmware::Telemetry;
 use controller::record::RecordWriter;
 use controller::telemetry;
-use hil_bridge::signals::MAX_DG;
 use plant_model::attack::Attack;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -27,7 +26,7 @@ pub(crate) struct RunSink {
     /// the plant, or by [`crate::inject::ControllerAttack`]) reach the actuator; the row reports the μ of its
     /// time.
     pub(crate) attack: Attack,
-    pub(crate) mu: [(f64, f64); MAX_DG],
+    pub(crate) mu: [(f64, f64); crate::scenario::MAX_RUN_DG],
     /// The law agent of the rows' first DG (a distributed agent's own; 0 otherwise): the row's
     /// μ is the attack's on that DG.
     pub(crate) first_dg: usize,
@@ -52,7 +51,7 @@ impl RunSink {
             transitions: Vec::new(),
             consumed: None,
             attack,
-            mu: [(0.0, 0.0); MAX_DG],
+            mu: [(0.0, 0.0); crate::scenario::MAX_RUN_DG],
             first_dg: 0,
             progress: None,
             steps_seen: 0,

@@ -97,7 +97,7 @@ pub fn run(a: &SoakArgs) -> anyhow::Result<Status> {
     args.attack = Some(args.attack.unwrap_or(plant_model::attack::Preset::None));
     let s = args.load()?;
     let out = args.out.clone();
-    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.signals.n_dg())?;
+    let monitor = crate::monitor::start_for(&a.monitor, &s, 0, s.maps()?.n_dg())?;
     crate::report::prepare_out_dir(&out)?;
     controller::rtsys::install_shutdown_signals()?;
     let rss_before = rss_kb();

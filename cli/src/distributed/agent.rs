@@ -113,7 +113,7 @@ pub fn run_agent(
     let mut s = loaded.scenario.clone();
     // The agent's link carries its own DG alone, named dg1 in the link's maps (the dev_id
     // says which DG it is), with t_sim: ages are counted in plant time.
-    s.signals = SignalMaps::default_for(1);
+    s.signals = Some(SignalMaps::default_for(1));
     let graph = Graph::new(&s.graph)?;
     let ex = exchange();
     let neighbours = Neighbours::new(
@@ -139,6 +139,9 @@ pub fn run_agent(
     outln!("{READY_LINE} {dg}")?;
     let mut link = LinkConfig::new(addrs.local, addrs.remote, Format::OpalAsyncIp);
     link.dev_id = (i + 1) as i16;
+    if let Some(us) = d.poll_us {
+        controller::time::set_sharing_poll(Duration::from_micros(us.into()));
+    }
     let mut executor = s.executor.clone().unwrap_or_default();
     executor.require_rt |= require_rt;
     let lockstep = d.mode == AgentMode::Lockstep;
@@ -192,6 +195,8 @@ pub fn run_agent(
             "stats": stats,
         },
         "neighbours": neighbours,
+        // The whole process (RT cycle, mesh and Zenoh threads) over its life.
+        "process": controller::rtsys::usage().ok(),
     }));
     report::write_summary(out, &result.summary)?;
     Ok(result)

@@ -35,6 +35,12 @@ const READY_TIMEOUT: Duration = Duration::from_secs(60);
 /// The agents' SCHED_FIFO priority when they share the CPUs with each other and the twin:
 /// below the twin's 70 (the plant must keep its clock), above the machine's other work.
 const SHARED_CPU_PRIORITY: u8 = 60;
+/// Above this many agents their poll sleep grows with their number ([`POLL_US_PER_AGENT`]) and
+/// a lockstep twin runs at normal priority ([`EmuThread::spawn_shared`]): the paper's four keep
+/// the default 20 µs and a SCHED_FIFO twin.
+const POLL_SCALED_ABOVE: usize = 4;
+/// The agents' poll sleep per agent, µs (`mesh64`: 640 µs, some 100 000 polls a second in all).
+const POLL_US_PER_AGENT: u32 = 10;
 /// How often the children are looked at.
 const POLL: Duration = Duration::from_millis(5);
 /// Wall seconds an agent may take to end after the twin reached its duration (its last step,
@@ -104,12 +110,20 @@ struct Life {
     ready: Arc<AtomicBool>,
 }
 
-fn free_udp() -> std::io::Result<SocketAddr> {
-    std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()
-}
-
-fn free_tcp() -> std::io::Result<SocketAddr> {
-    std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()
+/// Free loopback ports for every agent: (the twin's UDP end, the agent's UDP end, its Zenoh
+/// TCP endpoint) each. The sockets are held until all are found, so no two agents are given
+/// the same port (64 agents ask for 192; the kernel may hand a port just released out again).
+fn free_ports(n: usize) -> std::io::Result<Vec<(SocketAddr, SocketAddr, SocketAddr)>> {
+    let mut held = Vec::with_capacity(n);
+    for _ in 0..n {
+        let plant = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let local = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let mesh = std::net::TcpListener::bind("127.0.0.1:0")?;
+        held.push((plant, local, mesh));
+    }
+    held.iter()
+        .map(|(p, l, m)| Ok((p.local_addr()?, l.local_addr()?, m.local_addr()?)))
+        .collect()
 }
 
 /// Starts `resync agent` for `dg`, its stdout and stderr into `out/agent.log`; `ready` is set
@@ -206,8 +220,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     // Addresses: the twin's end and the agent's end of each DG's link, and each mesh endpoint.
     let mut agents = BTreeMap::new();
     let mut emu_links = Vec::new();
-    for name in &names {
-        let (plant, local, mesh) = (free_udp()?, free_udp()?, free_tcp()?);
+    for (name, (plant, local, mesh)) in names.iter().zip(free_ports(names.len())?) {
         emu_links.push(LinkConfig::new(plant, local, Format::OpalAsyncIp));
         agents.insert(
             name.clone(),
@@ -232,6 +245,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
         stale_after_periods: controller::neighbour::DEFAULT_STALE_AFTER_PERIODS,
         drop_after_periods: controller::neighbour::DEFAULT_DROP_AFTER_PERIODS,
         rt_priority: (cores < names.len() + 1).then_some(SHARED_CPU_PRIORITY),
+        poll_us: (names.len() > POLL_SCALED_ABOVE).then(|| POLL_US_PER_AGENT * names.len() as u32),
         faults: r.faults.clone(),
         ca: certs.as_ref().map(|(_, set)| set.ca.clone()),
         insecure: r.insecure,
@@ -263,7 +277,11 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
     let mut lives: Vec<Vec<Life>> = Vec::new();
     let mut emu = None;
     if r.mode == SilMode::Lockstep {
-        emu = Some(EmuThread::spawn(&emu_cfg, 1)?);
+        emu = Some(if names.len() > POLL_SCALED_ABOVE {
+            EmuThread::spawn_shared(&emu_cfg)?
+        } else {
+            EmuThread::spawn(&emu_cfg, 1)?
+        });
     }
     for name in &names {
         lives.push(vec![spawn_agent(
@@ -575,6 +593,7 @@ fn agent_json(
             "timing": own.as_ref().map(|o| o["timing"].clone()),
             "neighbours": own.as_ref().map(|o| o["agent"]["neighbours"].clone()),
             "mesh": own.as_ref().map(|o| o["agent"]["mesh"].clone()),
+            "process": own.as_ref().map(|o| o["agent"]["process"].clone()),
         }));
     }
     Ok(serde_json::json!({
