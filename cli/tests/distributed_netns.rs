@@ -117,17 +117,30 @@ fn lockstep_agents_in_their_own_namespaces_equal_sim() {
         .unwrap();
     assert!(st.success(), "resync sim: {st}");
 
+    // The lab's certificates (mutual TLS between the agents, as by default).
+    let certs = dir.path().join("certs");
+    let st = Command::new(RESYNC)
+        .args(["certs", "--dgs", "dg1,dg2,dg3,dg4", "--out"])
+        .arg(&certs)
+        .status()
+        .unwrap();
+    assert!(st.success(), "resync certs: {st}");
     // The deployment: agent dgK at host K, its link to the twin's port 6000 + K.
     let names = ["dg1", "dg2", "dg3", "dg4"];
-    let mut toml =
-        format!("scenario = \"paper\"\nmode = \"lockstep\"\nduration_s = {DURATION_S}\n");
+    let mut toml = format!(
+        "scenario = \"paper\"\nmode = \"lockstep\"\nduration_s = {DURATION_S}\nca = {:?}\n",
+        certs.join("ca.pem")
+    );
     for (i, dg) in names.iter().enumerate() {
         let k = i + 1;
         toml.push_str(&format!(
-            "[agents.{dg}]\nlocal = \"{a}:5000\"\nremote = \"{t}:{p}\"\nmesh = \"tcp/{a}:7447\"\n",
+            "[agents.{dg}]\nlocal = \"{a}:5000\"\nremote = \"{t}:{p}\"\nmesh = \"tls/{a}:7447\"\n\
+             cert = {c:?}\nkey = {key:?}\n",
             a = net.ip(k),
             t = net.ip(0),
             p = 6000 + k,
+            c = certs.join(format!("{dg}.pem")),
+            key = certs.join(format!("{dg}.key")),
         ));
     }
     std::fs::create_dir_all(&dist).unwrap();

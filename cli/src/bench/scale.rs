@@ -36,6 +36,10 @@ pub struct ScaleArgs {
     pub duration: f64,
     #[arg(long, default_value = "out/scale")]
     pub out: PathBuf,
+    /// Plain TCP between the agents, no TLS, no access control, as `sil --distributed
+    /// --insecure` (default: mutual TLS with throw-away certificates, as `sil` runs).
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 /// Median and maximum over the agents.
@@ -63,6 +67,8 @@ pub struct Row {
     pub periods: u64,
     /// The merged CSV equals `resync sim`'s byte for byte.
     pub equals_sim: bool,
+    /// The agents' links: `"tls"` (mutual, the default) or `"tcp"` (`--insecure`).
+    pub links: &'static str,
     /// The agents' start-up: wall time before the twin's first period, s.
     pub startup_s: f64,
     /// Wall time per simulated second, from the first period to the last.
@@ -134,6 +140,7 @@ fn measure(a: &ScaleArgs, scenario: &str) -> anyhow::Result<Row> {
         mode: SilMode::Lockstep,
         faults: None,
         kills: vec![],
+        insecure: a.insecure,
         exe: std::env::current_exe().context("the path of the resync binary")?,
     };
     let dist = sil::run(&run, &args.out)?;
@@ -169,6 +176,7 @@ fn measure(a: &ScaleArgs, scenario: &str) -> anyhow::Result<Row> {
         agents: lives.len(),
         periods,
         equals_sim,
+        links: if a.insecure { "tcp" } else { "tls" },
         startup_s: first,
         wall_per_sim_s,
         cpu_per_step_us: Spread::of(
@@ -203,6 +211,14 @@ pub fn run(a: &ScaleArgs) -> anyhow::Result<()> {
     crate::report::prepare_out_dir(&a.out)?;
     let stop = controller::rtsys::shutdown_flag();
     let mut rows = Vec::new();
+    outln!(
+        "agents' links: {}",
+        if a.insecure {
+            "plain TCP (--insecure)"
+        } else {
+            "mutual TLS (throw-away certificates)"
+        }
+    )?;
     outln!(
         "{:<10} {:>6} {:>8} {:>9} {:>12} {:>22} {:>20} {:>18} {:>11} {:>16}",
         "scenario",
@@ -241,6 +257,7 @@ pub fn run(a: &ScaleArgs) -> anyhow::Result<()> {
     }
     let json = serde_json::json!({
         "duration_s": a.duration,
+        "insecure": a.insecure,
         "machine": super::machine::machine(),
         "rows": rows,
     });
