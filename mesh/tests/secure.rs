@@ -93,7 +93,10 @@ fn report(mut c: std::process::Child) -> Value {
     drop(c.stdin.take());
     let o = c.wait_with_output().unwrap();
     assert!(o.status.success(), "intruder: {}", o.status);
-    serde_json::from_slice(&o.stdout).unwrap()
+    // Its report is its last line (an `active` line may come before it).
+    let out = String::from_utf8_lossy(&o.stdout);
+    let last = out.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("intruder's report: {e}: {out:?}"))
 }
 
 fn s(v: &str) -> String {
