@@ -547,7 +547,7 @@ fn resend_now(n: u32) -> bool {
 }
 
 /// The longest run of timeouts between two lockstep resends.
-const RESEND_EVERY_MAX: u32 = 64;
+pub const RESEND_EVERY_MAX: u32 = 64;
 
 impl<L: Transport> crate::executor::Cycle for FirmwareCycle<L> {
     /// [`FirmwareCycle::cycle`], then, in a monitored run, the cycle's wake-up latency and

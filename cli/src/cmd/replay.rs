@@ -549,18 +549,30 @@ pub fn replay(
                 } else if stopped || last {
                     cycle.send_failsafe(t);
                 } else {
-                    let tick = Tick {
-                        k,
-                        deadline: t,
-                        woke: t,
-                        unix: None,
-                        period,
-                        overruns: 0,
-                        skipped: 1,
-                        trigger: Trigger::Timeout,
-                    };
-                    stopped = cycle.run_cycle(&tick) == CycleControl::Stop;
-                    k += 1;
+                    // A timeout that sent this frame. In lockstep the run's timeouts resend
+                    // only at the 1st, 2nd, 4th, … of a row (`firmware::RESEND_EVERY_MAX`):
+                    // the silent ones before it left nothing in the record, and are run
+                    // again until the cycle sends (at most that many).
+                    for _ in 0..controller::firmware::RESEND_EVERY_MAX {
+                        let tick = Tick {
+                            k,
+                            deadline: t,
+                            woke: t,
+                            unix: None,
+                            period,
+                            overruns: 0,
+                            skipped: 1,
+                            trigger: Trigger::Timeout,
+                        };
+                        stopped = cycle.run_cycle(&tick) == CycleControl::Stop;
+                        k += 1;
+                        if stopped
+                            || clocking != ReplayClocking::Lockstep
+                            || cycle.link().progress().0 != before
+                        {
+                            break;
+                        }
+                    }
                 }
             }
         }
