@@ -121,13 +121,15 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
         dir.path(),
     );
     // f and every DG's v_od in the band all along; DG2's until its kill, and again once its
-    // new agent has settled. While it had no controller it was on primary droop (the twin's
-    // watchdog opened its secondary input, and kept it open through the new agent's
-    // fail-safe frames until its first step); no row of it exists then. Its new agent starts
-    // with the law's initial adaptive state against Table 1's attack grown to μ_v ≈ 24 V/s by
-    // 12 s: until φ_v has grown back, V_n2 rises (measured: a peak of 353.1–354.5 V within
-    // 0.1 s of its first step, release and debug builds; `docs/distributed.md`). That
-    // transient must be over within RESTART_SETTLE_S of its first row.
+    // new agent has taken it back. While it had no controller it was on primary droop (the
+    // twin's watchdog opened its secondary input, and kept it open through the new agent's
+    // fail-safe frames until its first step); no row of it exists then, and its v_od follows
+    // the network: the other three, regulating without it, raise their V_n (~0.3 V in 4 s),
+    // and DG2's v_od creeps up with them (measured: 353.0–353.2 V at its new agent's first
+    // row, 12.07–12.15 s, just above the 353 V band; `docs/distributed.md`). The new agent
+    // resumes its φ from its last life's record (`--resume-from`), so its compensation meets
+    // Table 1's grown attack at once; it must have DG2 back in the band within
+    // RESTART_SETTLE_S of its first row.
     const RESTART_SETTLE_S: f64 = 0.5;
     assert_eq!(s["diverged"], false);
     assert!(
@@ -143,7 +145,8 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
     let vod: Vec<usize> = (1..=4).map(|i| col(&format!("dg{i}_vod"))).collect();
     let mut dg2_rows_in_outage = 0;
     let mut dg2_back: Option<f64> = None;
-    let mut dg2_peak = f64::MIN;
+    let mut dg2_peak = (f64::MIN, 0.0);
+    let mut dg2_first = f64::NAN;
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
         let t: f64 = cells[0].parse().unwrap();
@@ -160,9 +163,14 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
                 dg2_rows_in_outage += 1;
             }
             if i == 1 && t >= 11.0 {
-                let back = *dg2_back.get_or_insert(t);
+                let back = *dg2_back.get_or_insert_with(|| {
+                    dg2_first = v;
+                    t
+                });
                 if t < back + RESTART_SETTLE_S {
-                    dg2_peak = dg2_peak.max(v);
+                    if v > dg2_peak.0 {
+                        dg2_peak = (v, t);
+                    }
                     continue;
                 }
             }
@@ -178,7 +186,10 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
         (11.5..14.0).contains(&back),
         "dg2's new agent's first row at {back} s"
     );
-    eprintln!("dg2's restart: first row at {back} s, v_od peak {dg2_peak} V in its first {RESTART_SETTLE_S} s");
+    eprintln!(
+        "dg2's restart: first row at {back} s (v_od {dg2_first} V), v_od peak {} V at {} s",
+        dg2_peak.0, dg2_peak.1
+    );
     // Nobody stepped DG2 while its agent was down.
     assert_eq!(dg2_rows_in_outage, 0, "rows of dg2 in its outage");
     let dg2 = s["agents"]
@@ -192,6 +203,12 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
     assert_eq!(lives[0]["killed"], true);
     assert_eq!(lives[0]["exit"]["signal"], 9);
     assert_eq!(lives[1]["exit"]["code"], 0);
+    // The new life resumed its adaptive gains from the last one's record, not from phi0 = 1.
+    let resumed = &lives[1]["resumed"];
+    let t_r = resumed["t_s"].as_f64().unwrap_or_else(|| panic!("{dg2}"));
+    assert!((7.0..=8.01).contains(&t_r), "resumed from t = {t_r} s");
+    assert!(resumed["phi_v"].as_f64().unwrap() > 1.0, "{resumed}");
+    assert_eq!(lives[0]["resumed"], Value::Null);
     // dg1 and dg3 listen to dg2 (dg4 does not, in the paper's ring: it hears dg1 and dg3).
     for observer in ["dg1", "dg3"] {
         let ev = events_about(&s, observer, 2);

@@ -42,6 +42,11 @@ pub struct AgentArgs {
     /// Realtime: the run also ends at duration + grace of wall time, s.
     #[arg(long, default_value_t = DEFAULT_GRACE_S)]
     pub grace: f64,
+    /// A restart: start the law's adaptive gains φ_f, φ_v from the last row of this DG in
+    /// DIR/timeseries.csv (the previous life's output directory) instead of the scenario's
+    /// phi0 (`super::resume`; recorded in the summary's `agent.resumed`).
+    #[arg(long, value_name = "DIR")]
+    pub resume_from: Option<PathBuf>,
     #[command(flatten)]
     pub monitor: crate::monitor::MonitorArgs,
 }
@@ -53,7 +58,22 @@ pub fn run(a: &AgentArgs) -> anyhow::Result<Status> {
     let i = loaded.index_of(&a.dg)?;
     let monitor = crate::monitor::start_for(&a.monitor, &loaded.scenario, i, 1)?;
     let feed = monitor.as_ref().map(crate::monitor::Monitor::feed);
-    let result = run_agent(&loaded, &a.dg, &a.out, a.require_rt, a.grace, feed)?;
+    let resumed = a
+        .resume_from
+        .as_deref()
+        .map(|dir| super::resume::Resumed::read(dir, &a.dg))
+        .transpose()?;
+    if let Some(r) = &resumed {
+        eprintln!(
+            "agent {}: resuming φ_f = {}, φ_v = {} from t = {} s of {}",
+            a.dg,
+            r.phi_f,
+            r.phi_v,
+            r.t_s,
+            r.from.display()
+        );
+    }
+    let result = run_agent(&loaded, &a.dg, &a.out, a.require_rt, a.grace, resumed, feed)?;
     crate::cmd::sim::print_summary(&a.out, &result.summary)?;
     crate::monitor::end(monitor, &a.monitor, &result.summary)?;
     Ok(Status::of(&result.summary))
@@ -98,13 +118,14 @@ pub fn mesh_config(loaded: &Loaded, dg: &str) -> anyhow::Result<resync_mesh::Mes
 }
 
 /// Runs agent `dg` of `loaded` to its end and writes its files into `out` (and feeds
-/// `monitor`, `--monitor`).
+/// `monitor`, `--monitor`); its law starts from the `resumed` gains, if any.
 pub fn run_agent(
     loaded: &Loaded,
     dg: &str,
     out: &std::path::Path,
     require_rt: bool,
     grace_s: f64,
+    resumed: Option<super::resume::Resumed>,
     monitor: Option<crate::monitor::MonitorFeed>,
 ) -> anyhow::Result<RunResult> {
     let i = loaded.index_of(dg)?;
@@ -114,6 +135,9 @@ pub fn run_agent(
     // The agent's link carries its own DG alone, named dg1 in the link's maps (the dev_id
     // says which DG it is), with t_sim: ages are counted in plant time.
     s.signals = Some(SignalMaps::default_for(1));
+    if let Some(r) = &resumed {
+        r.apply(&mut s.law);
+    }
     let graph = Graph::new(&s.graph)?;
     let ex = exchange();
     let neighbours = Neighbours::new(
@@ -195,6 +219,7 @@ pub fn run_agent(
             "stats": stats,
         },
         "neighbours": neighbours,
+        "resumed": resumed,
         // The whole process (RT cycle, mesh and Zenoh threads) over its life.
         "process": controller::rtsys::usage().ok(),
     }));

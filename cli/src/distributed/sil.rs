@@ -127,12 +127,13 @@ fn free_ports(n: usize) -> std::io::Result<Vec<(SocketAddr, SocketAddr, SocketAd
 }
 
 /// Starts `resync agent` for `dg`, its stdout and stderr into `out/agent.log`; `ready` is set
-/// when it prints its `ready` line.
+/// when it prints its `ready` line. A restart passes `--resume-from` its last life's `out`.
 fn spawn_agent(
     exe: &Path,
     deployment: &Path,
     dg: &str,
     out: &Path,
+    resume_from: Option<&Path>,
     t0: Instant,
 ) -> anyhow::Result<Life> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -147,6 +148,12 @@ fn spawn_agent(
         .arg(dg)
         .arg("--out")
         .arg(out)
+        .args(
+            resume_from
+                .map(|d| [std::ffi::OsStr::new("--resume-from"), d.as_os_str()])
+                .into_iter()
+                .flatten(),
+        )
         .stdout(Stdio::piped())
         .stderr(log.try_clone()?)
         .spawn()
@@ -289,6 +296,7 @@ pub fn run(r: &DistributedRun<'_>, out: &Path) -> anyhow::Result<RunResult> {
             &dep_path,
             name,
             &agent_dir(out, name),
+            None,
             t0,
         )?]);
     }
@@ -498,7 +506,9 @@ fn supervise(
                 let dir = out
                     .join("agents")
                     .join(format!("{}.{}", plan.dg, lives[i].len() + 1));
-                match spawn_agent(&r.exe, dep_path, &plan.dg, &dir, t0) {
+                // The new life takes up its adaptive gains from the last one's record.
+                let resume = lives[i].last().map(|l| l.out.clone());
+                match spawn_agent(&r.exe, dep_path, &plan.dg, &dir, resume.as_deref(), t0) {
                     Ok(l) => lives[i].push(l),
                     Err(e) => failure = Some(format!("restarting {}: {e:#}", plan.dg)),
                 }
@@ -591,6 +601,7 @@ fn agent_json(
             "cycles": own.as_ref().map(|o| o["link"]["cycles"].clone()),
             "link": own.as_ref().map(|o| o["link"]["stats"].clone()),
             "timing": own.as_ref().map(|o| o["timing"].clone()),
+            "resumed": own.as_ref().map(|o| o["agent"]["resumed"].clone()),
             "neighbours": own.as_ref().map(|o| o["agent"]["neighbours"].clone()),
             "mesh": own.as_ref().map(|o| o["agent"]["mesh"].clone()),
             "process": own.as_ref().map(|o| o["agent"]["process"].clone()),
