@@ -13,7 +13,8 @@
 //! with φ̂ = φ (φ̂ is not recorded; it follows φ through φ̂̇ = κ(φ − φ̂), and φ̂ ≤ φ is the
 //! law's own start condition). Everything else of the law (prediction, residual estimate,
 //! rate history) starts afresh, as at t = 0. `resync sil --distributed --kill-agent` passes
-//! it on every restart; an agent started without it uses the scenario's `phi0`.
+//! it on every restart whose previous life left a usable row (one killed before its first row
+//! starts from `phi0`, said on the run's stderr); an agent started without it uses `phi0`.
 
 use anyhow::{bail, Context};
 use controller::law::LawConfig;
@@ -93,12 +94,16 @@ impl Resumed {
         })
     }
 
-    /// The law's start: φ(0) = φ̂(0) = the resumed φ, per loop.
+    /// The law's start: φ(0) = φ̂(0) = the resumed φ, per loop, at most the loop's `phi_max`
+    /// (the law never goes past it; a record of another configuration might).
     pub fn apply(&self, law: &mut LawConfig) {
-        law.frequency.phi0 = self.phi_f;
-        law.frequency.phi_hat0 = self.phi_f;
-        law.voltage.phi0 = self.phi_v;
-        law.voltage.phi_hat0 = self.phi_v;
+        for (g, phi) in [
+            (&mut law.frequency, self.phi_f),
+            (&mut law.voltage, self.phi_v),
+        ] {
+            g.phi0 = phi.min(g.phi_max);
+            g.phi_hat0 = g.phi0;
+        }
     }
 }
 
@@ -128,6 +133,15 @@ mod tests {
         r.apply(&mut law);
         assert_eq!((law.frequency.phi0, law.frequency.phi_hat0), (3.19, 3.19));
         assert_eq!((law.voltage.phi0, law.voltage.phi_hat0), (4.20, 4.20));
+        law.validate().unwrap();
+        // Never past phi_max.
+        let mut law = crate::scenario::Scenario::paper().law;
+        let big = Resumed {
+            phi_v: law.voltage.phi_max + 5.0,
+            ..r
+        };
+        big.apply(&mut law);
+        assert_eq!(law.voltage.phi0, law.voltage.phi_max);
         law.validate().unwrap();
     }
 

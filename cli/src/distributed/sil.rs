@@ -506,8 +506,13 @@ fn supervise(
                 let dir = out
                     .join("agents")
                     .join(format!("{}.{}", plan.dg, lives[i].len() + 1));
-                // The new life takes up its adaptive gains from the last one's record.
-                let resume = lives[i].last().map(|l| l.out.clone());
+                // The new life takes up its adaptive gains from the last one's record, if it
+                // left a usable one (killed before its first row, it starts from phi0).
+                let resume = lives[i].last().map(|l| l.out.clone()).filter(|d| {
+                    super::resume::Resumed::read(d, &plan.dg)
+                        .map_err(|e| eprintln!("restarting {}: from phi0: {e:#}", plan.dg))
+                        .is_ok()
+                });
                 match spawn_agent(&r.exe, dep_path, &plan.dg, &dir, resume.as_deref(), t0) {
                     Ok(l) => lives[i].push(l),
                     Err(e) => failure = Some(format!("restarting {}: {e:#}", plan.dg)),
