@@ -36,7 +36,8 @@ fn col(name: &str) -> usize {
 type DgRows = BTreeMap<u64, String>;
 
 /// Reads the agent CSVs of DG `dg` (1-based; one file per life of the agent, in order; a later
-/// life's row for a period replaces an earlier one's). Also collects t's text per period.
+/// life's row for a period replaces an earlier one's; an empty file, of a life killed before
+/// its header, has none). Also collects t's text per period.
 fn read_dg(
     dg: usize,
     files: &[PathBuf],
@@ -48,6 +49,10 @@ fn read_dg(
     for f in files {
         let text =
             std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
+        if text.is_empty() {
+            // A life killed before its logger wrote the header: it left no row.
+            continue;
+        }
         let mut lines = text.lines();
         let header = lines.next().unwrap_or("");
         if header != format!("t{want}") {
@@ -249,5 +254,36 @@ impl Figures {
                 "no step reached the assessment window (t ≥ assess_from_s = {assess_from} s): the band figures are null, not a pass"
             ));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A life killed before its header left an empty file: it adds no row, and the next
+    /// life's rows are read; a file of another DG is refused.
+    #[test]
+    fn an_empty_life_adds_nothing_and_a_foreign_header_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let header: String = DG_COLUMNS.iter().map(|c| format!(",dg2_{c}")).collect();
+        let cells = vec!["1"; DG_COLUMNS.len()].join(",");
+        let (empty, second, foreign) = (
+            d.path().join("a.csv"),
+            d.path().join("b.csv"),
+            d.path().join("c.csv"),
+        );
+        std::fs::write(&empty, "").unwrap();
+        std::fs::write(&second, format!("t{header}\n2.001,{cells}\n")).unwrap();
+        std::fs::write(&foreign, format!("t{}\n", header.replace("dg2_", "dg3_"))).unwrap();
+        let mut t = BTreeMap::new();
+        let rows = read_dg(2, &[empty.clone(), second], 1e-3, &mut t).unwrap();
+        assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [2001]);
+        assert_eq!(t[&2001], "2.001");
+        let e = read_dg(2, &[empty, foreign], 1e-3, &mut t).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("header is not DG 2's columns"),
+            "{e:#}"
+        );
     }
 }
