@@ -125,8 +125,8 @@ fn a_killed_agent_is_seen_stale_within_three_periods_and_taken_back() {
     // twin's watchdog opened its secondary input, and kept it open through the new agent's
     // fail-safe frames until its first step); no row of it exists then, and its v_od follows
     // the network: the other three, regulating without it, raise their V_n (~0.3 V in 4 s),
-    // and DG2's v_od creeps up with them (measured: 353.0–353.2 V at its new agent's first
-    // row, 12.07–12.15 s, just above the 353 V band; `docs/distributed.md`). The new agent
+    // and DG2's v_od creeps up with them (measured: 352.8–353.2 V at its new agent's first
+    // row, 12.05–12.15 s, at the 353 V band's edge; `docs/distributed.md`). The new agent
     // resumes its φ from its last life's record (`--resume-from`), so its compensation meets
     // Table 1's grown attack at once; it must have DG2 back in the band within
     // RESTART_SETTLE_S of its first row.
