@@ -3,28 +3,14 @@
 //! they run one at a time.
 
 use resync_tests::bands::assert_bands;
-use resync_tests::run::{one_at_a_time, summary_json};
+use resync_tests::run::one_at_a_time;
 use serde_json::Value;
 use std::path::Path;
-use std::process::Command;
 
 const RESYNC: &str = env!("CARGO_BIN_EXE_resync");
 
 fn resync(args: &[&str], out: &Path) -> Value {
-    let o = Command::new(RESYNC)
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .arg("--no-plots")
-        .output()
-        .expect("resync runs");
-    assert!(
-        o.status.success(),
-        "resync {args:?}: {}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    summary_json(out)
+    resync_tests::run::resync_ok(RESYNC, args, out)
 }
 
 /// Every agent's neighbour events for DG `dg` (from 1), over all its lives.

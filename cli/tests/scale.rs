@@ -51,19 +51,7 @@ fn mesh64_holds_the_paper_bands_clean_and_under_table1_on_every_fourth_dg() {
 
 /// Runs `resync ARGS --out DIR --no-plots`, which must succeed.
 fn resync(args: &[&str], out: &Path) {
-    let o = Command::new(RESYNC)
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .arg("--no-plots")
-        .output()
-        .expect("resync runs");
-    assert!(
-        o.status.success(),
-        "resync {args:?}: {}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
+    resync_tests::run::resync_ok(RESYNC, args, out);
 }
 
 /// One agent process per DG in lockstep, against `sim` of the same scenario and duration.

@@ -14,6 +14,25 @@ pub fn last_row_t(dir: &Path) -> f64 {
     last.split(',').next().unwrap().parse().unwrap()
 }
 
+/// Runs `exe ARGS --out DIR --no-plots` (`exe`: the test's `CARGO_BIN_EXE_resync`), which must
+/// succeed (else panics with its status and stderr); returns `DIR/summary.json`, parsed.
+pub fn resync_ok(exe: &str, args: &[&str], out: &Path) -> Value {
+    let o = std::process::Command::new(exe)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--no-plots")
+        .output()
+        .expect("resync runs");
+    assert!(
+        o.status.success(),
+        "resync {args:?}: {}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    summary_json(out)
+}
+
 /// `dir/summary.json`, parsed.
 pub fn summary_json(dir: &Path) -> Value {
     let path = dir.join("summary.json");
